@@ -1,0 +1,118 @@
+"""What every dataloader offers: a rig, timestamps, streamed stereo frames and, optionally, a reference."""
+
+from __future__ import annotations
+
+from collections.abc import Iterator
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from stereovo.camera import StereoRig
+from stereovo.errors import DatasetError, ImageError
+from stereovo.reference import Reference
+from stereovo.types import StereoFrame
+
+
+def load_grey(path: Path, frame: int | None = None, size: tuple[int, int] | None = None) -> np.ndarray:
+    """Read an 8-bit grey image, or raise an ImageError naming the file and the frame."""
+    if not path.is_file():
+        raise ImageError(path, frame, "file not found")
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    if img is None:
+        raise ImageError(path, frame, "cannot be decoded (corrupt or not an image)")
+    if size is not None and size[0] and (img.shape[1], img.shape[0]) != tuple(size):
+        raise ImageError(path, frame, f"size {img.shape[1]}x{img.shape[0]} differs from the calibration's {size[0]}x{size[1]}")
+    return img
+
+
+def list_pair(left_dir: Path, right_dir: Path, pattern: str = "*.png") -> tuple[list[Path], list[Path]]:
+    """Left and right image lists, checked to hold the same frames."""
+    for d in (left_dir, right_dir):
+        if not d.is_dir():
+            raise DatasetError(f"image folder {d} not found")
+    left = sorted(left_dir.glob(pattern))
+    right = sorted(right_dir.glob(pattern))
+    if not left:
+        raise DatasetError(f"no images ({pattern}) in {left_dir}")
+    names_l = {p.name for p in left}
+    names_r = {p.name for p in right}
+    if names_l != names_r:
+        only_l = sorted(names_l - names_r)
+        only_r = sorted(names_r - names_l)
+        detail = []
+        if only_l:
+            detail.append(f"{len(only_l)} missing from the right camera, first {right_dir / only_l[0]}")
+        if only_r:
+            detail.append(f"{len(only_r)} missing from the left camera, first {left_dir / only_r[0]}")
+        raise DatasetError(
+            f"left/right image counts differ ({len(left)} in {left_dir}, {len(right)} in {right_dir}): " + "; ".join(detail)
+        )
+    return left, right
+
+
+def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray:
+    """Timestamps as seconds from the first: KITTI raw date-time lines or plain floats (odometry times.txt)."""
+    if not path.is_file():
+        raise DatasetError(f"{kind} file {path} not found")
+    lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]
+    try:
+        if lines and " " in lines[0]:  # "2011-09-26 13:04:32.351950336"
+            t = np.array([np.datetime64(ln.replace(" ", "T"), "ns") for ln in lines])
+            sec = (t - t[0]).astype("timedelta64[ns]").astype(np.int64) * 1e-9
+        else:
+            sec = np.array([float(ln) for ln in lines])
+            sec = sec - sec[0] if len(sec) else sec
+    except ValueError as exc:
+        raise DatasetError(f"{kind} file {path} does not parse: {exc}") from exc
+    if len(sec) != count:
+        raise DatasetError(f"{kind} file {path} has {len(sec)} rows for {count} frames")
+    if np.any(np.diff(sec) <= 0):
+        k = int(np.argmax(np.diff(sec) <= 0)) + 1
+        raise DatasetError(f"{kind} file {path}: time does not increase at row {k}")
+    return sec
+
+
+class StereoDataset:
+    """A sequence of rectified stereo pairs on disk, streamed frame by frame (nothing loads it whole)."""
+
+    name: str = ""
+    root: Path
+    rig: StereoRig
+    timestamps: np.ndarray
+    reference: Reference | None = None
+
+    def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
+        self.root = root
+        self.rig = rig
+        self.left_paths = left
+        self.right_paths = right
+        self.timestamps = timestamps
+
+    def __len__(self) -> int:
+        return len(self.left_paths)
+
+    def __getitem__(self, i: int) -> StereoFrame:
+        size = (self.rig.width, self.rig.height)
+        lp, rp = self.left_paths[i], self.right_paths[i]
+        return StereoFrame(i, float(self.timestamps[i]), load_grey(lp, i, size), load_grey(rp, i, size), lp, rp)
+
+    def __iter__(self) -> Iterator[StereoFrame]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def limit(self, first: int = 0, count: int | None = None) -> StereoDataset:
+        """The same dataset restricted to frames [first, first + count)."""
+        end = len(self) if count is None else min(len(self), first + count)
+        if not 0 <= first < end:
+            raise DatasetError(f"frames {first}..{end} out of range for {len(self)} frames")
+        sub = object.__new__(type(self))
+        sub.__dict__.update(self.__dict__)
+        sub.left_paths = self.left_paths[first:end]
+        sub.right_paths = self.right_paths[first:end]
+        sub.timestamps = self.timestamps[first:end] - self.timestamps[first]
+        if self.reference is not None:
+            ref = self.reference
+            lat = None if ref.lateral_velocity is None else ref.lateral_velocity[first:end]
+            sub.reference = Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
+        return sub

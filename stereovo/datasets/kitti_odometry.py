@@ -1,0 +1,54 @@
+"""KITTI odometry layout: ``sequences/XX/image_0|image_1``, ``calib.txt``, ``times.txt``, ``poses/XX.txt``."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stereovo.calibration import read_calib_file, require
+from stereovo.camera import StereoRig
+from stereovo.datasets.base import StereoDataset, list_pair, load_grey, read_seconds
+from stereovo.errors import DatasetError
+from stereovo.reference import Reference
+
+
+def is_odometry_sequence(path: Path) -> bool:
+    return (path / "image_0").is_dir() and (path / "calib.txt").is_file()
+
+
+def read_kitti_poses(path: Path) -> np.ndarray:
+    """KITTI pose file (12 numbers a row, 3x4 row-major) as (N, 4, 4)."""
+    try:
+        rows = np.loadtxt(path, ndmin=2)
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"pose file {path} does not parse: {exc}") from exc
+    if rows.shape[1] != 12:
+        raise DatasetError(f"pose file {path} has {rows.shape[1]} columns, expected 12")
+    T = np.tile(np.eye(4), (len(rows), 1, 1))
+    T[:, :3, :4] = rows.reshape(-1, 3, 4)
+    return T
+
+
+class KittiOdometry(StereoDataset):
+    name = "kitti_odometry"
+
+    def __init__(self, seq_dir: Path | str):
+        seq_dir = Path(seq_dir)
+        if not is_odometry_sequence(seq_dir):
+            raise DatasetError(f"{seq_dir} is not a KITTI odometry sequence (needs image_0/ and calib.txt)")
+        calib_path = seq_dir / "calib.txt"
+        calib = read_calib_file(calib_path)
+        left, right = list_pair(seq_dir / "image_0", seq_dir / "image_1")
+        h, w = load_grey(left[0], 0).shape
+        rig = StereoRig.from_projections(
+            require(calib, calib_path, "P0", 12), require(calib, calib_path, "P1", 12), (w, h), calib_path
+        )
+        super().__init__(seq_dir, rig, left, right, read_seconds(seq_dir / "times.txt", len(left), "times"))
+        self.sequence = seq_dir.name
+        pose_file = seq_dir.parent.parent / "poses" / f"{seq_dir.name}.txt"
+        if pose_file.is_file():
+            poses = read_kitti_poses(pose_file)
+            if len(poses) < len(left):
+                raise DatasetError(f"pose file {pose_file} has {len(poses)} rows for {len(left)} frames")
+            self.reference = Reference.from_camera_poses(poses[: len(left)], source=str(pose_file))

@@ -1,0 +1,67 @@
+"""KITTI raw layout: ``<root>/<date>/<date>_drive_<NNNN>_sync`` with grey cameras 0/1 and OXTS.
+
+Simulated drives from ``sim/`` are written in this layout, so this one reader serves both.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from stereovo.calibration import read_calib_file, read_rigid, require
+from stereovo.camera import StereoRig
+from stereovo.datasets.base import StereoDataset, list_pair, read_seconds
+from stereovo.errors import DatasetError
+from stereovo.reference import Reference, read_oxts_folder
+
+
+def is_raw_drive(path: Path) -> bool:
+    return (path / "image_00").is_dir() and (path.parent / "calib_cam_to_cam.txt").is_file()
+
+
+def read_T_cam0_imu(calib_dir: Path) -> np.ndarray:
+    """Rectified camera 0 from the IMU: R_rect_00 * T_cam0_velo * T_velo_imu (KITTI raw devkit)."""
+    cam_path = calib_dir / "calib_cam_to_cam.txt"
+    R_rect = np.eye(4)
+    R_rect[:3, :3] = require(read_calib_file(cam_path), cam_path, "R_rect_00", 9).reshape(3, 3)
+    return R_rect @ read_rigid(calib_dir / "calib_velo_to_cam.txt") @ read_rigid(calib_dir / "calib_imu_to_velo.txt")
+
+
+def read_rig(calib_dir: Path) -> StereoRig:
+    cam_path = calib_dir / "calib_cam_to_cam.txt"
+    calib = read_calib_file(cam_path)
+    size = require(calib, cam_path, "S_rect_00", 2)
+    return StereoRig.from_projections(
+        require(calib, cam_path, "P_rect_00", 12),
+        require(calib, cam_path, "P_rect_01", 12),
+        (int(round(size[0])), int(round(size[1]))),
+        cam_path,
+    )
+
+
+class KittiRaw(StereoDataset):
+    name = "kitti_raw"
+
+    def __init__(self, drive_dir: Path | str):
+        drive_dir = Path(drive_dir)
+        if not is_raw_drive(drive_dir):
+            raise DatasetError(
+                f"{drive_dir} is not a KITTI raw drive (needs image_00/ and ../calib_cam_to_cam.txt)"
+            )
+        calib_dir = drive_dir.parent
+        rig = read_rig(calib_dir)
+        left, right = list_pair(drive_dir / "image_00" / "data", drive_dir / "image_01" / "data")
+        t = read_seconds(drive_dir / "image_00" / "timestamps.txt", len(left))
+        super().__init__(drive_dir, rig, left, right, t)
+        self.drive = drive_dir.name
+        oxts_dir = drive_dir / "oxts"
+        if (oxts_dir / "data").is_dir():
+            packets = read_oxts_folder(oxts_dir)
+            if len(packets) != len(left):
+                raise DatasetError(
+                    f"OXTS rows do not match the frames: {len(packets)} packets in {oxts_dir / 'data'} for {len(left)} images"
+                )
+            self.oxts = packets
+            self.T_cam0_imu = read_T_cam0_imu(calib_dir)
+            self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
