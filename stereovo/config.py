@@ -31,9 +31,9 @@ class TrackingConfig:
     quality_level: float = 0.01  # Shi-Tomasi
     min_distance: int = 8  # px between corners
     block_size: int = 5  # Shi-Tomasi window
-    klt_window: int = 21  # pyramidal Lucas-Kanade window (px)
+    klt_window: int = 15  # pyramidal Lucas-Kanade window (px)
     klt_levels: int = 3
-    klt_iterations: int = 30
+    klt_iterations: int = 20
     klt_epsilon: float = 0.01
     max_row_difference: float = 1.5  # px, left-right on the rectified pair
     min_disparity: float = 0.5  # px

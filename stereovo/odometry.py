@@ -1,0 +1,80 @@
+"""Stereo visual odometry: one :class:`StereoOdometry` step per stereo pair yields one :class:`Motion`.
+
+The VO-only trajectory is the accumulation of the motions: ``T_w_c(k) = T_w_c(k-1) @ inv(T_c_p(k))``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stereovo.camera import StereoRig
+from stereovo.config import Config
+from stereovo.geometry import inv_T
+from stereovo.motion import MotionEstimator, motion_from_estimate
+from stereovo.tracking import StereoTracker, StereoTracks
+from stereovo.types import Motion, MotionStatus, StereoFrame
+
+
+def accumulate(T_w_c0: np.ndarray, motions: list[Motion]) -> np.ndarray:
+    """VO-only poses (N+1, 4, 4): the start pose, then one per motion (non-OK motions keep the pose)."""
+    out = [np.asarray(T_w_c0, dtype=float)]
+    for m in motions:
+        out.append(out[-1] @ inv_T(m.T_c_p) if m.ok else out[-1].copy())
+    return np.stack(out)
+
+
+class StereoOdometry:
+    """Frame-to-frame stereo VO (paper, section 2): tracking, triangulation, RANSAC + Gauss-Newton."""
+
+    def __init__(self, rig: StereoRig, config: Config | None = None):
+        self.rig = rig
+        self.config = config or Config()
+        self.tracker = StereoTracker(self.config.tracking)
+        self.estimator = MotionEstimator(rig, self.config.motion)
+        self._t_prev: float | None = None
+        self._last_params: np.ndarray | None = None
+        self.last_tracks: StereoTracks | None = None
+
+    def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray]:
+        """Previous-frame points (triangulated, eq. 2 inverted) and current (uL, vL, uR, vR)."""
+        X_p = self.rig.triangulate(tracks.prev_left, tracks.prev_right[:, 0])
+        obs = np.concatenate([tracks.cur_left, tracks.cur_right], axis=1).astype(float)
+        keep = (X_p[:, 2] > 0.5) & (X_p[:, 2] < self.config.motion.max_depth)
+        return X_p[keep], obs[keep]
+
+    def blank_reason(self, frame: StereoFrame) -> str | None:
+        """Why a frame cannot be tracked (a uniform image), naming the file, or None."""
+        for img, path, side in ((frame.left, frame.left_path, "left"), (frame.right, frame.right_path, "right")):
+            std = float(img[::4, ::4].std())
+            if std < self.config.tracking.min_texture_std:
+                name = path if path is not None else f"{side} image"
+                return f"frame {frame.index}: {name} is blank (grey-level std {std:.2f}): no features to track"
+        return None
+
+    def skip(self, index: int, t: float, reason: str) -> Motion:
+        """Flag an epoch whose images could not be used; the next good frame bridges the gap."""
+        dt = float(t - self._t_prev) if self._t_prev is not None else 0.0
+        return Motion(index, t, dt, status=MotionStatus.BAD_FRAME, message=reason)
+
+    def step(self, frame: StereoFrame) -> Motion:
+        """Process one stereo pair and return the motion since the previous good pair."""
+        reason = self.blank_reason(frame)
+        if reason is not None:
+            return self.skip(frame.index, frame.t, reason)
+        tracks = self.tracker.process(frame.left, frame.right)
+        self.last_tracks = tracks
+        if self._t_prev is None:
+            self._t_prev = frame.t
+            return Motion(frame.index, frame.t, 0.0, status=MotionStatus.FIRST, message="first frame")
+        dt = float(frame.t - self._t_prev)
+        self._t_prev = frame.t
+        X_p, obs = self.observations(tracks)
+        init = self._last_params if self._last_params is not None else None
+        est = self.estimator.estimate(X_p, obs, init)
+        motion = motion_from_estimate(frame.index, frame.t, dt, est, len(tracks))
+        if motion.ok:
+            self._last_params = np.concatenate([motion.angles, motion.T])
+        else:
+            self._last_params = None
+            motion.message = f"frame {frame.index}: {motion.message}"
+        return motion

@@ -1,0 +1,187 @@
+"""Feature tracking for stereo VO (paper, section 2).
+
+Shi-Tomasi corners with bucketing, pyramidal Lucas-Kanade (KLT, OpenCV) from the previous left image
+to the current left image, a left-right correspondence on the rectified pair (row difference and
+positive disparity), and the circular check prev-left -> cur-left -> cur-right -> prev-right, which
+must land back on the previous right match. Features are replenished every frame in buckets that lost
+theirs. (OpenCV's Python binding takes no prebuilt pyramid in calcOpticalFlowPyrLK, so each call
+builds its own.)
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+
+from stereovo.config import TrackingConfig
+
+
+@dataclass
+class StereoFeatures:
+    """Features of one frame with their stereo match: pixel positions in the left and right images."""
+
+    ids: np.ndarray  # (N,) int64, stable across frames
+    left: np.ndarray  # (N, 2) float32
+    right: np.ndarray  # (N, 2) float32
+    age: np.ndarray  # (N,) int32, frames the feature has been tracked
+
+    @classmethod
+    def empty(cls) -> StereoFeatures:
+        return cls(np.empty(0, np.int64), np.empty((0, 2), np.float32), np.empty((0, 2), np.float32), np.empty(0, np.int32))
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+    def take(self, keep: np.ndarray) -> StereoFeatures:
+        return StereoFeatures(self.ids[keep], self.left[keep], self.right[keep], self.age[keep])
+
+    @staticmethod
+    def concat(a: StereoFeatures, b: StereoFeatures) -> StereoFeatures:
+        return StereoFeatures(
+            np.concatenate([a.ids, b.ids]),
+            np.concatenate([a.left, b.left]),
+            np.concatenate([a.right, b.right]),
+            np.concatenate([a.age, b.age]),
+        )
+
+
+@dataclass
+class StereoTracks:
+    """Features seen in both stereo pairs of an epoch: previous (left, right) and current (left, right)."""
+
+    ids: np.ndarray
+    prev_left: np.ndarray
+    prev_right: np.ndarray
+    cur_left: np.ndarray
+    cur_right: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.ids)
+
+
+class StereoTracker:
+    """Tracks stereo features from frame to frame. Call :meth:`process` once per stereo pair."""
+
+    def __init__(self, config: TrackingConfig | None = None):
+        self.cfg = config or TrackingConfig()
+        c = self.cfg
+        self._win = (c.klt_window, c.klt_window)
+        self._criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, c.klt_iterations, c.klt_epsilon)
+        self._stereo_levels = c.klt_levels + 1  # disparities reach ~100 px on near points
+        self._next_id = 0
+        self.features = StereoFeatures.empty()
+        self._prev_images: tuple[np.ndarray, np.ndarray] | None = None
+
+    def reset(self) -> None:
+        """Forget the previous frame (after a failed epoch the next frame starts a new track set)."""
+        self.features = StereoFeatures.empty()
+        self._prev_images = None
+
+    # -- building blocks -------------------------------------------------------------------------
+    def _klt(self, img_a: np.ndarray, img_b: np.ndarray, pts: np.ndarray, guess: np.ndarray | None, levels: int):
+        """KLT from image a to image b; returns positions in b and a validity mask."""
+        if len(pts) == 0:
+            return np.empty((0, 2), np.float32), np.zeros(0, bool)
+        p0 = np.ascontiguousarray(pts, dtype=np.float32).reshape(-1, 1, 2)
+        flags = 0
+        p1 = None
+        if guess is not None:
+            p1 = np.ascontiguousarray(guess, dtype=np.float32).reshape(-1, 1, 2).copy()
+            flags = cv2.OPTFLOW_USE_INITIAL_FLOW
+        p1, st, _ = cv2.calcOpticalFlowPyrLK(
+            img_a, img_b, p0, p1, winSize=self._win, maxLevel=levels, criteria=self._criteria, flags=flags
+        )
+        return p1.reshape(-1, 2), st.reshape(-1).astype(bool)
+
+    def _inside(self, pts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        h, w = shape
+        m = 2.0
+        return (pts[:, 0] >= m) & (pts[:, 0] < w - 1 - m) & (pts[:, 1] >= m) & (pts[:, 1] < h - 1 - m)
+
+    def _stereo_ok(self, left: np.ndarray, right: np.ndarray) -> np.ndarray:
+        c = self.cfg
+        return (np.abs(right[:, 1] - left[:, 1]) <= c.max_row_difference) & (left[:, 0] - right[:, 0] >= c.min_disparity)
+
+    def _cells(self, pts: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+        h, w = shape
+        c = self.cfg
+        col = np.clip((pts[:, 0] * c.grid_cols / w).astype(int), 0, c.grid_cols - 1)
+        row = np.clip((pts[:, 1] * c.grid_rows / h).astype(int), 0, c.grid_rows - 1)
+        return row * c.grid_cols + col
+
+    def _detect(self, img: np.ndarray, existing: np.ndarray) -> np.ndarray:
+        """Shi-Tomasi corners away from existing features, bucketed to at most max_per_cell per cell."""
+        c = self.cfg
+        n_cells = c.grid_cols * c.grid_rows
+        counts = np.bincount(self._cells(existing, img.shape), minlength=n_cells) if len(existing) else np.zeros(n_cells, int)
+        room = min(c.max_features - len(existing), int(np.maximum(c.max_per_cell - counts, 0).sum()))
+        if room <= 0:
+            return np.empty((0, 2), np.float32)
+        mask = np.full(img.shape, 255, np.uint8)
+        for x, y in existing:
+            cv2.circle(mask, (int(x), int(y)), c.min_distance, 0, -1)
+        corners = cv2.goodFeaturesToTrack(
+            img, maxCorners=4 * n_cells * c.max_per_cell, qualityLevel=c.quality_level,
+            minDistance=c.min_distance, mask=mask, blockSize=c.block_size,
+        )  # fmt: skip
+        if corners is None:
+            return np.empty((0, 2), np.float32)
+        corners = corners.reshape(-1, 2)  # sorted by corner strength, strongest first
+        cells = self._cells(corners, img.shape)
+        # rank of each corner inside its cell, in strength order: keep the cell's strongest up to its room
+        order = np.argsort(cells, kind="stable")
+        sorted_cells = cells[order]
+        first = np.searchsorted(sorted_cells, sorted_cells, side="left")
+        rank = np.empty_like(order)
+        rank[order] = np.arange(len(order)) - first
+        keep = rank < (c.max_per_cell - counts[cells])
+        new = corners[keep]
+        return new[:room]
+
+    # -- one frame -------------------------------------------------------------------------------
+    def process(self, left: np.ndarray, right: np.ndarray) -> StereoTracks:
+        """Track the previous frame's stereo features into this pair; replenish; return the tracks.
+
+        Three KLT passes per frame: previous-left -> current-left (temporal), current-left ->
+        current-right (stereo, tracked and new features together), and current-right -> previous-right,
+        which closes the circle prev-left -> cur-left -> cur-right -> prev-right and must land on the
+        previous right match (a failed stereo match of the previous frame fails here too).
+        """
+        c = self.cfg
+        prev = self.features
+        tracked = self._prev_images is not None and len(prev) > 0
+        if tracked:
+            prev_left_img, prev_right_img = self._prev_images
+            cur_l, ok = self._klt(prev_left_img, left, prev.left, None, c.klt_levels)
+            ok &= self._inside(cur_l, left.shape)
+            cand = prev.take(ok)
+            cur_l = cur_l[ok]
+        else:
+            cand, cur_l = StereoFeatures.empty(), np.empty((0, 2), np.float32)
+        new_l = self._detect(left, cur_l)
+        # stereo pass for tracked candidates (guessed with their previous disparity) and new corners
+        disparity = np.zeros((len(cand), 2), np.float32)
+        disparity[:, 0] = cand.left[:, 0] - cand.right[:, 0]
+        all_l = np.concatenate([cur_l, new_l]).astype(np.float32)
+        all_r, ok_r = self._klt(left, right, all_l, np.concatenate([cur_l - disparity, new_l]), self._stereo_levels)
+        ok_r &= self._inside(all_r, right.shape) & self._stereo_ok(all_l, all_r)
+        n_c = len(cand)
+        tracks = StereoTracks(np.empty(0, np.int64), *(np.empty((0, 2), np.float32),) * 4)
+        survivors = StereoFeatures.empty()
+        if n_c:
+            cur_r, ok = all_r[:n_c], ok_r[:n_c]
+            # back to the previous right image, guessed with the left image's flow (not with the answer)
+            back_r, ok_b = self._klt(right, prev_right_img, cur_r, cur_r - (cur_l - cand.left), c.klt_levels)
+            ok &= ok_b & (np.linalg.norm(back_r - cand.right, axis=1) <= c.circular_threshold)
+            tracks = StereoTracks(cand.ids[ok], cand.left[ok], cand.right[ok], cur_l[ok], cur_r[ok])
+            survivors = StereoFeatures(cand.ids[ok], cur_l[ok], cur_r[ok], cand.age[ok] + 1)
+        ok_new = ok_r[n_c:]
+        n = int(ok_new.sum())
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        fresh = StereoFeatures(ids, new_l[ok_new], all_r[n_c:][ok_new], np.zeros(n, np.int32))
+        self.features = StereoFeatures.concat(survivors, fresh)
+        self._prev_images = (left, right)
+        return tracks
