@@ -25,19 +25,23 @@ def rotation_and_derivatives(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
     Returns R (..., 3, 3) and dR (..., 3, 3, 3) with the derivative index first.
     """
-    a, b, g = angles[..., 0], angles[..., 1], angles[..., 2]
-    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
-    z, o = np.zeros_like(a), np.ones_like(a)
+    shape = angles.shape[:-1]
+    c, s = np.cos(angles), np.sin(angles)
 
-    def mat(rows):
-        return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+    def axis_mats(k: int, i: int, j: int):
+        """Rotation about axis k and its derivative; (i, j) the other two axes in right-hand order."""
+        R = np.zeros(shape + (3, 3))
+        dR = np.zeros(shape + (3, 3))
+        R[..., k, k] = 1.0
+        R[..., i, i] = R[..., j, j] = c[..., k]
+        R[..., i, j], R[..., j, i] = -s[..., k], s[..., k]
+        dR[..., i, i] = dR[..., j, j] = -s[..., k]
+        dR[..., i, j], dR[..., j, i] = -c[..., k], c[..., k]
+        return R, dR
 
-    Rx = mat([[o, z, z], [z, ca, -sa], [z, sa, ca]])
-    Ry = mat([[cb, z, sb], [z, o, z], [-sb, z, cb]])
-    Rz = mat([[cg, -sg, z], [sg, cg, z], [z, z, o]])
-    dRx = mat([[z, z, z], [z, -sa, -ca], [z, ca, -sa]])
-    dRy = mat([[-sb, z, cb], [z, z, z], [-cb, z, -sb]])
-    dRz = mat([[-sg, -cg, z], [cg, -sg, z], [z, z, z]])
+    Rx, dRx = axis_mats(0, 1, 2)
+    Ry, dRy = axis_mats(1, 2, 0)
+    Rz, dRz = axis_mats(2, 0, 1)
     RyRz = Ry @ Rz
     R = Rx @ RyRz
     dR = np.stack([dRx @ RyRz, Rx @ dRy @ Rz, Rx @ Ry @ dRz], axis=-3)
@@ -61,32 +65,38 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     if not jacobian:
         return pred, None
     # d(pred)/d(Xc): rows uL, v, uR, v (eq. 2, left and right camera)
-    zero = np.zeros_like(z)
     iz2 = iz * iz
-    dP = np.stack(
-        [
-            np.stack([fx * iz, zero, -fx * x * iz2], axis=-1),
-            np.stack([zero, fy * iz, -fy * y * iz2], axis=-1),
-            np.stack([fx * iz, zero, -fx * (x - b) * iz2], axis=-1),
-            np.stack([zero, fy * iz, -fy * y * iz2], axis=-1),
-        ],
-        axis=-2,
-    )  # (..., n, 4, 3)
-    dXc_dang = np.einsum("...kij,...nj->...nik", dR, X_p)  # (..., n, 3, 3): d Xc_i / d angle_k
-    dXc = np.concatenate([dXc_dang, np.broadcast_to(np.eye(3), dXc_dang.shape)], axis=-1)  # (..., n, 3, 6)
+    dP = np.zeros(z.shape + (4, 3))
+    dP[..., 0, 0] = dP[..., 2, 0] = fx * iz
+    dP[..., 1, 1] = dP[..., 3, 1] = fy * iz
+    dP[..., 0, 2] = -fx * x * iz2
+    dP[..., 2, 2] = -fx * (x - b) * iz2
+    dP[..., 1, 2] = dP[..., 3, 2] = -fy * y * iz2
+    dXc = np.empty(z.shape + (3, 6))
+    dXc[..., :3] = np.einsum("...kij,...nj->...nik", dR, X_p)  # d Xc_i / d angle_k
+    dXc[..., 3:] = np.eye(3)
     return pred, dP @ dXc
 
 
-def gauss_newton(params: np.ndarray, X_p: np.ndarray, obs: np.ndarray, rig: StereoRig, iterations: int):
-    """Eq. 3 iterated: dX = (H^T P H)^-1 H^T P L with P = I, batched over leading dims.
+def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarray | None = None):
+    """Eq. 3 iterated: dX = (H^T P H)^-1 H^T P L, batched over leading dims.
 
-    Returns the parameters, the last design matrix H (..., n*4, 6) and the residuals L (..., n*4).
+    P = I, or P = W^T W per point for whitening matrices W (n, 4, 4). Returns the parameters, the
+    whitened design matrix H (..., n*4, 6) and whitened residuals L (..., n*4), so that
+    H^T H = H^T P H and L^T L = L^T P L.
     """
     params = params.copy()
-    for _ in range(iterations):
+
+    def whitened(params):
         pred, H = predict(params, X_p, rig)
-        L = (obs - pred).reshape(*pred.shape[:-2], -1)
-        H = H.reshape(*H.shape[:-3], -1, 6)
+        L = obs - pred
+        if W is not None:
+            L = np.einsum("nij,...nj->...ni", W, L)
+            H = np.einsum("nij,...njk->...nik", W, H)
+        return H.reshape(*H.shape[:-3], -1, 6), L.reshape(*L.shape[:-2], -1)
+
+    for _ in range(iterations):
+        H, L = whitened(params)
         N = np.swapaxes(H, -1, -2) @ H
         # a whisker of damping keeps degenerate 3-point samples solvable; far below any real scale
         N = N + 1e-9 * np.trace(N, axis1=-2, axis2=-1)[..., None, None] * np.eye(6)
@@ -94,9 +104,43 @@ def gauss_newton(params: np.ndarray, X_p: np.ndarray, obs: np.ndarray, rig: Ster
         params += dX
         if np.all(np.abs(dX) < 1e-10):
             break
-    pred, H = predict(params, X_p, rig)
-    L = (obs - pred).reshape(*pred.shape[:-2], -1)
-    return params, H.reshape(*H.shape[:-3], -1, 6), L
+    H, L = whitened(params)
+    return params, H, L
+
+
+def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig) -> np.ndarray:
+    """Whitening W (n, 4, 4) for current observations whose 3D points come from noisy stereo.
+
+    With equal pixel noise on the previous (uL, vL, uR) and current (uL, vL, uR, vR) observations, the
+    predicted current pixels carry the triangulation error too: Sigma = s^2 (I + G G^T), with
+    G = d pred / d prev_obs = (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
+    """
+    uL, vL, uR = prev_obs[:, 0], prev_obs[:, 1], prev_obs[:, 2]
+    b, fx, fy = rig.baseline, rig.fx, rig.fy
+    d = uL - uR
+    X_p = rig.triangulate(prev_obs[:, :2], uR)
+    X, Y, Z = X_p[:, 0], X_p[:, 1], X_p[:, 2]
+    J_tri = np.zeros((len(d), 3, 3))  # d(X, Y, Z) / d(uL, vL, uR)
+    J_tri[:, 0, 0] = b / d - X / d
+    J_tri[:, 0, 2] = X / d
+    J_tri[:, 1, 0] = -Y / d
+    J_tri[:, 1, 1] = b * fx / (fy * d)
+    J_tri[:, 1, 2] = Y / d
+    J_tri[:, 2, 0] = -Z / d
+    J_tri[:, 2, 2] = Z / d
+    R, _ = rotation_and_derivatives(params[:3])
+    Xc = X_p @ R.T + params[3:]
+    x, y, z = Xc[:, 0], Xc[:, 1], Xc[:, 2]
+    dP = np.zeros((len(d), 4, 3))
+    dP[:, 0, 0] = dP[:, 2, 0] = fx / z
+    dP[:, 1, 1] = dP[:, 3, 1] = fy / z
+    dP[:, 0, 2] = -fx * x / z**2
+    dP[:, 2, 2] = -fx * (x - b) / z**2
+    dP[:, 1, 2] = dP[:, 3, 2] = -fy * y / z**2
+    G = dP @ R @ J_tri
+    Sigma = np.eye(4) + G @ np.swapaxes(G, 1, 2)
+    # W = L^-1 with Sigma = L L^T gives W^T W = Sigma^-1
+    return np.linalg.inv(np.linalg.cholesky(Sigma))
 
 
 @dataclass
@@ -120,10 +164,14 @@ class MotionEstimator:
         thr2 = self.cfg.inlier_threshold**2
         return ((d[..., 0] ** 2 + d[..., 1] ** 2) < thr2) & ((d[..., 2] ** 2 + d[..., 3] ** 2) < thr2)
 
-    def estimate(self, X_p: np.ndarray, obs: np.ndarray, init: np.ndarray | None = None) -> MotionEstimate | str:
+    def estimate(
+        self, X_p: np.ndarray, obs: np.ndarray, init: np.ndarray | None = None, prev_obs: np.ndarray | None = None
+    ) -> MotionEstimate | str:
         """Motion from previous-frame points X_p (n, 3) and current observations obs (n, 4) = uL, vL, uR, vR.
 
-        Returns a MotionEstimate, or a string saying why no motion could be estimated.
+        ``prev_obs`` (n, 3) = previous uL, vL, uR, from which X_p was triangulated, enables the
+        triangulation weighting (``MotionConfig.weighting``). Returns a MotionEstimate, or a string
+        saying why no motion could be estimated.
         """
         c = self.cfg
         n = len(X_p)
@@ -156,10 +204,15 @@ class MotionEstimator:
             if np.array_equal(new, inl):
                 break
             inl = new
-        params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations)
+        W = None
+        if c.weighting == "triangulation" and prev_obs is not None:
+            W = triangulation_whitening(params, prev_obs[inl], self.rig)
+        elif c.weighting not in ("identity", "triangulation"):
+            raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity or triangulation)")
+        params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W)
         dof = max(L.size - 6, 1)
         sigma2 = float(L @ L) / dof  # residual variance (unit weight) scales eq. 4
-        R_pnp = sigma2 * np.linalg.inv(H.T @ H)  # eq. 4 with P = I
+        R_pnp = sigma2 * np.linalg.inv(H.T @ H)  # eq. 4: (H^T P H)^-1, P = I or the weighting
         return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))))
 
 

@@ -35,12 +35,13 @@ class StereoOdometry:
         self._last_params: np.ndarray | None = None
         self.last_tracks: StereoTracks | None = None
 
-    def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray]:
-        """Previous-frame points (triangulated, eq. 2 inverted) and current (uL, vL, uR, vR)."""
+    def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Previous-frame points (triangulated, eq. 2 inverted), current (uL, vL, uR, vR), previous (uL, vL, uR)."""
         X_p = self.rig.triangulate(tracks.prev_left, tracks.prev_right[:, 0])
         obs = np.concatenate([tracks.cur_left, tracks.cur_right], axis=1).astype(float)
+        prev = np.concatenate([tracks.prev_left, tracks.prev_right[:, :1]], axis=1).astype(float)
         keep = (X_p[:, 2] > 0.5) & (X_p[:, 2] < self.config.motion.max_depth)
-        return X_p[keep], obs[keep]
+        return X_p[keep], obs[keep], prev[keep]
 
     def blank_reason(self, frame: StereoFrame) -> str | None:
         """Why a frame cannot be tracked (a uniform image), naming the file, or None."""
@@ -68,9 +69,8 @@ class StereoOdometry:
             return Motion(frame.index, frame.t, 0.0, status=MotionStatus.FIRST, message="first frame")
         dt = float(frame.t - self._t_prev)
         self._t_prev = frame.t
-        X_p, obs = self.observations(tracks)
-        init = self._last_params if self._last_params is not None else None
-        est = self.estimator.estimate(X_p, obs, init)
+        X_p, obs, prev_obs = self.observations(tracks)
+        est = self.estimator.estimate(X_p, obs, self._last_params, prev_obs)
         motion = motion_from_estimate(frame.index, frame.t, dt, est, len(tracks))
         if motion.ok:
             self._last_params = np.concatenate([motion.angles, motion.T])

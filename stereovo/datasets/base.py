@@ -116,3 +116,50 @@ class StereoDataset:
             lat = None if ref.lateral_velocity is None else ref.lateral_velocity[first:end]
             sub.reference = Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
         return sub
+
+
+def stream(dataset: StereoDataset, prefetch: int = 4) -> Iterator[StereoFrame | ImageError]:
+    """Frames in order, decoded ``prefetch`` ahead on a background thread (OpenCV releases the GIL
+    while decoding, so decoding overlaps tracking). A frame that cannot be read comes as its
+    ImageError instead, so the caller can flag that epoch and go on. Memory stays flat: at most
+    ``prefetch`` frames are held.
+    """
+    if prefetch <= 0:
+        for i in range(len(dataset)):
+            try:
+                yield dataset[i]
+            except ImageError as exc:
+                yield exc
+        return
+    import queue
+    import threading
+
+    q: queue.Queue = queue.Queue(maxsize=prefetch)
+    stop = threading.Event()
+
+    def put(item) -> None:
+        while not stop.is_set():
+            try:
+                q.put(item, timeout=0.1)
+                return
+            except queue.Full:
+                continue
+
+    def work() -> None:
+        for i in range(len(dataset)):
+            if stop.is_set():
+                return
+            try:
+                put(dataset[i])
+            except ImageError as exc:
+                put(exc)
+        put(None)
+
+    thread = threading.Thread(target=work, name="stereovo-prefetch", daemon=True)
+    thread.start()
+    try:
+        while (item := q.get()) is not None:
+            yield item
+    finally:
+        stop.set()
+        thread.join(timeout=5)

@@ -1,0 +1,121 @@
+"""Speed and memory of the VO front end plus motion estimation (tracking + RANSAC/Gauss-Newton).
+
+Counts PNG decoding. Runs on a KITTI extract at its own size (1241x376 / 1242x375) and on
+1384x1032 frames: a simulated drive if one is given (``--sim-drive``), else the KITTI frames
+resized to 1384x1032 with the rig scaled to match. Writes the ``vo`` section of
+results/performance.md.
+
+    python -m bench.bench_vo [--kitti ROOT] [--sim-drive DIR] [--laps 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import tempfile
+import time
+from dataclasses import replace
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bench.perf_report import machine, peak_rss_mib, update_section
+from stereovo.config import Config
+from stereovo.datasets import StereoDataset, open_dataset
+from stereovo.datasets.base import stream
+from stereovo.errors import ImageError
+from stereovo.odometry import StereoOdometry
+
+
+def current_rss_mib() -> float:
+    try:
+        for line in Path("/proc/self/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return float(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return float("nan")
+
+
+def run(ds: StereoDataset, laps: int, prefetch: int) -> dict:
+    """Frames/s over ``laps`` passes of the dataset (a fresh odometry each lap), RSS per lap."""
+    times, rss, failed = [], [], 0
+    for _ in range(laps):
+        vo = StereoOdometry(ds.rig, Config())
+        t0 = time.perf_counter()
+        for item in stream(ds, prefetch=prefetch):
+            if isinstance(item, ImageError):
+                failed += 1
+                continue
+            m = vo.step(item)
+            failed += m.status.value not in ("ok", "first")
+        times.append((time.perf_counter() - t0) / len(ds))
+        rss.append(current_rss_mib())
+    per_frame = float(np.median(times))
+    return {"frames": len(ds) * laps, "ms_per_frame": 1e3 * per_frame, "fps": 1.0 / per_frame, "rss_mib": rss, "failed": failed}
+
+
+def resized_copy(ds: StereoDataset, size: tuple[int, int], out: Path, frames: int) -> StereoDataset:
+    """The first ``frames`` pairs resized to ``size`` and written as PNG, with the rig scaled to match."""
+    w, h = size
+    sx, sy = w / ds.rig.width, h / ds.rig.height
+    left, right = [], []
+    for i in range(min(frames, len(ds))):
+        f = ds[i]
+        for img, side, lst in ((f.left, "l", left), (f.right, "r", right)):
+            p = out / f"{side}{i:06d}.png"
+            cv2.imwrite(str(p), cv2.resize(img, (w, h), interpolation=cv2.INTER_LINEAR))
+            lst.append(p)
+    rig = replace(ds.rig, fx=ds.rig.fx * sx, fy=ds.rig.fy * sy, u0=(ds.rig.u0 + 0.5) * sx - 0.5, v0=(ds.rig.v0 + 0.5) * sy - 0.5, width=w, height=h)
+    return StereoDataset(out, rig, left, right, ds.timestamps[: len(left)])
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--kitti", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", Path(__file__).resolve().parents[2] / "shared" / "kitti")))
+    ap.add_argument("--sim-drive", type=Path, default=None, help="a simulated drive (KITTI raw layout) at 1384x1032")
+    ap.add_argument("--laps", type=int, default=2, help="passes over each sequence (memory must stay flat)")
+    ap.add_argument("--no-write", action="store_true", help="print only; leave results/performance.md alone")
+    args = ap.parse_args()
+
+    rows = []
+    kitti_seq = args.kitti / "odometry" / "sequences" / "00"
+    kitti_raw = args.kitti / "raw" / "2011_09_26" / "2011_09_26_drive_0005_sync"
+    sources = [("KITTI odometry 00", kitti_seq), ("KITTI raw 2011_09_26_drive_0005", kitti_raw)]
+    datasets = [(name, open_dataset(p)) for name, p in sources if p.exists()]
+    with tempfile.TemporaryDirectory() as tmp:
+        if args.sim_drive is not None:
+            datasets.append(("simulated drive", open_dataset(args.sim_drive)))
+        elif datasets:
+            name, ds = datasets[0]
+            datasets.append((f"{name} resized", resized_copy(ds, (1384, 1032), Path(tmp), 100)))
+        for name, ds in datasets:
+            for prefetch in (0, 4):
+                r = run(ds, args.laps, prefetch)
+                size = f"{ds.rig.width}x{ds.rig.height}"
+                mode = "decode on a prefetch thread" if prefetch else "decode inline"
+                rows.append((name, size, mode, r))
+                print(f"{name:38s} {size:>10s} {mode:28s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
+                      f"RSS per lap {', '.join(f'{x:.0f}' for x in r['rss_mib'])} MiB  failed epochs {r['failed']}")
+    peak = peak_rss_mib()
+    print(f"peak RSS {peak:.0f} MiB")
+    if args.no_write:
+        return
+    lines = [
+        "## VO front end + motion estimation (`python -m bench.bench_vo`)",
+        "",
+        f"Machine: {machine()}. One process; PNG decoding counted; median over {args.laps} passes of each sequence.",
+        "",
+        "| sequence | size | decoding | ms/frame | frames/s | RSS after each pass (MiB) |",
+        "| --- | --- | --- | ---: | ---: | --- |",
+    ]
+    for name, size, mode, r in rows:
+        lines.append(f"| {name} | {size} | {mode} | {r['ms_per_frame']:.1f} | {r['fps']:.1f} | {', '.join(f'{x:.0f}' for x in r['rss_mib'])} |")
+    lines += ["", f"Peak RSS of the benchmark process: {peak:.0f} MiB. Targets: >= 30 frames/s at KITTI size, >= 10 frames/s at 1384x1032; "
+              "libviso2 measured on these machines: 35 ms/frame at 1242x375 with PNG decoding, 106 ms at 1384x1032."]
+    print(f"wrote {update_section('vo', chr(10).join(lines))}")
+
+
+if __name__ == "__main__":
+    main()
