@@ -33,9 +33,14 @@ R_ENU_CAM_ODOMETRY = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0
 DEFAULT_LLA0 = np.array([49.011, 8.4236, 115.0])
 
 
+def oxts_packet_files(oxts_dir: Path) -> list[Path]:
+    """The packet files ``oxts/data/*.txt``, in file-name order."""
+    return sorted((oxts_dir / "data").glob("*.txt"))
+
+
 def read_oxts_folder(oxts_dir: Path) -> np.ndarray:
     """All packets of ``oxts/data/*.txt`` as an (N, 30) array, in file-name order."""
-    files = sorted((oxts_dir / "data").glob("*.txt"))
+    files = oxts_packet_files(oxts_dir)
     if not files:
         raise DatasetError(f"no OXTS packets in {oxts_dir / 'data'}")
     rows = np.empty((len(files), len(OXTS_FIELDS)))

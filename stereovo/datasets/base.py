@@ -56,15 +56,20 @@ def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray
     if not path.is_file():
         raise DatasetError(f"{kind} file {path} not found")
     lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]
-    try:
-        if lines and " " in lines[0]:  # "2011-09-26 13:04:32.351950336"
-            t = np.array([np.datetime64(ln.replace(" ", "T"), "ns") for ln in lines])
-            sec = (t - t[0]).astype("timedelta64[ns]").astype(np.int64) * 1e-9
-        else:
-            sec = np.array([float(ln) for ln in lines])
-            sec = sec - sec[0] if len(sec) else sec
-    except ValueError as exc:
-        raise DatasetError(f"{kind} file {path} does not parse: {exc}") from exc
+    if not lines:
+        raise DatasetError(f"{kind} file {path} is empty ({count} frames need {count} rows)")
+    dated = " " in lines[0]  # KITTI raw: "2011-09-26 13:04:32.351950336"; odometry: seconds
+    values = []
+    for row, ln in enumerate(lines):
+        try:
+            values.append(np.datetime64(ln.replace(" ", "T"), "ns") if dated else float(ln))
+        except ValueError as exc:
+            raise DatasetError(f"{kind} file {path}: row {row} ({ln[:40]!r}) does not parse: {exc}") from exc
+    if dated:
+        t = np.array(values, dtype="datetime64[ns]")
+        sec = (t - t[0]).astype(np.int64) * 1e-9
+    else:
+        sec = np.array(values) - values[0]
     if len(sec) != count:
         raise DatasetError(f"{kind} file {path} has {len(sec)} rows for {count} frames")
     if np.any(np.diff(sec) <= 0):

@@ -14,7 +14,8 @@ from stereovo.reference import Reference
 
 
 def is_odometry_sequence(path: Path) -> bool:
-    return (path / "image_0").is_dir() and (path / "calib.txt").is_file()
+    """A sequence folder holds ``image_0/``; its calib.txt is checked (and a missing one named) on opening."""
+    return (path / "image_0").is_dir()
 
 
 def read_kitti_poses(path: Path) -> np.ndarray:

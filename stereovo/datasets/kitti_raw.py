@@ -8,24 +8,34 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+from scipy.spatial.transform import Rotation
 
 from stereovo.calibration import read_calib_file, read_rigid, require
 from stereovo.camera import StereoRig
 from stereovo.datasets.base import StereoDataset, list_pair, read_seconds
-from stereovo.errors import DatasetError
-from stereovo.reference import Reference, read_oxts_folder
+from stereovo.errors import CalibrationError, DatasetError
+from stereovo.reference import Reference, oxts_packet_files, read_oxts_folder
 
 
 def is_raw_drive(path: Path) -> bool:
-    return (path / "image_00").is_dir() and (path.parent / "calib_cam_to_cam.txt").is_file()
+    """A drive folder holds ``image_00/``; its calibration is checked (and a missing one named) on opening."""
+    return (path / "image_00").is_dir()
 
 
 def read_T_cam0_imu(calib_dir: Path) -> np.ndarray:
-    """Rectified camera 0 from the IMU: R_rect_00 * T_cam0_velo * T_velo_imu (KITTI raw devkit)."""
+    """Rectified camera 0 from the IMU: R_rect_00 * T_cam0_velo * T_velo_imu (KITTI raw devkit).
+
+    KITTI prints its rotations to 7 digits, so their product is orthonormal only to ~1e-7; it is
+    projected onto the nearest rotation (scipy) so that inverses by transpose stay exact downstream.
+    """
     cam_path = calib_dir / "calib_cam_to_cam.txt"
     R_rect = np.eye(4)
     R_rect[:3, :3] = require(read_calib_file(cam_path), cam_path, "R_rect_00", 9).reshape(3, 3)
-    return R_rect @ read_rigid(calib_dir / "calib_velo_to_cam.txt") @ read_rigid(calib_dir / "calib_imu_to_velo.txt")
+    T = R_rect @ read_rigid(calib_dir / "calib_velo_to_cam.txt") @ read_rigid(calib_dir / "calib_imu_to_velo.txt")
+    if abs(np.linalg.det(T[:3, :3]) - 1.0) > 1e-3:
+        raise CalibrationError(calib_dir, f"R_rect_00 * R_cam0_velo * R_velo_imu is not a rotation (det {np.linalg.det(T[:3, :3]):.4f})")
+    T[:3, :3] = Rotation.from_matrix(T[:3, :3]).as_matrix()
+    return T
 
 
 def read_rig(calib_dir: Path) -> StereoRig:
@@ -40,15 +50,20 @@ def read_rig(calib_dir: Path) -> StereoRig:
     )
 
 
+def check_oxts_names(packet_files: list[Path], left: list[Path]) -> None:
+    """OXTS packet N must be image N by name too (a gap in one folder would shift the reference)."""
+    for i, (f, img) in enumerate(zip(packet_files, left)):
+        if f.stem != img.stem:
+            raise DatasetError(f"OXTS rows do not match the frames: frame {i} is image {img} but OXTS packet {f}")
+
+
 class KittiRaw(StereoDataset):
     name = "kitti_raw"
 
     def __init__(self, drive_dir: Path | str):
         drive_dir = Path(drive_dir)
         if not is_raw_drive(drive_dir):
-            raise DatasetError(
-                f"{drive_dir} is not a KITTI raw drive (needs image_00/ and ../calib_cam_to_cam.txt)"
-            )
+            raise DatasetError(f"{drive_dir} is not a KITTI raw drive (needs image_00/ and ../calib_cam_to_cam.txt)")
         calib_dir = drive_dir.parent
         rig = read_rig(calib_dir)
         left, right = list_pair(drive_dir / "image_00" / "data", drive_dir / "image_01" / "data")
@@ -62,6 +77,7 @@ class KittiRaw(StereoDataset):
                 raise DatasetError(
                     f"OXTS rows do not match the frames: {len(packets)} packets in {oxts_dir / 'data'} for {len(left)} images"
                 )
+            check_oxts_names(oxts_packet_files(oxts_dir), left)
             self.oxts = packets
             self.T_cam0_imu = read_T_cam0_imu(calib_dir)
             self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
