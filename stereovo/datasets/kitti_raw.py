@@ -32,8 +32,9 @@ def read_T_cam0_imu(calib_dir: Path) -> np.ndarray:
     R_rect = np.eye(4)
     R_rect[:3, :3] = require(read_calib_file(cam_path), cam_path, "R_rect_00", 9).reshape(3, 3)
     T = R_rect @ read_rigid(calib_dir / "calib_velo_to_cam.txt") @ read_rigid(calib_dir / "calib_imu_to_velo.txt")
-    if abs(np.linalg.det(T[:3, :3]) - 1.0) > 1e-3:
-        raise CalibrationError(calib_dir, f"R_rect_00 * R_cam0_velo * R_velo_imu is not a rotation (det {np.linalg.det(T[:3, :3]):.4f})")
+    det = np.linalg.det(T[:3, :3])
+    if abs(det - 1.0) > 1e-3:
+        raise CalibrationError(calib_dir, f"R_rect_00 * R_cam0_velo * R_velo_imu is not a rotation (det {det:.4f})")
     T[:3, :3] = Rotation.from_matrix(T[:3, :3]).as_matrix()
     return T
 
@@ -63,7 +64,9 @@ class KittiRaw(StereoDataset):
     def __init__(self, drive_dir: Path | str):
         drive_dir = Path(drive_dir)
         if not is_raw_drive(drive_dir):
-            raise DatasetError(f"{drive_dir} is not a KITTI raw drive (needs image_00/ and ../calib_cam_to_cam.txt)")
+            raise DatasetError(
+                f"{drive_dir} is not a KITTI raw drive (needs image_00/ and ../calib_cam_to_cam.txt)"
+            )
         calib_dir = drive_dir.parent
         rig = read_rig(calib_dir)
         left, right = list_pair(drive_dir / "image_00" / "data", drive_dir / "image_01" / "data")
