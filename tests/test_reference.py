@@ -196,3 +196,12 @@ def test_raw_extract_reference_length_and_heading(kitti_raw_drive):
     moving = np.linalg.norm(step, axis=1) > 0.2
     fwd = np.einsum("nij,ni->nj", ds.reference.T_enu_cam0[:-1, :3, :3], step)[moving]
     assert np.all(fwd[:, 2] > 0.98 * np.linalg.norm(fwd, axis=1))
+
+
+@pytest.mark.kitti
+def test_raw_extract_poses_are_proper_rotations(kitti_raw_drive):
+    # KITTI prints its calibration rotations to 7 digits; the chain must still give rotations
+    # (inverses by transpose, quaternions and the KITTI rotation error all assume it)
+    R = KittiRaw(kitti_raw_drive).reference.T_enu_cam0[:, :3, :3]
+    assert np.einsum("nji,njk->nik", R, R) == pytest.approx(np.broadcast_to(np.eye(3), R.shape), abs=1e-12)
+    assert np.linalg.det(R) == pytest.approx(np.ones(len(R)))

@@ -1,0 +1,324 @@
+"""The KITTI readers on the real extracts, and every bad input with the message it must give.
+
+Bad drives are built in tmp_path from copies of a few frames of the extracts (copies, not links,
+so that nothing written here can reach the shared data).
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import types
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+import stereovo.datasets.base as base
+from stereovo.datasets import KittiOdometry, KittiRaw, open_dataset
+from stereovo.errors import CalibrationError, DatasetError, ImageError
+
+pytestmark = pytest.mark.kitti
+N = 5  # frames in the small copies
+
+
+# --- small copies of the extracts ------------------------------------------------------------------
+
+
+def make_raw(tmp_path: Path, src: Path, n: int = N) -> Path:
+    """``tmp/<date>/<drive>`` with the calibration and the first n frames of the raw extract."""
+    date = tmp_path / src.parent.name
+    drive = date / src.name
+    for f in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"):
+        date.mkdir(parents=True, exist_ok=True)
+        shutil.copy(src.parent / f, date / f)
+    for cam in ("image_00", "image_01"):
+        (drive / cam / "data").mkdir(parents=True)
+        for i in range(n):
+            shutil.copy(src / cam / "data" / f"{i:010d}.png", drive / cam / "data")
+        lines = (src / cam / "timestamps.txt").read_text().splitlines()[:n]
+        (drive / cam / "timestamps.txt").write_text("\n".join(lines) + "\n")
+    (drive / "oxts" / "data").mkdir(parents=True)
+    for i in range(n):
+        shutil.copy(src / "oxts" / "data" / f"{i:010d}.txt", drive / "oxts" / "data")
+    return drive
+
+
+def make_odometry(tmp_path: Path, src: Path, n: int = N) -> Path:
+    """``tmp/sequences/00`` and ``tmp/poses/00.txt`` with the first n frames of the odometry extract."""
+    seq = tmp_path / "sequences" / src.name
+    for cam in ("image_0", "image_1"):
+        (seq / cam).mkdir(parents=True)
+        for i in range(n):
+            shutil.copy(src / cam / f"{i:06d}.png", seq / cam)
+    shutil.copy(src / "calib.txt", seq / "calib.txt")
+    (seq / "times.txt").write_text("\n".join((src / "times.txt").read_text().splitlines()[:n]) + "\n")
+    (tmp_path / "poses").mkdir()
+    poses = (src.parent.parent / "poses" / f"{src.name}.txt").read_text().splitlines()[:n]
+    (tmp_path / "poses" / f"{src.name}.txt").write_text("\n".join(poses) + "\n")
+    return seq
+
+
+def edit_line(path: Path, key: str, new_line: str | None) -> None:
+    """Replace (or with None drop) the line of ``key:`` in a calibration file."""
+    lines = [ln for ln in path.read_text().splitlines()]
+    out = [new_line if ln.startswith(key + ":") else ln for ln in lines]
+    path.write_text("\n".join(ln for ln in out if ln is not None) + "\n")
+
+
+@pytest.fixture
+def raw(tmp_path, kitti_raw_drive) -> Path:
+    return make_raw(tmp_path, kitti_raw_drive)
+
+
+@pytest.fixture
+def odo(tmp_path, kitti_odometry_seq) -> Path:
+    return make_odometry(tmp_path, kitti_odometry_seq)
+
+
+# --- the real extracts -----------------------------------------------------------------------------
+
+
+def test_raw_extract(kitti_raw_drive):
+    ds = KittiRaw(kitti_raw_drive)
+    assert len(ds) == 154 and len(ds.timestamps) == 154 and len(ds.reference) == 154
+    assert ds.rig.fx == pytest.approx(721.5377) and ds.rig.fy == pytest.approx(721.5377)
+    assert ds.rig.baseline == pytest.approx(0.537, abs=1e-3)
+    assert (ds.rig.width, ds.rig.height) == (1242, 375)
+    dt = np.diff(ds.timestamps)
+    assert ds.timestamps[0] == 0.0 and np.all((dt > 0.09) & (dt < 0.12))
+    f = ds[10]
+    assert f.index == 10 and f.t == pytest.approx(ds.timestamps[10])
+    assert f.left.shape == (375, 1242) and f.left.dtype == np.uint8 and f.right.shape == (375, 1242)
+    assert f.left_path.name == "0000000010.png" and f.right_path.parent.parent.name == "image_01"
+    assert not np.array_equal(f.left, f.right)
+
+
+def test_odometry_extract(kitti_odometry_seq):
+    ds = KittiOdometry(kitti_odometry_seq)
+    assert len(ds) == 100 and len(ds.reference) == 100
+    assert ds.rig.fx == pytest.approx(718.856) and ds.rig.u0 == pytest.approx(607.1928)
+    assert ds.rig.baseline == pytest.approx(0.5372, abs=1e-4)
+    assert (ds.rig.width, ds.rig.height) == (1241, 376)
+    dt = np.diff(ds.timestamps)
+    assert np.all((dt > 0.09) & (dt < 0.12))
+    assert ds[0].left.shape == (376, 1241)
+    # the reference is the ground-truth file, turned so that the car starts heading north
+    gt = np.loadtxt(kitti_odometry_seq.parent.parent / "poses" / "00.txt")[:, [3, 7, 11]]
+    p = ds.reference.T_enu_cam0[:, :3, 3]
+    assert p[:, 0] == pytest.approx(gt[:, 0]) and p[:, 1] == pytest.approx(gt[:, 2])  # east = x, north = z
+    assert p[:, 2] == pytest.approx(-gt[:, 1])  # up = -y
+
+
+def test_layout_detection(kitti, kitti_raw_drive, kitti_odometry_seq):
+    assert isinstance(open_dataset(kitti_raw_drive), KittiRaw)
+    assert isinstance(open_dataset(kitti_raw_drive.parent), KittiRaw)  # a date folder with one drive
+    assert isinstance(open_dataset(kitti_odometry_seq), KittiOdometry)
+    assert isinstance(open_dataset(kitti / "odometry"), KittiOdometry)  # a root with one sequence
+    assert isinstance(open_dataset(kitti_raw_drive, kind="kitti_raw"), KittiRaw)
+
+
+def test_frames_are_streamed_lazily(kitti_raw_drive, monkeypatch):
+    reads: list[str] = []
+    real_imread = cv2.imread
+
+    def counting_imread(path, *args):
+        reads.append(Path(path).name)
+        return real_imread(path, *args)
+
+    monkeypatch.setattr(base.cv2, "imread", counting_imread)
+    ds = KittiRaw(kitti_raw_drive)
+    assert reads == []  # opening reads no image
+    it = iter(ds)
+    assert isinstance(it, types.GeneratorType)
+    frames = [next(it) for _ in range(3)]
+    assert reads == [f"{i:010d}.png" for i in range(3) for _ in (0, 1)]  # left and right, one frame at a time
+    assert [f.index for f in frames] == [0, 1, 2]
+    # nothing image-sized is held by the dataset
+    assert not any(isinstance(v, np.ndarray) and v.ndim == 2 and v.size > 1e5 for v in vars(ds).values())
+
+
+def test_limit_restricts_frames_and_reference(kitti_raw_drive):
+    ds = KittiRaw(kitti_raw_drive).limit(100, 20)
+    assert len(ds) == 20 and ds.timestamps[0] == 0.0 and ds[0].left_path.name == "0000000100.png"
+    assert len(ds.reference) == 20 and ds.reference.T_enu_cam0[0, :3, 3] == pytest.approx(np.zeros(3), abs=1e-6)
+
+
+def test_small_copies_read(raw, odo):
+    assert len(KittiRaw(raw)) == N and len(KittiOdometry(odo)) == N
+
+
+# --- bad input: images ---------------------------------------------------------------------------------
+
+
+def test_missing_image_names_file_and_frame(raw):
+    ds = KittiRaw(raw)
+    missing = raw / "image_00" / "data" / "0000000003.png"
+    missing.unlink()
+    with pytest.raises(ImageError, match=rf"frame 3: image {re.escape(str(missing))}: file not found"):
+        list(ds)
+
+
+def test_right_image_missing_names_the_file(raw):
+    (raw / "image_01" / "data" / "0000000002.png").unlink()
+    with pytest.raises(DatasetError) as exc:
+        KittiRaw(raw)
+    msg = str(exc.value)
+    assert "left/right image counts differ (5 in" in msg and "4 in" in msg
+    assert str(raw / "image_01" / "data" / "0000000002.png") in msg
+
+
+def test_left_image_missing_names_the_file(odo):
+    (odo / "image_0" / "000004.png").unlink()
+    with pytest.raises(DatasetError, match="missing from the left camera") as exc:
+        KittiOdometry(odo)
+    assert str(odo / "image_0" / "000004.png") in str(exc.value)
+
+
+@pytest.mark.parametrize("damage", ["garbage", "truncated"])
+def test_corrupt_png_names_file_and_frame(raw, damage):
+    ds = KittiRaw(raw)
+    bad = raw / "image_01" / "data" / "0000000001.png"
+    data = bad.read_bytes()
+    bad.write_bytes(b"this is not a PNG" if damage == "garbage" else data[: len(data) // 2])
+    ds[0]  # the frames before are fine
+    with pytest.raises(ImageError, match=rf"frame 1: image {re.escape(str(bad))}: cannot be decoded"):
+        ds[1]
+
+
+def test_image_of_the_wrong_size_is_named(raw):
+    bad = raw / "image_00" / "data" / "0000000004.png"
+    cv2.imwrite(str(bad), np.zeros((50, 100), np.uint8))
+    with pytest.raises(ImageError, match=r"frame 4: .*0000000004.png: size 100x50 differs from the calibration's 1242x375"):
+        KittiRaw(raw)[4]
+
+
+# --- bad input: calibration ----------------------------------------------------------------------------
+
+
+def test_calibration_value_that_does_not_parse(raw):
+    calib = raw.parent / "calib_cam_to_cam.txt"
+    edit_line(calib, "P_rect_00", "P_rect_00: 7.215377e+02 0.0 6.095593e+02 x.0 0 7.215377e+02 1.728540e+02 0 0 0 1 0")
+    with pytest.raises(CalibrationError) as exc:
+        KittiRaw(raw)
+    msg = str(exc.value)
+    assert str(calib) in msg and "'P_rect_00'" in msg and "x.0" in msg
+
+
+def test_calibration_key_missing(raw):
+    calib = raw.parent / "calib_cam_to_cam.txt"
+    edit_line(calib, "S_rect_00", None)
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(calib))}: key 'S_rect_00' missing"):
+        KittiRaw(raw)
+
+
+def test_calibration_wrong_count(raw):
+    calib = raw.parent / "calib_velo_to_cam.txt"
+    edit_line(calib, "T", "T: -4.069766e-03 -7.631618e-02")
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(calib))}: key 'T' has 2 numbers, expected 3"):
+        KittiRaw(raw)
+
+
+def test_calibration_file_missing_is_named(raw):
+    (raw.parent / "calib_cam_to_cam.txt").unlink()
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(raw.parent / 'calib_cam_to_cam.txt'))}: file not found"):
+        open_dataset(raw)
+
+
+def test_odometry_calibration_that_does_not_parse(odo):
+    edit_line(odo / "calib.txt", "P1", "P1: 7.188560000000e+02 0.0 six 0 0 0 0 0 0 0 1 0")
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(odo / 'calib.txt'))}: line 2, key 'P1'"):
+        KittiOdometry(odo)
+
+
+def test_odometry_calibration_line_without_key(odo):
+    with open(odo / "calib.txt", "a") as fh:
+        fh.write("7.1 0 0\n")
+    with pytest.raises(CalibrationError, match="line 3 is not 'key: values'"):
+        KittiOdometry(odo)
+
+
+# --- bad input: OXTS --------------------------------------------------------------------------------
+
+
+def test_oxts_row_count_mismatch(raw):
+    (raw / "oxts" / "data" / "0000000004.txt").unlink()
+    with pytest.raises(DatasetError, match=rf"OXTS rows do not match the frames: 4 packets in {re.escape(str(raw / 'oxts' / 'data'))} for 5 images"):
+        KittiRaw(raw)
+
+
+def test_oxts_packet_with_missing_fields_names_file_and_frame(raw):
+    bad = raw / "oxts" / "data" / "0000000002.txt"
+    bad.write_text(" ".join(bad.read_text().split()[:29]) + "\n")
+    with pytest.raises(DatasetError, match=rf"OXTS packet {re.escape(str(bad))} \(frame 2\) has 29 fields, expected 30"):
+        KittiRaw(raw)
+
+
+def test_oxts_packet_that_does_not_parse(raw):
+    bad = raw / "oxts" / "data" / "0000000001.txt"
+    bad.write_text(bad.read_text().replace(" ", " nope ", 1))
+    with pytest.raises(DatasetError, match=rf"OXTS packet {re.escape(str(bad))} \(frame 1\) does not parse"):
+        KittiRaw(raw)
+
+
+def test_oxts_names_out_of_step_with_the_images(raw):
+    data = raw / "oxts" / "data"
+    (data / "0000000002.txt").rename(data / "0000000005.txt")  # same count, a gap at frame 2
+    with pytest.raises(DatasetError, match=r"frame 2 is image .*0000000002.png but OXTS packet .*0000000003.txt"):
+        KittiRaw(raw)
+
+
+# --- bad input: timestamps --------------------------------------------------------------------------
+
+
+def test_blank_timestamps_file(raw):
+    ts = raw / "image_00" / "timestamps.txt"
+    ts.write_text("\n\n")
+    with pytest.raises(DatasetError, match=rf"timestamps file {re.escape(str(ts))} is empty \(5 frames need 5 rows\)"):
+        KittiRaw(raw)
+
+
+def test_truncated_timestamps_file(raw):
+    ts = raw / "image_00" / "timestamps.txt"
+    lines = ts.read_text().splitlines()
+    ts.write_text("\n".join(lines[:3]) + "\n")
+    with pytest.raises(DatasetError, match=rf"timestamps file {re.escape(str(ts))} has 3 rows for 5 frames"):
+        KittiRaw(raw)
+
+
+def test_timestamps_file_cut_inside_a_row(raw):
+    ts = raw / "image_00" / "timestamps.txt"
+    lines = ts.read_text().splitlines()
+    ts.write_text("\n".join(lines[:4] + [lines[4][:15]]) + "\n")  # "2011-09-26 13:0"
+    with pytest.raises(DatasetError, match=rf"timestamps file {re.escape(str(ts))}: row 4 \('2011-09-26 13:0'\) does not parse"):
+        KittiRaw(raw)
+
+
+def test_timestamps_going_backwards(odo):
+    (odo / "times.txt").write_text("0.0\n0.1\n0.3\n0.2\n0.4\n")
+    with pytest.raises(DatasetError, match="time does not increase at row 3"):
+        KittiOdometry(odo)
+
+
+def test_blank_odometry_times(odo):
+    (odo / "times.txt").write_text("")
+    with pytest.raises(DatasetError, match=rf"times file {re.escape(str(odo / 'times.txt'))} is empty"):
+        KittiOdometry(odo)
+
+
+def test_odometry_pose_file_too_short(odo):
+    poses = odo.parent.parent / "poses" / "00.txt"
+    poses.write_text("\n".join(poses.read_text().splitlines()[:3]) + "\n")
+    with pytest.raises(DatasetError, match=rf"pose file {re.escape(str(poses))} has 3 rows for 5 frames"):
+        KittiOdometry(odo)
+
+
+# --- bad input: layout ------------------------------------------------------------------------------
+
+
+def test_not_a_dataset(tmp_path):
+    with pytest.raises(DatasetError, match="neither a KITTI raw drive"):
+        open_dataset(tmp_path)
+    with pytest.raises(DatasetError, match="does not exist"):
+        open_dataset(tmp_path / "nowhere")
