@@ -42,13 +42,13 @@ def plot_trajectories(
     """East/north plan view of the reference and each estimate, equal scale, start and end marked."""
     fig = Figure(figsize=(7.5, 7.0), layout="constrained")
     ax = fig.add_subplot()
-    tracks = [(REFERENCE_STYLE, np.asarray(T_enu_ref)[:, :3, 3])]
-    tracks += [(style(name, i), np.asarray(T)[:, :3, 3]) for i, (name, T) in enumerate(estimates.items())]
-    for (colour, label), p in tracks:
-        ax.plot(p[:, 0], p[:, 1], color=colour, lw=1.6, label=label, zorder=3 if label == REFERENCE_STYLE[1] else 2)
-        ax.plot(p[-1, 0], p[-1, 1], marker="o", ms=6, color=colour, mfc="white", ls="none")
-    start = tracks[0][1][0]
-    ax.plot(start[0], start[1], marker="s", ms=9, color="black", mfc="none", mew=2, ls="none", label="Start")
+    p_ref = np.asarray(T_enu_ref)[:, :3, 3]
+    tracks = [(style(name, i), np.asarray(T)[:, :3, 3], 2) for i, (name, T) in enumerate(estimates.items())]
+    tracks.append((REFERENCE_STYLE, p_ref, 3))  # the reference on top
+    for (colour, label), p, z in tracks:
+        ax.plot(p[:, 0], p[:, 1], color=colour, lw=1.6, label=label, zorder=z)
+        ax.plot(p[-1, 0], p[-1, 1], marker="o", ms=6, color=colour, mfc="white", ls="none", zorder=z + 2)
+    ax.plot(p_ref[0, 0], p_ref[0, 1], marker="s", ms=9, color="black", mfc="none", mew=2, ls="none", label="Start", zorder=6)
     ax.plot([], [], marker="o", ms=6, color="grey", mfc="white", ls="none", label="End")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("East (m)")
