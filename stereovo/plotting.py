@@ -48,7 +48,7 @@ def plot_trajectories(
     for (colour, label), p, z in tracks:
         ax.plot(p[:, 0], p[:, 1], color=colour, lw=1.6, label=label, zorder=z)
         ax.plot(p[-1, 0], p[-1, 1], marker="o", ms=6, color=colour, mfc="white", ls="none", zorder=z + 2)
-    ax.plot(p_ref[0, 0], p_ref[0, 1], marker="s", ms=9, color="black", mfc="none", mew=2, ls="none", label="Start", zorder=6)
+    ax.plot(*p_ref[0, :2], marker="s", ms=9, color="black", mfc="none", mew=2, ls="none", label="Start", zorder=6)
     ax.plot([], [], marker="o", ms=6, color="grey", mfc="white", ls="none", label="End")
     ax.set_aspect("equal", adjustable="datalim")
     ax.set_xlabel("East (m)")

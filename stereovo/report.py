@@ -204,7 +204,10 @@ def results_table(metrics: dict[str, DriveMetrics], title: str = "Results") -> T
     return table
 
 
-def print_results_table(metrics: dict[str, DriveMetrics], title: str = "Results", console: Console | None = None) -> None:
+def print_results_table(
+    metrics: dict[str, DriveMetrics], title: str = "Results", console: Console | None = None
+) -> None:
+    """Print :func:`results_table` (to a new rich Console unless one is given)."""
     (console or Console()).print(results_table(metrics, title))
 
 
@@ -325,7 +328,10 @@ def bench_markdown(
         out.append("")
 
     out += ["## Relative horizontal error (Table 4)", ""]
-    out += ["| Drive | Distance ours (m) | Distance paper (m) | VO ours (%) | VO paper (%) | VO+NHC ours (%) | VO+NHC paper (%) |"]
+    out += [
+        "| Drive | Distance ours (m) | Distance paper (m) | VO ours (%) | VO paper (%) "
+        "| VO+NHC ours (%) | VO+NHC paper (%) |"
+    ]
     out += ["| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for name, metrics in runs.items():
         paper = PAPER_RESULTS.get(keys[name] or "")
@@ -338,7 +344,8 @@ def bench_markdown(
     out.append("")
 
     out += ["## KITTI odometry metric (not reported by the paper)", ""]
-    out += ["| Drive | Estimator | t_err (%) | r_err (deg/100 m) | Frames per second |", "| --- | --- | ---: | ---: | ---: |"]
+    out += ["| Drive | Estimator | t_err (%) | r_err (deg/100 m) | Frames per second |"]
+    out += ["| --- | --- | ---: | ---: | ---: |"]
     for name, metrics in runs.items():
         for i, (est, m) in enumerate(metrics.items()):
             cells = [
