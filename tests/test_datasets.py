@@ -143,6 +143,7 @@ def test_limit_restricts_frames_and_reference(kitti_raw_drive):
     ds = KittiRaw(kitti_raw_drive).limit(100, 20)
     assert len(ds) == 20 and ds.timestamps[0] == 0.0 and ds[0].left_path.name == "0000000100.png"
     assert len(ds.reference) == 20 and ds.reference.T_enu_cam0[0, :3, 3] == pytest.approx(np.zeros(3), abs=1e-6)
+    assert ds.oxts.shape == (20, 30) and ds.oxts[0] == pytest.approx(KittiRaw(kitti_raw_drive).oxts[100])
 
 
 def test_small_copies_read(raw, odo):

@@ -84,3 +84,10 @@ class KittiRaw(StereoDataset):
             self.oxts = packets
             self.T_cam0_imu = read_T_cam0_imu(calib_dir)
             self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
+
+    def limit(self, first: int = 0, count: int | None = None) -> KittiRaw:
+        """As :meth:`StereoDataset.limit`, with the OXTS packets cut to the same frames."""
+        sub = super().limit(first, count)
+        if getattr(self, "oxts", None) is not None:
+            sub.oxts = self.oxts[first : first + len(sub)]
+        return sub
