@@ -315,6 +315,13 @@ def test_odometry_pose_file_too_short(odo):
         KittiOdometry(odo)
 
 
+def test_empty_odometry_pose_file(odo):
+    poses = odo.parent.parent / "poses" / "00.txt"
+    poses.write_text("\n")
+    with pytest.raises(DatasetError, match=rf"pose file {re.escape(str(poses))} is empty"):
+        KittiOdometry(odo)
+
+
 # --- bad input: layout ------------------------------------------------------------------------------
 
 

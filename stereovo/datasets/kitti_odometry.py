@@ -21,6 +21,8 @@ def is_odometry_sequence(path: Path) -> bool:
 def read_kitti_poses(path: Path) -> np.ndarray:
     """KITTI pose file (12 numbers a row, 3x4 row-major) as (N, 4, 4)."""
     try:
+        if not path.read_text().strip():
+            raise DatasetError(f"pose file {path} is empty")
         rows = np.loadtxt(path, ndmin=2)
     except (OSError, ValueError) as exc:
         raise DatasetError(f"pose file {path} does not parse: {exc}") from exc
