@@ -26,14 +26,14 @@ class TrackingConfig:
 
     grid_cols: int = 12  # bucketing grid over the image
     grid_rows: int = 4
-    max_per_cell: int = 20  # cap of corners per bucket
-    max_features: int = 1200  # cap of tracked features
+    max_per_cell: int = 15  # cap of corners per bucket
+    max_features: int = 1000  # cap of tracked features
     quality_level: float = 0.01  # Shi-Tomasi
     min_distance: int = 8  # px between corners
     block_size: int = 5  # Shi-Tomasi window
-    klt_window: int = 15  # pyramidal Lucas-Kanade window (px)
+    klt_window: int = 13  # pyramidal Lucas-Kanade window (px)
     klt_levels: int = 3
-    klt_iterations: int = 20
+    klt_iterations: int = 15
     klt_epsilon: float = 0.01
     max_row_difference: float = 1.5  # px, left-right on the rectified pair
     min_disparity: float = 0.5  # px

@@ -144,44 +144,43 @@ class StereoTracker:
     def process(self, left: np.ndarray, right: np.ndarray) -> StereoTracks:
         """Track the previous frame's stereo features into this pair; replenish; return the tracks.
 
-        Three KLT passes per frame: previous-left -> current-left (temporal), current-left ->
-        current-right (stereo, tracked and new features together), and current-right -> previous-right,
-        which closes the circle prev-left -> cur-left -> cur-right -> prev-right and must land on the
-        previous right match (a failed stereo match of the previous frame fails here too).
+        KLT passes: previous-left -> current-left (temporal); current-left -> current-right (stereo,
+        guessed with the previous disparity); current-right -> previous-right, which closes the circle
+        prev-left -> cur-left -> cur-right -> prev-right and must land on the previous right match
+        (a wrong stereo match of the previous frame fails here too); then new corners in the buckets
+        the survivors leave free, matched left -> right.
         """
         c = self.cfg
         prev = self.features
-        tracked = self._prev_images is not None and len(prev) > 0
-        if tracked:
+        tracks = StereoTracks(np.empty(0, np.int64), *(np.empty((0, 2), np.float32),) * 4)
+        survivors = StereoFeatures.empty()
+        if self._prev_images is not None and len(prev):
             prev_left_img, prev_right_img = self._prev_images
             cur_l, ok = self._klt(prev_left_img, left, prev.left, None, c.klt_levels)
             ok &= self._inside(cur_l, left.shape)
-            cand = prev.take(ok)
-            cur_l = cur_l[ok]
-        else:
-            cand, cur_l = StereoFeatures.empty(), np.empty((0, 2), np.float32)
-        new_l = self._detect(left, cur_l)
-        # stereo pass for tracked candidates (guessed with their previous disparity) and new corners
-        disparity = np.zeros((len(cand), 2), np.float32)
-        disparity[:, 0] = cand.left[:, 0] - cand.right[:, 0]
-        all_l = np.concatenate([cur_l, new_l]).astype(np.float32)
-        all_r, ok_r = self._klt(left, right, all_l, np.concatenate([cur_l - disparity, new_l]), self._stereo_levels)
-        ok_r &= self._inside(all_r, right.shape) & self._stereo_ok(all_l, all_r)
-        n_c = len(cand)
-        tracks = StereoTracks(np.empty(0, np.int64), *(np.empty((0, 2), np.float32),) * 4)
-        survivors = StereoFeatures.empty()
-        if n_c:
-            cur_r, ok = all_r[:n_c], ok_r[:n_c]
+            cand, cur_l = prev.take(ok), cur_l[ok]
+            disparity = np.zeros((len(cand), 2), np.float32)
+            disparity[:, 0] = cand.left[:, 0] - cand.right[:, 0]
+            cur_r, ok = self._klt(left, right, cur_l, cur_l - disparity, self._stereo_levels)
+            ok &= self._inside(cur_r, right.shape) & self._stereo_ok(cur_l, cur_r)
             # back to the previous right image, guessed with the left image's flow (not with the answer)
             back_r, ok_b = self._klt(right, prev_right_img, cur_r, cur_r - (cur_l - cand.left), c.klt_levels)
             ok &= ok_b & (np.linalg.norm(back_r - cand.right, axis=1) <= c.circular_threshold)
             tracks = StereoTracks(cand.ids[ok], cand.left[ok], cand.right[ok], cur_l[ok], cur_r[ok])
             survivors = StereoFeatures(cand.ids[ok], cur_l[ok], cur_r[ok], cand.age[ok] + 1)
-        ok_new = ok_r[n_c:]
-        n = int(ok_new.sum())
-        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
-        self._next_id += n
-        fresh = StereoFeatures(ids, new_l[ok_new], all_r[n_c:][ok_new], np.zeros(n, np.int32))
-        self.features = StereoFeatures.concat(survivors, fresh)
+        self.features = StereoFeatures.concat(survivors, self._new_features(left, right, survivors))
         self._prev_images = (left, right)
         return tracks
+
+    def _new_features(self, left: np.ndarray, right: np.ndarray, survivors: StereoFeatures) -> StereoFeatures:
+        """Corners in the buckets that have room, matched into the right image.
+
+        A wrong match here is caught by the next frame's circular check before it is ever used.
+        """
+        new_l = self._detect(left, survivors.left)
+        new_r, ok = self._klt(left, right, new_l, new_l, self._stereo_levels)
+        ok &= self._inside(new_r, right.shape) & self._stereo_ok(new_l, new_r)
+        n = int(ok.sum())
+        ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
+        self._next_id += n
+        return StereoFeatures(ids, new_l[ok].astype(np.float32), new_r[ok].astype(np.float32), np.zeros(n, np.int32))

@@ -1,0 +1,185 @@
+"""Motion estimation (eq. 1-4) on synthetic geometry: exactness, covariance consistency, outliers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from stereovo.camera import StereoRig
+from stereovo.config import MotionConfig
+from stereovo.geometry import euler_to_R
+from stereovo.motion import MotionEstimator, predict, rotation_and_derivatives, triangulation_whitening
+from stereovo.types import PNP_PARAM_ORDER
+
+RIG = StereoRig(fx=718.856, fy=718.856, u0=607.19, v0=185.22, baseline=0.5372, width=1241, height=376)
+
+
+def scene(rng: np.random.Generator, n: int = 400) -> np.ndarray:
+    """Points of a street-like scene in front of the previous camera (x right, y down, z forward)."""
+    X = np.column_stack([rng.uniform(-15, 15, n), rng.uniform(-4, 1.6, n), rng.uniform(4, 60, n)])
+    return X
+
+
+def random_motion(rng: np.random.Generator) -> np.ndarray:
+    """[alpha, beta, gamma, tx, ty, tz]: about 1 m forward (T_z < 0, PAPER-NOTES note 1) and small rotations."""
+    return np.concatenate([rng.normal(0, 0.01, 3), [rng.normal(0, 0.05), rng.normal(0, 0.02), -rng.uniform(0.5, 1.5)]])
+
+
+def observe(X_p: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Exact current observations (uL, vL, uR, vR) by independent code (not motion.predict), inside both images."""
+    C = X_p @ euler_to_R(*p[:3]).T + p[3:]
+    obs = np.column_stack([
+        RIG.fx * C[:, 0] / C[:, 2] + RIG.u0,
+        RIG.fy * C[:, 1] / C[:, 2] + RIG.v0,
+        RIG.fx * (C[:, 0] - RIG.baseline) / C[:, 2] + RIG.u0,
+        RIG.fy * C[:, 1] / C[:, 2] + RIG.v0,
+    ])  # fmt: skip
+    inside = (C[:, 2] > 1) & np.all((obs[:, [0, 2]] > 0) & (obs[:, [0, 2]] < RIG.width), axis=1)
+    inside &= (obs[:, 1] > 0) & (obs[:, 1] < RIG.height)
+    return X_p[inside], obs[inside]
+
+
+def test_rotation_derivatives_match_finite_differences():
+    a = np.array([0.3, -0.2, 0.1])
+    _, dR = rotation_and_derivatives(a)
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = 1e-6
+        num = (euler_to_R(*(a + e)) - euler_to_R(*(a - e))) / 2e-6
+        np.testing.assert_allclose(dR[k], num, atol=1e-8)
+
+
+def test_design_matrix_matches_finite_differences():
+    rng = np.random.default_rng(1)
+    X, p = scene(rng, 30), random_motion(rng)
+    _, H = predict(p, X, RIG)
+    for k in range(6):
+        e = np.zeros(6)
+        e[k] = 1e-6
+        num = (predict(p + e, X, RIG, False)[0] - predict(p - e, X, RIG, False)[0]) / 2e-6
+        np.testing.assert_allclose(H[..., k], num, rtol=1e-5, atol=1e-4)
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_exact_projections_recover_the_motion(seed):
+    rng = np.random.default_rng(seed)
+    p = random_motion(rng)
+    X, obs = observe(scene(rng), p)
+    est = MotionEstimator(RIG).estimate(X, obs)
+    assert not isinstance(est, str), est
+    np.testing.assert_allclose(est.params, p, atol=1e-6)
+    assert est.inliers.all()
+
+
+def test_covariance_is_consistent_with_the_error():
+    """NEES of 0.5 px noise over many trials lies in the chi-square 95% band for 6 DoF (eq. 4)."""
+    rng = np.random.default_rng(7)
+    est = MotionEstimator(RIG)
+    nees = []
+    for _ in range(150):
+        p = random_motion(rng)
+        X, obs = observe(scene(rng, 300), p)
+        e = est.estimate(X, obs + rng.normal(0, 0.5, obs.shape))
+        assert not isinstance(e, str), e
+        d = e.params - p
+        nees.append(d @ np.linalg.solve(e.R_pnp, d))
+    n = len(nees)
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 6 * n) / n
+    assert lo < np.mean(nees) < hi, f"mean NEES {np.mean(nees):.2f} outside [{lo:.2f}, {hi:.2f}]"
+
+
+def test_covariance_order_is_the_documented_one():
+    """R_pnp rows follow PNP_PARAM_ORDER: translation along the optical axis is the worst-known
+    translation and rotations are in radians (far smaller variances than metres)."""
+    assert PNP_PARAM_ORDER == ("alpha", "beta", "gamma", "tx", "ty", "tz")
+    rng = np.random.default_rng(3)
+    p = random_motion(rng)
+    X, obs = observe(scene(rng), p)
+    e = MotionEstimator(RIG).estimate(X, obs + rng.normal(0, 0.5, obs.shape))
+    var = np.diag(e.R_pnp)
+    assert var[:3].max() < var[3:].min()
+    assert np.argmax(var[3:]) == 2
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_ransac_rejects_40_percent_gross_outliers(seed):
+    rng = np.random.default_rng(100 + seed)
+    p = random_motion(rng)
+    X, obs = observe(scene(rng, 500), p)
+    bad = rng.random(len(X)) < 0.4
+    offsets = rng.uniform(8, 60, (bad.sum(), 4)) * rng.choice([-1, 1], (bad.sum(), 4))
+    obs = obs.copy()
+    obs[bad] += offsets
+    e = MotionEstimator(RIG).estimate(X, obs)
+    assert not isinstance(e, str), e
+    np.testing.assert_allclose(e.params, p, atol=1e-6)
+    assert not e.inliers[bad].any()
+    assert e.inliers[~bad].mean() > 0.99
+
+
+def test_ransac_with_noise_and_outliers_stays_within_its_covariance():
+    rng = np.random.default_rng(11)
+    worst = 0.0
+    for _ in range(20):
+        p = random_motion(rng)
+        X, obs = observe(scene(rng, 500), p)
+        obs = obs + rng.normal(0, 0.5, obs.shape)
+        bad = rng.random(len(X)) < 0.4
+        obs[bad] += rng.uniform(8, 60, (bad.sum(), 4)) * rng.choice([-1, 1], (bad.sum(), 4))
+        e = MotionEstimator(RIG).estimate(X, obs)
+        d = e.params - p
+        worst = max(worst, float(d @ np.linalg.solve(e.R_pnp, d)))
+    assert worst < stats.chi2.ppf(0.999, 6)
+
+
+def test_too_few_points_give_a_reason_not_a_crash():
+    rng = np.random.default_rng(0)
+    p = random_motion(rng)
+    X, obs = observe(scene(rng, 8), p)
+    out = MotionEstimator(RIG, MotionConfig(min_inliers=12)).estimate(X, obs)
+    assert isinstance(out, str) and "usable stereo tracks" in out
+
+
+def _noisy_stereo_trial(rng, sigma):
+    """Points observed with noise in the previous stereo pair (so triangulated with error) and now."""
+    p = random_motion(rng)
+    X_true, obs = observe(scene(rng, 300), p)
+    prev = np.column_stack([
+        RIG.fx * X_true[:, 0] / X_true[:, 2] + RIG.u0,
+        RIG.fy * X_true[:, 1] / X_true[:, 2] + RIG.v0,
+        RIG.fx * (X_true[:, 0] - RIG.baseline) / X_true[:, 2] + RIG.u0,
+    ]) + rng.normal(0, sigma, (len(X_true), 3))  # fmt: skip
+    X_p = RIG.triangulate(prev[:, :2], prev[:, 2])
+    return p, X_p, obs + rng.normal(0, sigma, obs.shape), prev
+
+
+def test_triangulation_weighting_is_consistent_where_identity_is_not():
+    """With noise in the previous pair too, eq. 4 with P = I understates the error; the
+    triangulation weighting (P from the propagated stereo error) keeps NEES in its band."""
+    rng = np.random.default_rng(21)
+    results = {}
+    for weighting in ("identity", "triangulation"):
+        est = MotionEstimator(RIG, MotionConfig(weighting=weighting, inlier_threshold=3.0))
+        r = np.random.default_rng(rng.integers(1 << 30))
+        nees = []
+        for _ in range(120):
+            p, X_p, obs, prev = _noisy_stereo_trial(r, 0.3)
+            e = est.estimate(X_p, obs, None, prev)
+            d = e.params - p
+            nees.append(d @ np.linalg.solve(e.R_pnp, d))
+        results[weighting] = np.mean(nees)
+    n = 120
+    lo, hi = stats.chi2.ppf([0.025, 0.975], 6 * n) / n
+    assert results["identity"] > hi, results
+    assert lo < results["triangulation"] < hi, results
+
+
+def test_whitening_doubles_the_pixel_variance_for_a_standing_camera():
+    """Sanity of the weighting: with no motion, the predicted pixels are the previous ones, so the
+    covariance of each current pixel doubles (own noise + propagated noise): W = I / sqrt(2) on u, v."""
+    X = np.array([[1.0, 0.5, 20.0], [-2.0, -1.0, 35.0]])
+    prev = np.column_stack([RIG.project(X)[:, 0], RIG.project(X)[:, 1], RIG.project(X, right=True)[:, 0]])
+    W = triangulation_whitening(np.zeros(6), prev, RIG)
+    Sigma = np.linalg.inv(np.swapaxes(W, 1, 2) @ W)
+    np.testing.assert_allclose(np.diagonal(Sigma, axis1=1, axis2=2), 2.0, rtol=1e-9)

@@ -1,0 +1,105 @@
+"""The stereo tracker on images with known shifts: KLT accuracy, the stereo checks, the circular
+check, bucketing; and the odometry's handling of blank frames."""
+
+from __future__ import annotations
+
+import cv2
+import numpy as np
+import pytest
+
+from stereovo.camera import StereoRig
+from stereovo.config import TrackingConfig
+from stereovo.odometry import StereoOdometry
+from stereovo.tracking import StereoTracker
+from stereovo.types import MotionStatus, StereoFrame
+
+H, W = 376, 1241
+
+
+def texture(seed: int, shape=(H + 80, W + 160)) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    img = rng.normal(128, 50, (shape[0] // 4, shape[1] // 4))
+    img = cv2.resize(img, (shape[1], shape[0]), interpolation=cv2.INTER_CUBIC)
+    return np.clip(cv2.GaussianBlur(img, (0, 0), 1.2), 0, 255).astype(np.uint8)
+
+
+def shifted(base: np.ndarray, dx: float, dy: float) -> np.ndarray:
+    """A W x H window of ``base``, moved by (dx, dy) px (sub-pixel, bilinear): a point at u shows at u - dx."""
+    M = np.float32([[1, 0, dx + 80], [0, 1, dy + 40]])
+    return cv2.warpAffine(base, M, (W, H), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+
+
+def test_shifts_are_recovered_subpixel():
+    base = texture(0)
+    tr = StereoTracker()
+    disparity = 12.0
+    tr.process(shifted(base, 0, 0), shifted(base, disparity, 0))
+    n0 = len(tr.features)
+    assert n0 > 300
+    # new stereo matches are checked by the next frame's circular check; nearly all are right already
+    assert np.mean(np.abs(tr.features.left[:, 0] - tr.features.right[:, 0] - disparity) < 0.1) > 0.98
+    tracks = tr.process(shifted(base, 3.3, -1.7), shifted(base, 3.3 + disparity, -1.7))
+    assert len(tracks) > 0.9 * n0
+    err = np.linalg.norm(tracks.cur_left - tracks.prev_left - [-3.3, 1.7], axis=1)
+    assert np.median(err) < 0.02 and np.quantile(err, 0.99) < 0.1
+    d_err = np.abs(tracks.cur_left[:, 0] - tracks.cur_right[:, 0] - disparity)
+    assert np.median(d_err) < 0.02 and np.quantile(d_err, 0.99) < 0.1
+
+
+def test_circular_check_rejects_a_wrong_previous_match():
+    base = texture(1)
+    tr = StereoTracker()
+    tr.process(shifted(base, 0, 0), shifted(base, 10, 0))
+    corrupted = tr.features.ids[::5]
+    tr.features.right[::5, 0] += 3.0  # these stored right matches are now 3 px off
+    tracks = tr.process(shifted(base, 2, 0), shifted(base, 12, 0))
+    assert len(tracks) > 0.6 * len(tr.features)
+    assert not np.isin(corrupted, tracks.ids).any()
+
+
+def test_stereo_check_rejects_row_differences_and_negative_disparity():
+    base = texture(2)
+    tr = StereoTracker(TrackingConfig(max_row_difference=1.5))
+    tr.process(shifted(base, 0, 0), shifted(base, 10, 3.0))  # right image 3 px off the epipolar row
+    assert len(tr.features) == 0
+    tr.reset()
+    tr.process(shifted(base, 0, 0), shifted(base, -6, 0))  # right camera "left" of the left one
+    assert len(tr.features) == 0
+
+
+def test_bucketing_caps_features_per_cell_and_spreads_them():
+    cfg = TrackingConfig(grid_cols=12, grid_rows=4, max_per_cell=15, max_features=2000)
+    tr = StereoTracker(cfg)
+    tr.process(shifted(texture(3), 0, 0), shifted(texture(3), 8, 0))
+    pts = tr.features.left
+    col = np.clip((pts[:, 0] * cfg.grid_cols / W).astype(int), 0, cfg.grid_cols - 1)
+    row = np.clip((pts[:, 1] * cfg.grid_rows / H).astype(int), 0, cfg.grid_rows - 1)
+    counts = np.bincount(row * cfg.grid_cols + col, minlength=cfg.grid_cols * cfg.grid_rows)
+    assert counts.max() <= cfg.max_per_cell
+    assert (counts > 0).mean() > 0.9
+
+
+def test_features_are_replenished_where_they_were_lost():
+    base = texture(4)
+    tr = StereoTracker(TrackingConfig(max_per_cell=10))
+    tr.process(shifted(base, 0, 0), shifted(base, 8, 0))
+    n0 = len(tr.features)
+    # a large shift pushes a band of features out of the image; new ones fill the band
+    tr.process(shifted(base, 60, 0), shifted(base, 68, 0))
+    assert len(tr.features) >= 0.95 * n0
+    assert tr.features.age.min() == 0 and tr.features.age.max() == 1
+
+
+def test_blank_frame_is_flagged_with_its_file_and_the_next_frame_bridges_the_gap(tmp_path):
+    rig = StereoRig(718.856, 718.856, 607.19, 185.22, 0.5372, W, H)
+    vo = StereoOdometry(rig)
+    base = texture(5)
+    first = StereoFrame(0, 0.0, shifted(base, 0, 0), shifted(base, 20, 0))
+    assert vo.step(first).status is MotionStatus.FIRST
+    blank = np.full((H, W), 128, np.uint8)
+    m = vo.step(StereoFrame(1, 0.1, blank, blank, tmp_path / "0000000001.png", tmp_path / "r1.png"))
+    assert m.status is MotionStatus.BAD_FRAME
+    assert "0000000001.png" in m.message and "frame 1" in m.message and "blank" in m.message
+    m2 = vo.step(StereoFrame(2, 0.2, shifted(base, 1, 0), shifted(base, 21, 0)))
+    assert m2.index == 2 and m2.dt == pytest.approx(0.2)
+    assert m2.status is not MotionStatus.BAD_FRAME
