@@ -1,10 +1,167 @@
-"""The ``stereovo`` command line (typer)."""
+"""The ``stereovo`` command line (typer): simulate, run, demo, bench."""
 
 from __future__ import annotations
 
-import typer
+import datetime as _dt
+import os
+from pathlib import Path
+from typing import Optional
 
-app = typer.Typer(help="Stereo visual odometry with a non-holonomic constraint, and its testbench.", no_args_is_help=True)
+import typer
+from rich.console import Console
+
+from stereovo.errors import StereoVOError
+
+app = typer.Typer(
+    help="Stereo visual odometry with a non-holonomic constraint (NHC), and its MuJoCo testbench.",
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+)
+console = Console()
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _fail(exc: Exception) -> None:
+    console.print(f"[bold red]error:[/] {exc}")
+    raise typer.Exit(2)
+
+
+def _load_config(path: Optional[Path]):
+    from stereovo.config import Config
+
+    return Config.from_toml(path) if path is not None else Config()
+
+
+def _default_out(name: str) -> Path:
+    return Path("runs") / f"{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
+
+
+def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
+              progress: bool = True, title: Optional[str] = None, quiet: bool = False):
+    """Run both estimators on one drive and write the report folder; returns the metrics."""
+    from stereovo.datasets import open_dataset
+    from stereovo.pipeline import run, save_motions
+    from stereovo.report import print_results_table, write_run_report
+
+    config = _load_config(config_path)
+    ds = open_dataset(drive)
+    if first or frames is not None:
+        ds = ds.limit(first, frames)
+    if ds.reference is None:
+        raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
+    if not quiet:
+        console.print(f"[bold]{ds.name}[/] {drive}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
+                      f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
+    result = run(ds, config, progress=progress, name=title or drive.name)
+    out.mkdir(parents=True, exist_ok=True)
+    save_motions(out / "motions.npz", result.motions)
+    fps_vo = len(ds) / result.vo_seconds
+    fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
+    extra = {
+        "config": config,
+        "drive": str(drive),
+        "flagged_epochs": [{"index": m.index, "status": m.status.value, "message": m.message} for m in result.flagged],
+        "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
+        "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
+    }
+    metrics = write_run_report(out, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
+                               result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
+    if not quiet:
+        print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console)
+        if result.flagged:
+            console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {result.flagged[0].message}")
+        console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {out}")
+    return metrics
+
+
+@app.command("run")
+def run_cmd(
+    drive: Path = typer.Argument(..., help="a KITTI raw drive (<date>/<date>_drive_NNNN_sync) or odometry sequence (sequences/XX)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder (default: runs/<drive>-<time>)"),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration (see stereovo/config.py)"),
+    first: int = typer.Option(0, help="first frame"),
+    frames: Optional[int] = typer.Option(None, help="number of frames (default: all)"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures."""
+    try:
+        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress)
+    except StereoVOError as exc:
+        _fail(exc)
+
+
+@app.command()
+def simulate(
+    scenario: Path = typer.Argument(..., help="scenario file (TOML), e.g. scenarios/straight_200m.toml"),
+    out: Path = typer.Option(..., "--out", "-o", help="output root: <out>/<date>/<date>_drive_NNNN_sync"),
+    frames: Optional[int] = typer.Option(None, help="stop after this many frames"),
+    size: Optional[str] = typer.Option(None, help="image size WxH (default 1384x1032)"),
+    seed: Optional[int] = typer.Option(None, help="world seed (default: the scenario's)"),
+    kitti_root: Optional[Path] = typer.Option(None, envvar="STEREOVO_KITTI", help="KITTI root for replay scenarios"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Simulate a drive with the MuJoCo testbench, written in KITTI raw layout (resumable)."""
+    wh = None
+    if size is not None:
+        try:
+            w, h = (int(x) for x in size.lower().split("x"))
+            wh = (w, h)
+        except ValueError:
+            _fail(StereoVOError(f"--size {size!r}: expected WxH, e.g. 1384x1032"))
+    try:
+        from sim import simulate as sim_simulate
+    except ImportError as exc:  # mujoco is an optional dependency of the estimator
+        _fail(StereoVOError(f"the simulator needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    try:
+        drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root)
+    except (StereoVOError, ValueError, FileNotFoundError) as exc:
+        _fail(exc)
+    console.print(f"drive written to {drive}")
+
+
+@app.command()
+def demo(
+    out: Path = typer.Option(Path("runs/demo"), "--out", "-o", help="where the drive and the results go"),
+    scenario: Path = typer.Option(REPO / "scenarios" / "demo_residential.toml", help="the built-in short residential drive"),
+    frames: Optional[int] = typer.Option(None, help="limit the drive to this many frames"),
+) -> None:
+    """Simulate a short residential drive, run VO and VO+NHC, print the table and write the figures."""
+    try:
+        from sim import simulate as sim_simulate
+    except ImportError as exc:
+        _fail(StereoVOError(f"the demo needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    console.print(f"[bold]1/2 simulating[/] {scenario.name} (cached in {out / 'drive'})")
+    try:
+        drive = sim_simulate(scenario, out / "drive", frames=frames, progress=True)
+        console.print("[bold]2/2 estimating[/] VO and VO+NHC")
+        run_drive(drive, out / "results", title=f"demo: {scenario.stem}")
+    except StereoVOError as exc:
+        _fail(exc)
+
+
+@app.command()
+def bench(
+    kitti_root: Optional[Path] = typer.Option(None, help="KITTI root holding raw drives (<date>/<date>_drive_NNNN_sync)"),
+    sim: bool = typer.Option(False, "--sim", help="the long simulated routes and the simulated replays of the paper's drives"),
+    out: Optional[Path] = typer.Option(None, help="results folder (default results/kitti or results/sim)"),
+    drives_dir: Path = typer.Option(Path("drives"), help="where simulated drives are generated and cached"),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration"),
+) -> None:
+    """The paper's tables on its three KITTI drives (--kitti-root), or on the simulated routes (--sim)."""
+    from stereovo.bench import bench_kitti, bench_sim
+
+    if (kitti_root is None) == (not sim):
+        _fail(StereoVOError("give --kitti-root ROOT or --sim"))
+    try:
+        if sim:
+            root = kitti_root or (Path(os.environ["STEREOVO_KITTI"]) if os.environ.get("STEREOVO_KITTI") else None)
+            paths = bench_sim(out or REPO / "results" / "sim", drives_dir, config, kitti_root=root, console=console)
+        else:
+            paths = bench_kitti(kitti_root, out or REPO / "results" / "kitti", config, console=console)
+    except StereoVOError as exc:
+        _fail(exc)
+    console.print(f"wrote {paths['markdown']}")
 
 
 @app.command()

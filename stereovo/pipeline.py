@@ -1,0 +1,163 @@
+"""One pipeline: a dataset through stereo VO, then the same motion stream through the NHC filter.
+
+    dataset -> StereoOdometry.step -> Motion stream -> (a) accumulation: VO alone
+                                                     -> (b) VONHCFilter: VO + NHC
+
+Both outputs are camera-0 poses in the local ENU frame of the dataset's reference (origin: camera 0
+at the first epoch). The motion stream can be saved and re-filtered with another configuration
+without running the front end again (``save_motions`` / ``load_motions``).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from stereovo.config import Config
+from stereovo.datasets.base import StereoDataset, stream
+from stereovo.errors import ImageError, StereoVOError
+from stereovo.geodesy import T_ecef_enu
+from stereovo.geometry import inv_T, make_T
+from stereovo.odometry import StereoOdometry, accumulate
+from stereovo.reference import R_ENU_CAM_ODOMETRY, DEFAULT_LLA0, Reference
+from stereovo.types import Motion, MotionStatus
+
+
+@dataclass
+class RunResult:
+    """Everything one run produced, ready for evaluation and reports."""
+
+    name: str
+    timestamps: np.ndarray
+    motions: list[Motion]  # one per frame; motions[0] is the FIRST epoch
+    T_enu_vo: np.ndarray  # (N, 4, 4) VO alone
+    T_enu_vo_nhc: np.ndarray  # (N, 4, 4) VO + NHC
+    nhc_applied: np.ndarray  # (N,) bool, NHC update made at that epoch
+    lla0: np.ndarray
+    vo_seconds: float = float("nan")  # wall time of the front end (decoding included)
+    filter_seconds: float = float("nan")
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def flagged(self) -> list[Motion]:
+        return [m for m in self.motions if m.status not in (MotionStatus.OK, MotionStatus.FIRST)]
+
+    @property
+    def frames(self) -> int:
+        return len(self.motions)
+
+
+def start_state(dataset: StereoDataset) -> tuple[Reference, np.ndarray, np.ndarray]:
+    """The reference (or a placement at the default georeference), and the initial v_c and omega_ec_c.
+
+    The paper takes the initial position, velocity and attitude as known: they come from the
+    reference's first two epochs (zero where there is no reference).
+    """
+    ref = dataset.reference
+    if ref is None:
+        n = len(dataset)
+        T0 = np.tile(make_T(R_ENU_CAM_ODOMETRY, np.zeros(3)), (n, 1, 1))
+        return Reference(T0, DEFAULT_LLA0.copy(), source="none (placed at the default georeference)"), np.zeros(3), np.zeros(3)
+    v0, w0 = np.zeros(3), np.zeros(3)
+    if len(ref) > 1:
+        dt = float(dataset.timestamps[1] - dataset.timestamps[0])
+        rel = inv_T(ref.T_enu_cam0[1]) @ ref.T_enu_cam0[0]  # T_c_p of the first interval
+        from stereovo.geometry import R_to_euler
+        from stereovo.mechanisation import omega_from_euler, velocity_from_translation
+
+        v0 = velocity_from_translation(rel[:3, 3], dt)
+        w0 = omega_from_euler(R_to_euler(rel[:3, :3]), dt)
+    return ref, v0, w0
+
+
+def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: str = "VO") -> tuple[list[Motion], float]:
+    """The front end over the whole dataset: one Motion per frame (bad frames flagged, never fatal)."""
+    vo = StereoOdometry(dataset.rig, config)
+    motions: list[Motion] = []
+    t0 = time.perf_counter()
+    bar = tqdm(total=len(dataset), desc=desc, unit="frame", disable=not progress, leave=False)
+    bad = 0
+    for item in stream(dataset):
+        if isinstance(item, ImageError):
+            m = vo.skip(item.frame, float(dataset.timestamps[item.frame]), str(item))
+        else:
+            m = vo.step(item)
+        motions.append(m)
+        bad += m.status not in (MotionStatus.OK, MotionStatus.FIRST)
+        bar.update(1)
+        if bad:
+            bar.set_postfix(flagged=bad, inliers=m.inliers)
+        elif bar.n % 10 == 0:
+            bar.set_postfix(inliers=m.inliers)
+    bar.close()
+    return motions, time.perf_counter() - t0
+
+
+def run_filter_enu(motions: list[Motion], ref: Reference, v0: np.ndarray, w0: np.ndarray, config: Config):
+    """VO + NHC poses in the reference's ENU frame, and where NHC was applied."""
+    from stereovo.filter import VONHCFilter
+
+    T_ecef_enu0 = T_ecef_enu(ref.lla0)
+    flt = VONHCFilter(T_ecef_enu0 @ ref.T_enu_cam0[0], config, v_c0=v0, omega0=w0)
+    out = [ref.T_enu_cam0[0].copy()]
+    applied = [False]
+    for m in motions[1:]:
+        ep = flt.step(m)
+        out.append(inv_T(T_ecef_enu0) @ ep.T_ecef_cam0)
+        applied.append(bool(ep.nhc_applied))
+    return np.stack(out), np.array(applied)
+
+
+def run(dataset: StereoDataset, config: Config | None = None, progress: bool = True, name: str | None = None,
+        motions: list[Motion] | None = None) -> RunResult:
+    """Run VO (unless ``motions`` are given) and both estimators on a dataset."""
+    config = config or Config()
+    if len(dataset) < 2:
+        raise StereoVOError(f"{dataset.root}: {len(dataset)} frame(s); a run needs at least 2")
+    ref, v0, w0 = start_state(dataset)
+    vo_seconds = float("nan")
+    if motions is None:
+        motions, vo_seconds = run_vo(dataset, config, progress)
+    if len(motions) != len(dataset):
+        raise StereoVOError(f"{len(motions)} motions for {len(dataset)} frames")
+    T_vo = accumulate(ref.T_enu_cam0[0], motions[1:])
+    t0 = time.perf_counter()
+    T_nhc, applied = run_filter_enu(motions, ref, v0, w0, config)
+    filter_seconds = time.perf_counter() - t0
+    return RunResult(name or dataset.root.name, np.asarray(dataset.timestamps), motions, T_vo, T_nhc, applied,
+                     ref.lla0, vo_seconds, filter_seconds)  # fmt: skip
+
+
+# -- motion streams on disk ----------------------------------------------------------------------
+def save_motions(path: Path, motions: list[Motion]) -> None:
+    """The motion stream as a compressed .npz (the front end's whole output)."""
+    n = len(motions)
+    R = np.full((n, 6, 6), np.nan)
+    for i, m in enumerate(motions):
+        if m.R_pnp is not None:
+            R[i] = m.R_pnp
+    np.savez_compressed(
+        path,
+        index=np.array([m.index for m in motions]), t=np.array([m.t for m in motions]), dt=np.array([m.dt for m in motions]),
+        angles=np.array([m.angles for m in motions]), T=np.array([m.T for m in motions]), R_pnp=R,
+        inliers=np.array([m.inliers for m in motions]), tracks=np.array([m.tracks for m in motions]),
+        residual_rms=np.array([m.residual_rms for m in motions]),
+        status=np.array([m.status.value for m in motions]), message=np.array([m.message for m in motions]),
+    )  # fmt: skip
+
+
+def load_motions(path: Path) -> list[Motion]:
+    try:
+        z = np.load(path, allow_pickle=False)
+        return [
+            Motion(int(z["index"][i]), float(z["t"][i]), float(z["dt"][i]), z["angles"][i].copy(), z["T"][i].copy(),
+                   None if np.isnan(z["R_pnp"][i]).any() else z["R_pnp"][i].copy(), int(z["inliers"][i]),
+                   int(z["tracks"][i]), float(z["residual_rms"][i]), MotionStatus(str(z["status"][i])), str(z["message"][i]))
+            for i in range(len(z["index"]))
+        ]  # fmt: skip
+    except (OSError, KeyError, ValueError) as exc:
+        raise StereoVOError(f"motion file {path} cannot be read: {exc}") from exc
