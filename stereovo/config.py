@@ -32,7 +32,8 @@ class TrackingConfig:
     min_distance: int = 8  # px between corners
     block_size: int = 5  # Shi-Tomasi window
     klt_window: int = 13  # pyramidal Lucas-Kanade window (px)
-    klt_levels: int = 3
+    klt_levels: int = 3  # pyramid levels above the image for an unguided pass (stereo of new corners: +1)
+    klt_levels_guided: int = 1  # for passes that start from a prediction (KLT cost grows with levels)
     klt_iterations: int = 15
     klt_epsilon: float = 0.01
     max_row_difference: float = 1.5  # px, left-right on the rectified pair

@@ -52,6 +52,20 @@ class StereoOdometry:
                 return f"frame {frame.index}: {name} is blank (grey-level std {std:.2f}): no features to track"
         return None
 
+    def _predict_left(self) -> np.ndarray | None:
+        """Where the tracked features should appear if the last motion repeats (seeds the KLT)."""
+        feats = self.tracker.features
+        if self._last_params is None or len(feats) == 0:
+            return None
+        from stereovo.motion import predict
+
+        X_p = self.rig.triangulate(feats.left, feats.right[:, 0])
+        with np.errstate(all="ignore"):
+            uv = predict(self._last_params, X_p, self.rig, jacobian=False)[0][:, :2]
+        bad = ~np.isfinite(uv).all(axis=1) | (X_p[:, 2] <= 0.5)
+        uv[bad] = feats.left[bad]
+        return uv.astype(np.float32)
+
     def skip(self, index: int, t: float, reason: str) -> Motion:
         """Flag an epoch whose images could not be used; the next good frame bridges the gap."""
         dt = float(t - self._t_prev) if self._t_prev is not None else 0.0
@@ -62,7 +76,7 @@ class StereoOdometry:
         reason = self.blank_reason(frame)
         if reason is not None:
             return self.skip(frame.index, frame.t, reason)
-        tracks = self.tracker.process(frame.left, frame.right)
+        tracks = self.tracker.process(frame.left, frame.right, self._predict_left())
         self.last_tracks = tracks
         if self._t_prev is None:
             self._t_prev = frame.t

@@ -141,7 +141,7 @@ class StereoTracker:
         return new[:room]
 
     # -- one frame -------------------------------------------------------------------------------
-    def process(self, left: np.ndarray, right: np.ndarray) -> StereoTracks:
+    def process(self, left: np.ndarray, right: np.ndarray, predicted_left: np.ndarray | None = None) -> StereoTracks:
         """Track the previous frame's stereo features into this pair; replenish; return the tracks.
 
         KLT passes: previous-left -> current-left (temporal); current-left -> current-right (stereo,
@@ -149,6 +149,10 @@ class StereoTracker:
         prev-left -> cur-left -> cur-right -> prev-right and must land on the previous right match
         (a wrong stereo match of the previous frame fails here too); then new corners in the buckets
         the survivors leave free, matched left -> right.
+
+        ``predicted_left`` (one row per current feature, e.g. the previous motion applied to the
+        triangulated points) seeds the temporal pass, which then needs fewer pyramid levels; every
+        pass that starts from a guess uses ``klt_levels_guided``.
         """
         c = self.cfg
         prev = self.features
@@ -156,15 +160,19 @@ class StereoTracker:
         survivors = StereoFeatures.empty()
         if self._prev_images is not None and len(prev):
             prev_left_img, prev_right_img = self._prev_images
-            cur_l, ok = self._klt(prev_left_img, left, prev.left, None, c.klt_levels)
+            ok = np.zeros(len(prev), bool)
+            if predicted_left is not None and len(predicted_left) == len(prev):
+                cur_l, ok = self._klt(prev_left_img, left, prev.left, predicted_left, c.klt_levels_guided)
+            if ok.mean() < 0.5:  # no prediction, or the motion changed: the full pyramid
+                cur_l, ok = self._klt(prev_left_img, left, prev.left, None, c.klt_levels)
             ok &= self._inside(cur_l, left.shape)
             cand, cur_l = prev.take(ok), cur_l[ok]
             disparity = np.zeros((len(cand), 2), np.float32)
             disparity[:, 0] = cand.left[:, 0] - cand.right[:, 0]
-            cur_r, ok = self._klt(left, right, cur_l, cur_l - disparity, self._stereo_levels)
+            cur_r, ok = self._klt(left, right, cur_l, cur_l - disparity, c.klt_levels_guided)
             ok &= self._inside(cur_r, right.shape) & self._stereo_ok(cur_l, cur_r)
             # back to the previous right image, guessed with the left image's flow (not with the answer)
-            back_r, ok_b = self._klt(right, prev_right_img, cur_r, cur_r - (cur_l - cand.left), c.klt_levels)
+            back_r, ok_b = self._klt(right, prev_right_img, cur_r, cur_r - (cur_l - cand.left), c.klt_levels_guided)
             ok &= ok_b & (np.linalg.norm(back_r - cand.right, axis=1) <= c.circular_threshold)
             tracks = StereoTracks(cand.ids[ok], cand.left[ok], cand.right[ok], cur_l[ok], cur_r[ok])
             survivors = StereoFeatures(cand.ids[ok], cur_l[ok], cur_r[ok], cand.age[ok] + 1)
