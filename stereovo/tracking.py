@@ -122,13 +122,29 @@ class StereoTracker:
         mask = np.full(img.shape, 255, np.uint8)
         for x, y in existing:
             cv2.circle(mask, (int(x), int(y)), c.min_distance, 0, -1)
-        corners = cv2.goodFeaturesToTrack(
-            img, maxCorners=4 * n_cells * c.max_per_cell, qualityLevel=c.quality_level,
-            minDistance=c.min_distance, mask=mask, blockSize=c.block_size,
-        )  # fmt: skip
-        if corners is None:
+        # Only runs of cells with room worth filling are searched (a third of a cell's cap, or empty):
+        # the corner measure costs as much as the area it covers.
+        need = ((c.max_per_cell - counts) >= max(1, c.max_per_cell // 3)).reshape(c.grid_rows, c.grid_cols)
+        h, w = img.shape
+        xs = np.round(np.arange(c.grid_cols + 1) * w / c.grid_cols).astype(int)
+        ys = np.round(np.arange(c.grid_rows + 1) * h / c.grid_rows).astype(int)
+        found = []
+        for r in range(c.grid_rows):
+            cols = np.flatnonzero(need[r])
+            if len(cols) == 0:
+                continue
+            for run in np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1):
+                x0, x1, y0, y1 = xs[run[0]], xs[run[-1] + 1], ys[r], ys[r + 1]
+                pts = cv2.goodFeaturesToTrack(
+                    img[y0:y1, x0:x1], maxCorners=4 * len(run) * c.max_per_cell, qualityLevel=c.quality_level,
+                    minDistance=c.min_distance, mask=mask[y0:y1, x0:x1], blockSize=c.block_size,
+                )  # fmt: skip
+                if pts is not None:
+                    found.append(pts.reshape(-1, 2) + np.float32([x0, y0]))
+        if not found:
             return np.empty((0, 2), np.float32)
-        corners = corners.reshape(-1, 2)  # sorted by corner strength, strongest first
+        corners = np.concatenate(found)
+        # each run's corners come sorted by strength, strongest first, and a cell lies in one run
         cells = self._cells(corners, img.shape)
         # rank of each corner inside its cell, in strength order: keep the cell's strongest up to its room
         order = np.argsort(cells, kind="stable")
