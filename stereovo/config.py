@@ -57,18 +57,28 @@ class MotionConfig:
 
 @dataclass
 class FilterConfig:
-    """The 12-state error-state EKF (eq. 10-16)."""
+    """The 12-state error-state EKF (eq. 10-16); docs/filter.md explains each choice."""
 
-    # process noise densities of the random-walk velocity and angular-rate errors (eq. 12);
-    # "large" so that the PnP information dominates (paper, section 3.2)
+    # Process noise densities of the random-walk velocity and angular-rate errors (eq. 12): "large"
+    # (paper, section 3.2) so that the PnP information of each epoch dominates. Per epoch the
+    # variance added is q * dt: 10 (m/s)^2/s gives (1 m/s)^2 at 10 Hz against a VO velocity sigma of
+    # a few cm/s; 1 (rad/s)^2/s gives (0.32 rad/s)^2 against a VO rate sigma of a few mrad/s.
     q_velocity: float = 10.0  # (m/s)^2 / s
     q_angular_rate: float = 1.0  # (rad/s)^2 / s
-    # initial uncertainty (the paper assumes the initial state known)
+    # Initial uncertainty; the paper assumes the initial position, velocity and attitude known.
     p0_position: float = 1e-6  # m^2
     p0_velocity: float = 1.0  # (m/s)^2
     p0_attitude: float = 1e-8  # rad^2
     p0_angular_rate: float = 1.0  # (rad/s)^2
-    use_pnp_correlation: bool = True  # False: block-diagonal R (ablation)
+    use_pnp_correlation: bool = True  # False: R_pnp's translation-rotation block dropped (ablation)
+    # An epoch whose Motion is not OK (no R_pnp): True mechanises with the last corrected v_c and
+    # omega_ec_c (constant velocity) and lets Q inflate P; False holds the pose, as VO alone does.
+    coast_on_failure: bool = True
+    # Epoch order. "update_first" (default): VO and NHC updates, feedback, THEN mechanise with the
+    # corrected v_c and omega_ec_c. "mechanise_first": the literal reading of eq. 14 (mechanise with
+    # the raw VO, then predict and update), with which NHC cannot reach the pose (PAPER-NOTES
+    # note 6); kept for the ablation that shows it.
+    order: str = "update_first"
 
 
 @dataclass
@@ -76,10 +86,22 @@ class NHCConfig:
     """The non-holonomic constraint (eq. 17-18) and its gate."""
 
     enabled: bool = True
-    yaw_rate_threshold: float = 0.05  # rad/s: |omega_y| above this switches NHC off
-    lateral_sigma: float = 0.05  # m/s, noise of the v_x = 0 pseudo-measurement
+    # |omega_y| (the epoch's VO yaw rate) above this switches NHC off. Default from the synthetic
+    # sweep of bench/sweep_nhc_threshold.py (docs/filter.md); re-run it on simulated and KITTI drives.
+    yaw_rate_threshold: float = 0.05  # rad/s
+    lateral_sigma: float = 0.01  # m/s, noise of the v_x = 0 pseudo-measurement (eq. 18)
     vertical: bool = False  # also constrain v_y (the two-row form of eq. 17)
-    vertical_sigma: float = 0.05  # m/s
+    vertical_sigma: float = 0.02  # m/s
+    # Beyond the paper, off by default. Express the constraint at the rear axle, where a car's lateral
+    # velocity is zero: lever_arm is the vector camera -> rear-axle midpoint in the camera frame (m;
+    # x right, y down, z forward, e.g. [0, 1.4, -1.1]). mid_interval evaluates the velocity in the
+    # frame halfway through the epoch instead of at its end (removes the chord term of note 7).
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    mid_interval: bool = False
+    # Beyond the paper, off by default: zero-velocity update when the VO speed is below zupt_speed.
+    zupt: bool = False
+    zupt_speed: float = 0.05  # m/s
+    zupt_sigma: float = 0.005  # m/s (and rad/s for the angular rate)
 
 
 @dataclass
@@ -109,6 +131,11 @@ class Config:
                     if not isinstance(value, (int, float)) or isinstance(value, bool):
                         raise StereoVOError(f"{source}: [{section}] {key} must be a number")
                     value = type(default)(value) if isinstance(default, float) or float(value).is_integer() else value
+                if isinstance(default, tuple):  # fixed-length vectors, e.g. [nhc] lever_arm
+                    ok = isinstance(value, (list, tuple)) and len(value) == len(default)
+                    if not ok or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
+                        raise StereoVOError(f"{source}: [{section}] {key} must be a list of {len(default)} numbers")
+                    value = tuple(float(v) for v in value)
                 setattr(target, key, value)
         return cfg
 

@@ -1,0 +1,151 @@
+"""The 12-state error-state EKF of the paper (eq. 10-16) on filterpy's KalmanFilter.
+
+State (eq. 10), all errors TRUE MINUS ESTIMATED (note 4)::
+
+    x = [dr_e (0:3), dv_c (3:6), eps (6:9), domega_ec_c (9:12)]
+
+with ``r_true = r + dr_e``, ``v_true = v_c + dv_c``, ``omega_true = omega_ec_c + domega_ec_c`` and the
+attitude error as a LEFT perturbation in ECEF, ``R_c_e_true = Exp(eps) @ R_c_e`` (to first order
+``(I + [eps]x) R_c_e``, the reading of eq. 12's ``Psi R_c_e v_c``). ``dv_c`` and ``domega_ec_c`` are the
+errors of the velocity and angular rate that move the pose over the current epoch's interval.
+
+This module holds the algebra: Phi, Q, the VO measurement and the closed-loop feedback. The order
+of an epoch is in :mod:`stereovo.filter`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import KalmanFilter
+
+from stereovo.config import FilterConfig
+from stereovo.geometry import skew
+from stereovo.mechanisation import so3_exp, vo_rate_covariance
+
+DIM_X = 12
+POS = slice(0, 3)
+VEL = slice(3, 6)
+ATT = slice(6, 9)
+RATE = slice(9, 12)
+
+#: H of eq. 16: the VO measurement observes dv_c and domega_ec_c.
+H_VO = np.zeros((6, DIM_X))
+H_VO[:3, VEL] = np.eye(3)
+H_VO[3:, RATE] = np.eye(3)
+
+
+def transition_matrix(R_c_e_next: np.ndarray, v_c: np.ndarray, dt: float) -> np.ndarray:
+    """Phi of one mechanisation step (eq. 14, derived for :func:`stereovo.mechanisation.mechanise`).
+
+    With ``R' = R_c_e(k+1)`` and ``v_e = R' v_c``::
+
+        dr'  = dr + R' dt dv - [v_e dt]x eps - [v_e dt]x R' dt domega
+        eps' = eps + R' dt domega
+
+    Eq. 14 is this without the dt^2 term (how a rate error turns the displacement within the
+    epoch, since the position is moved with the new attitude). docs/filter.md derives it;
+    tests/test_mechanisation.py checks it against finite differences of the step.
+    """
+    Phi = np.eye(DIM_X)
+    Rdt = R_c_e_next * dt
+    Ve_dt = skew(R_c_e_next @ v_c * dt)
+    Phi[POS, VEL] = Rdt
+    Phi[POS, ATT] = -Ve_dt
+    Phi[POS, RATE] = -Ve_dt @ Rdt
+    Phi[ATT, RATE] = Rdt
+    return Phi
+
+
+def process_noise(cfg: FilterConfig, dt: float) -> np.ndarray:
+    """Q of eq. 11 for the random walks of eq. 12: q * dt on the velocity and angular-rate errors."""
+    Q = np.zeros((DIM_X, DIM_X))
+    Q[VEL, VEL] = np.eye(3) * cfg.q_velocity * dt
+    Q[RATE, RATE] = np.eye(3) * cfg.q_angular_rate * dt
+    return Q
+
+
+def initial_covariance(cfg: FilterConfig) -> np.ndarray:
+    return np.diag(
+        [cfg.p0_position] * 3 + [cfg.p0_velocity] * 3 + [cfg.p0_attitude] * 3 + [cfg.p0_angular_rate] * 3
+    )
+
+
+@dataclass
+class Measurement:
+    """One linear measurement of the error state: z (m, 1) column, H (m, 12), R (m, m)."""
+
+    z: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+
+
+def vo_measurement(angles: np.ndarray, dt: float, R_pnp: np.ndarray, correlated: bool = True) -> Measurement:
+    """The VO update of eq. 15-16: Z = 0, H of eq. 16, R = A R_pnp A^T.
+
+    The nominal v_c and omega_ec_c ARE the VO values, so the innovation is zero; the update only
+    shapes P, coupling dv_c and domega_ec_c through R_pnp's translation-rotation block.
+    """
+    return Measurement(np.zeros((6, 1)), H_VO, vo_rate_covariance(angles, dt, R_pnp, correlated))
+
+
+@dataclass
+class NominalState:
+    """The whole-valued states the errors refer to: r_e, R_c_e, and the epoch's v_c, omega_ec_c."""
+
+    r_e: np.ndarray
+    R_c_e: np.ndarray
+    v_c: np.ndarray
+    omega_ec_c: np.ndarray
+
+
+class ErrorStateEKF:
+    """The error filter: filterpy's KalmanFilter holds x (12, 1) and P and does the algebra."""
+
+    def __init__(self, cfg: FilterConfig):
+        self.cfg = cfg
+        self.kf = KalmanFilter(dim_x=DIM_X, dim_z=6)
+        self.kf.x = np.zeros((DIM_X, 1))
+        self.kf.P = initial_covariance(cfg)
+        self._zero_Q = np.zeros((DIM_X, DIM_X))
+        self._I = np.eye(DIM_X)
+
+    @property
+    def P(self) -> np.ndarray:
+        return self.kf.P
+
+    @property
+    def x(self) -> np.ndarray:
+        return self.kf.x[:, 0]
+
+    def add_process_noise(self, dt: float) -> None:
+        """The random walk of dv_c and domega_ec_c over one epoch (eq. 11-12): P += Q."""
+        self.kf.predict(F=self._I, Q=process_noise(self.cfg, dt))
+
+    def propagate(self, Phi: np.ndarray) -> None:
+        """The pose errors carried through one mechanisation step: P = Phi P Phi^T (x is zero)."""
+        self.kf.predict(F=Phi, Q=self._zero_Q)
+
+    def update(self, m: Measurement) -> np.ndarray:
+        """Eq. 11's measurement update; returns the innovation z - H x (before the update)."""
+        # filterpy keeps x as a (12, 1) column: z must be a column too, or x silently broadcasts.
+        assert m.z.ndim == 2 and m.z.shape[1] == 1, "z must be a column"
+        self.kf.update(m.z, R=m.R, H=m.H)
+        return self.kf.y[:, 0].copy()
+
+    def feedback(self, nominal: NominalState) -> NominalState:
+        """Closed loop: the estimated errors correct the nominal states, then x is reset to zero."""
+        x = self.kf.x[:, 0]
+        if not np.any(x):
+            return nominal
+        corrected = NominalState(
+            r_e=nominal.r_e + x[POS],
+            R_c_e=so3_exp(x[ATT]) @ nominal.R_c_e,  # R_true = Exp(eps) R
+            v_c=nominal.v_c + x[VEL],
+            omega_ec_c=nominal.omega_ec_c + x[RATE],
+        )
+        # The reset of a small attitude error changes P only to second order (G = I - [eps/2]x):
+        # left out, as is usual for error-state filters with small corrections.
+        self.kf.x = np.zeros((DIM_X, 1))
+        return corrected

@@ -1,0 +1,69 @@
+"""The non-holonomic constraint (eq. 17-18) and its gate; the optional zero-velocity update.
+
+A ground vehicle that is not manoeuvring has no lateral (camera X) velocity. Eq. 18:
+``z = 0 - v_x_c = H x`` with H selecting dv_x (state 3, counting from 0; eq. 17 prints 11 columns,
+note 3). The two-row form of eq. 17 adds ``0 - v_y_c`` (state 4). Applied only while the epoch's
+VO yaw rate |omega_y| is below a threshold (section 3.3): in turns the chord of the interval and
+the camera's lever arm from the rear axle give the camera a real lateral velocity (note 7).
+
+Beyond the paper (off by default): with a lever arm l (camera -> rear-axle midpoint, camera frame)
+the constrained velocity is the rear axle's, ``v_c + omega x l``; with ``mid_interval`` it is
+expressed in the frame halfway through the epoch, ``v_c + (dt/2) omega x v_c`` to first order.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from stereovo.config import NHCConfig
+from stereovo.ekf import DIM_X, H_VO, RATE, VEL, Measurement
+from stereovo.geometry import skew
+
+
+def nhc_gate(omega_ec_c: np.ndarray, cfg: NHCConfig) -> bool:
+    """True when NHC may be applied: enabled and |omega_y| (yaw rate, rad/s) below the threshold."""
+    return bool(cfg.enabled) and abs(float(omega_ec_c[1])) < cfg.yaw_rate_threshold
+
+
+def constrained_velocity(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHCConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The velocity NHC says is zero along X (and Y), and its Jacobians w.r.t. dv_c and domega_ec_c.
+
+    Plain eq. 17-18 (no lever arm, no mid-interval): v_c itself, with Jacobians I and 0.
+    """
+    v_c = np.asarray(v_c, dtype=float)
+    omega = np.asarray(omega_ec_c, dtype=float)
+    lever = np.asarray(cfg.lever_arm, dtype=float)
+    h = v_c.copy()
+    J_v = np.eye(3)
+    J_w = np.zeros((3, 3))
+    if cfg.mid_interval:
+        h = h + 0.5 * dt * np.cross(omega, v_c)
+        J_v = J_v + 0.5 * dt * skew(omega)
+        J_w = J_w - 0.5 * dt * skew(v_c)
+    if np.any(lever):
+        h = h + np.cross(omega, lever)
+        J_w = J_w - skew(lever)
+    return h, J_v, J_w
+
+
+def nhc_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHCConfig) -> Measurement:
+    """Eq. 18 (or eq. 17 with ``cfg.vertical``): z = 0 - v_x (, 0 - v_y), H, R = sigma^2."""
+    h, J_v, J_w = constrained_velocity(v_c, omega_ec_c, dt, cfg)
+    rows = [0, 1] if cfg.vertical else [0]
+    sigmas = [cfg.lateral_sigma, cfg.vertical_sigma][: len(rows)]
+    H = np.zeros((len(rows), DIM_X))
+    H[:, VEL] = J_v[rows]
+    H[:, RATE] = J_w[rows]
+    z = (0.0 - h[rows]).reshape(-1, 1)  # eq. 18: 0 - v_x_c
+    return Measurement(z, H, np.diag(np.square(sigmas)))
+
+
+def zupt_gate(v_c: np.ndarray, cfg: NHCConfig) -> bool:
+    """True when the VO speed says the vehicle stands still (beyond the paper; off by default)."""
+    return bool(cfg.zupt) and float(np.linalg.norm(v_c)) < cfg.zupt_speed
+
+
+def zupt_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, cfg: NHCConfig) -> Measurement:
+    """Zero velocity and zero angular rate: z = 0 - (v_c, omega_ec_c), H of eq. 16."""
+    z = -np.concatenate([v_c, omega_ec_c]).reshape(-1, 1)
+    return Measurement(z, H_VO, np.eye(6) * cfg.zupt_sigma**2)
