@@ -209,7 +209,8 @@ def correlation_vx_wy(R_pnp: np.ndarray) -> float:
 class VONoise:
     """How the synthetic VO errs.
 
-    ``lateral_bias`` (m/s) is a systematic error of v_x. With ``bias_mode="correlated"`` it is a
+    ``lateral_bias`` (m/s, plus ``lateral_bias_sigmas`` times the v_x sigma of R_pnp) is a
+    systematic error of v_x. With ``bias_mode="correlated"`` it is a
     systematic error along the VO's own error structure: the other five parameters carry the
     regression of R_pnp on tx (E[d | d_tx = -b dt]), as a bias of the lateral-translation/yaw
     ambiguity would; with ``rho=0`` that is a pure v_x bias. ``"lateral"`` puts it on tx alone
@@ -221,6 +222,7 @@ class VONoise:
     n_points: int = 200  # inliers of the fit
     rho: float | None = None  # impose corr(v_x, omega_y); None keeps the scene's own
     lateral_bias: float = 0.0  # m/s
+    lateral_bias_sigmas: float = 0.0  # more bias, in units of the VO's own v_x sigma per epoch
     bias_mode: Literal["correlated", "lateral"] = "correlated"
     scene_per_epoch: bool = False  # redraw the scene (and R_pnp) every epoch
     seed: int = 0
@@ -236,7 +238,8 @@ class VONoise:
 
     def bias(self, R_pnp: np.ndarray, dt: float) -> np.ndarray:
         """Mean of the parameter error (PNP_PARAM_ORDER) for the lateral bias."""
-        d_tx = -self.lateral_bias * dt  # v_x = -tx/dt
+        sigma_vx = np.sqrt(R_pnp[I_TX, I_TX]) / dt
+        d_tx = -(self.lateral_bias + self.lateral_bias_sigmas * sigma_vx) * dt  # v_x = -tx/dt
         if self.bias_mode == "lateral":
             mu = np.zeros(6)
             mu[I_TX] = d_tx
