@@ -88,7 +88,14 @@ class NHCConfig:
     enabled: bool = True
     # |omega_y| (the epoch's VO yaw rate) above this switches NHC off. Default from the synthetic
     # sweep of bench/sweep_nhc_threshold.py (docs/filter.md); re-run it on simulated and KITTI drives.
-    yaw_rate_threshold: float = 0.05  # rad/s
+    yaw_rate_threshold: float = 0.02  # rad/s
+    # Beyond the paper, off by default: gate on the mean omega_y of gate_window OK epochs, and with
+    # gate_previous on the epochs BEFORE this one. In a curve whose yaw rate is near the threshold,
+    # the paper's gate (this epoch's own omega_y) selects the epochs whose yaw-rate error has one
+    # sign, and through the v-omega correlation NHC then leaves a heading bias; a gate that does not
+    # depend on this epoch's VO noise cannot select on it (docs/filter.md).
+    gate_window: int = 1
+    gate_previous: bool = False
     lateral_sigma: float = 0.01  # m/s, noise of the v_x = 0 pseudo-measurement (eq. 18)
     vertical: bool = False  # also constrain v_y (the two-row form of eq. 17)
     vertical_sigma: float = 0.02  # m/s

@@ -19,6 +19,7 @@ otherwise the pose holds (as VO alone does, where such a motion is the identity)
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Iterable
 from dataclasses import dataclass
 
@@ -101,6 +102,9 @@ class VONHCFilter:
         self.v_c = np.zeros(3) if v_c0 is None else np.asarray(v_c0, dtype=float).copy()
         self.omega_ec_c = np.zeros(3) if omega0 is None else np.asarray(omega0, dtype=float).copy()
         self.T_vo = T0.copy()
+        if self.config.nhc.gate_window < 1:
+            raise StereoVOError(f"[nhc] gate_window must be at least 1, got {self.config.nhc.gate_window}")
+        self._recent_yaw_rates: deque[float] = deque(maxlen=self.config.nhc.gate_window)
 
     @property
     def T_ecef_cam0(self) -> np.ndarray:
@@ -154,12 +158,19 @@ class VONHCFilter:
         nhc_applied = zupt_applied = False
         innovation = None
         self.ekf.update(vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation))
+        if not cfg.nhc.gate_previous:
+            self._recent_yaw_rates.append(float(w_vo[1]))
+        gate_rates = self._recent_yaw_rates if (cfg.nhc.gate_window > 1 or cfg.nhc.gate_previous) else None
+        if cfg.nhc.gate_previous and not gate_rates:  # nothing seen yet: gate on this epoch
+            gate_rates = [float(w_vo[1])]
         if zupt_gate(v_vo, cfg.nhc):
             self.ekf.update(zupt_measurement(v_vo, w_vo, cfg.nhc))
             zupt_applied = True
-        elif nhc_gate(w_vo, cfg.nhc):
+        elif nhc_gate(w_vo, cfg.nhc, gate_rates):
             innovation = self.ekf.update(self._nhc_measurement(v_vo, w_vo, dt))
             nhc_applied = True
+        if cfg.nhc.gate_previous:
+            self._recent_yaw_rates.append(float(w_vo[1]))
         nominal = self.ekf.feedback(NominalState(self.r_e, self.R_c_e, v_vo, w_vo))
         self.r_e, self.R_c_e = nominal.r_e, nominal.R_c_e
         self.v_c, self.omega_ec_c = nominal.v_c, nominal.omega_ec_c

@@ -13,6 +13,8 @@ expressed in the frame halfway through the epoch, ``v_c + (dt/2) omega x v_c`` t
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from stereovo.config import NHCConfig
@@ -20,9 +22,14 @@ from stereovo.ekf import DIM_X, H_VO, RATE, VEL, Measurement
 from stereovo.geometry import skew
 
 
-def nhc_gate(omega_ec_c: np.ndarray, cfg: NHCConfig) -> bool:
-    """True when NHC may be applied: enabled and |omega_y| (yaw rate, rad/s) below the threshold."""
-    return bool(cfg.enabled) and abs(float(omega_ec_c[1])) < cfg.yaw_rate_threshold
+def nhc_gate(omega_ec_c: np.ndarray, cfg: NHCConfig, recent_yaw_rates: Sequence[float] | None = None) -> bool:
+    """True when NHC may be applied: enabled and |omega_y| (yaw rate, rad/s) below the threshold.
+
+    With ``recent_yaw_rates`` (the last ``cfg.gate_window`` VO yaw rates, this epoch's included)
+    the gate uses their mean instead of this epoch's value alone.
+    """
+    w_y = float(np.mean(recent_yaw_rates)) if recent_yaw_rates else float(omega_ec_c[1])
+    return bool(cfg.enabled) and abs(w_y) < cfg.yaw_rate_threshold
 
 
 def constrained_velocity(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHCConfig) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

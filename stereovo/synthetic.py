@@ -112,8 +112,10 @@ def camera_poses_enu(
 ) -> np.ndarray:
     """(N, 4, 4) camera poses (x right, y down, z forward) in a local ENU frame.
 
-    The camera sits ``camera_forward`` m ahead of the rear axle at CAMERA_HEIGHT. ``wobble`` (rad)
-    adds smooth random pitch and roll (body motion on the suspension), making the motion 3-D.
+    The camera sits ``camera_forward`` m ahead of the rear axle at CAMERA_HEIGHT, aligned with the
+    body. ``wobble`` (rad) adds smooth random pitch and roll of the body about the rear axle's
+    ground point (motion on the suspension), making the motion 3-D; the camera moves with the body,
+    so the rear axle's ground point keeps zero lateral velocity.
     """
     n = len(xy)
     T = np.empty((n, 4, 4))
@@ -121,15 +123,16 @@ def camera_poses_enu(
     k = np.arange(n)
     pitch = wobble * np.sin(2 * np.pi * k / 37.0 + rng.uniform(0, 2 * np.pi))
     roll = wobble * np.sin(2 * np.pi * k / 53.0 + rng.uniform(0, 2 * np.pi))
+    mount = np.array([0.0, -CAMERA_HEIGHT, camera_forward])  # camera in the body frame (y down)
     for i in range(n):
         c, s = np.cos(heading[i]), np.sin(heading[i])
         fwd, right, down = np.array([c, s, 0.0]), np.array([s, -c, 0.0]), np.array([0.0, 0.0, -1.0])
         R_level = np.column_stack([right, down, fwd])
         cp, sp, cr, sr = np.cos(pitch[i]), np.sin(pitch[i]), np.cos(roll[i]), np.sin(roll[i])
-        Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])  # pitch about camera X
-        Rz = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])  # roll about camera Z
-        p = np.array([xy[i, 0], xy[i, 1], CAMERA_HEIGHT]) + camera_forward * fwd
-        T[i] = make_T(R_level @ Rx @ Rz, p)
+        Rx = np.array([[1, 0, 0], [0, cp, -sp], [0, sp, cp]])  # pitch about the body X
+        Rz = np.array([[cr, -sr, 0], [sr, cr, 0], [0, 0, 1]])  # roll about the body Z
+        R_body = R_level @ Rx @ Rz
+        T[i] = make_T(R_body, np.array([xy[i, 0], xy[i, 1], 0.0]) + R_body @ mount)
     return T
 
 
