@@ -105,9 +105,11 @@ class NHCConfig:
     # frame halfway through the epoch instead of at its end (removes the chord term of note 7).
     lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mid_interval: bool = False
-    # Beyond the paper, off by default: zero-velocity update when the VO speed is below zupt_speed.
+    # Beyond the paper, off by default: zero-velocity update when the VO velocity is below zupt_speed
+    # and consistent with zero under its covariance (chi-square with 3 dof below zupt_chi2).
     zupt: bool = False
-    zupt_speed: float = 0.05  # m/s
+    zupt_speed: float = 0.2  # m/s
+    zupt_chi2: float = 11.34  # 99 % of chi-square(3)
     zupt_sigma: float = 0.005  # m/s (and rad/s for the angular rate)
 
 

@@ -157,13 +157,14 @@ class VONHCFilter:
         cfg = self.config
         nhc_applied = zupt_applied = False
         innovation = None
-        self.ekf.update(vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation))
+        vo = vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation)
+        self.ekf.update(vo)
         if not cfg.nhc.gate_previous:
             self._recent_yaw_rates.append(float(w_vo[1]))
         gate_rates = self._recent_yaw_rates if (cfg.nhc.gate_window > 1 or cfg.nhc.gate_previous) else None
         if cfg.nhc.gate_previous and not gate_rates:  # nothing seen yet: gate on this epoch
             gate_rates = [float(w_vo[1])]
-        if zupt_gate(v_vo, cfg.nhc):
+        if zupt_gate(v_vo, vo.R[:3, :3], cfg.nhc):
             self.ekf.update(zupt_measurement(v_vo, w_vo, cfg.nhc))
             zupt_applied = True
         elif nhc_gate(w_vo, cfg.nhc, gate_rates):

@@ -65,9 +65,13 @@ def nhc_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHC
     return Measurement(z, H, np.diag(np.square(sigmas)))
 
 
-def zupt_gate(v_c: np.ndarray, cfg: NHCConfig) -> bool:
-    """True when the VO speed says the vehicle stands still (beyond the paper; off by default)."""
-    return bool(cfg.zupt) and float(np.linalg.norm(v_c)) < cfg.zupt_speed
+def zupt_gate(v_c: np.ndarray, R_v: np.ndarray, cfg: NHCConfig) -> bool:
+    """True when the VO velocity is consistent with standing still (beyond the paper; off by default):
+    below ``zupt_speed`` and within the chi-square(3) gate ``zupt_chi2`` of its covariance R_v."""
+    v_c = np.asarray(v_c, dtype=float)
+    if not cfg.zupt or float(np.linalg.norm(v_c)) >= cfg.zupt_speed:
+        return False
+    return float(v_c @ np.linalg.solve(R_v, v_c)) < cfg.zupt_chi2
 
 
 def zupt_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, cfg: NHCConfig) -> Measurement:

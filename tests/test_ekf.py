@@ -86,7 +86,7 @@ def test_process_noise_is_q_times_dt_on_the_rate_errors():
 
 
 # ------------------------------------------------------------------ consistency (NEES)
-def _random_drive(seed: int, slip: float):
+def _random_drive(seed: int, slip: float, wobble: float):
     rng = np.random.default_rng(seed)
     segs = []
     for _ in range(6):
@@ -97,16 +97,16 @@ def _random_drive(seed: int, slip: float):
     segs.append(straight(100, 5))  # at least 200 epochs
     rho = None if rng.random() < 0.5 else float(rng.uniform(-0.9, 0.9))
     noise = VONoise(sigma_px=float(rng.uniform(0.5, 2.0)), rho=rho, seed=seed)
-    return make_drive(segs, noise, slip_sigma=slip, wobble=0.01)
+    return make_drive(segs, noise, slip_sigma=slip, wobble=wobble)
 
 
-def _nees(seed: int, cfg: Config, slip: float, rpnp_scale: float = 1.0, n: int = 150) -> np.ndarray:
+def _nees(seed: int, cfg: Config, slip: float, wobble: float, rpnp_scale: float = 1.0, n: int = 150) -> np.ndarray:
     """NEES of the 12 error states at each epoch of one random drive.
 
     Errors as the filter defines them (docs/filter.md): dr = r_t - r, eps = Log(R_t R^T),
     dv = v_t - v, and the true epoch rotation = estimated rotation @ Exp(domega dt).
     """
-    d = _random_drive(seed, slip)
+    d = _random_drive(seed, slip, wobble)
     f = VONHCFilter(d.T_ecef_cam0[0], cfg)
     out = []
     for k in range(1, n + 1):
@@ -124,25 +124,27 @@ def _nees(seed: int, cfg: Config, slip: float, rpnp_scale: float = 1.0, n: int =
     return np.array(out)
 
 
-def _fraction_in_band(cfg: Config, slip: float, runs: int = 16, rpnp_scale: float = 1.0) -> float:
-    nees = np.mean([_nees(s, cfg, slip, rpnp_scale) for s in range(runs)], axis=0)
+def _fraction_in_band(cfg: Config, slip: float, wobble: float, runs: int = 16, rpnp_scale: float = 1.0) -> float:
+    nees = np.mean([_nees(s, cfg, slip, wobble, rpnp_scale) for s in range(runs)], axis=0)
     lo, hi = chi2.ppf([0.005, 0.995], 12 * runs) / runs  # two-sided 99% band of the ensemble mean
     return float(np.mean((nees > lo) & (nees < hi)))
 
 
 def test_nees_within_chi2_band_vo_only():
-    assert _fraction_in_band(config(enabled=False), slip=0.0) >= 0.95
+    # 3-D motion: the body pitches and rolls about the rear axle
+    assert _fraction_in_band(config(enabled=False), slip=0.0, wobble=0.01) >= 0.95
 
 
 def test_nees_within_chi2_band_with_nhc():
-    # the truth's lateral velocity is white with the sigma the filter assumes for NHC
+    # the truth's lateral velocity is white with the sigma the filter assumes for NHC; no body roll,
+    # which would move the camera sideways (a violation of the camera-frame NHC, see docs/filter.md)
     cfg = config(enabled=True, lateral_sigma=0.01, yaw_rate_threshold=0.05)
-    assert _fraction_in_band(cfg, slip=0.01) >= 0.95
+    assert _fraction_in_band(cfg, slip=0.01, wobble=0.0) >= 0.95
 
 
 def test_nees_check_detects_an_overconfident_filter():
     # the same check fails when the filter is told R_pnp / 10: the band is not vacuous
-    assert _fraction_in_band(config(enabled=False), slip=0.0, runs=8, rpnp_scale=0.1) < 0.5
+    assert _fraction_in_band(config(enabled=False), slip=0.0, wobble=0.01, runs=8, rpnp_scale=0.1) < 0.5
 
 
 # ------------------------------------------------------------------ failed epochs and bad input
@@ -258,3 +260,46 @@ def test_ablation_block_diagonal_R_pnp_shrinks_the_heading_gain():
     assert full < 0.8
     assert blockdiag > 0.95
     assert blockdiag - full > 0.15
+
+
+# ------------------------------------------------------------------ beyond the paper (off by default)
+def test_zupt_pins_the_pose_while_standing_still():
+    stop = straight(0.01, 0.001)  # 10 s at 1 mm/s: standing
+    d = make_drive([straight(50, 10), stop, straight(50, 10)], VONoise(seed=4))
+    cfg = Config()
+    cfg.nhc.zupt = True
+    run = run_filter(d.T_ecef_cam0[0], d.motions, cfg)
+    standing = [k for k, e in enumerate(run.epochs) if e.zupt_applied]
+    assert len(standing) > 80  # ~100 epochs of standstill detected, none while driving
+    assert all(50 <= k <= 160 for k in standing)
+    # on the standstill epochs the filter's pose barely moves, VO alone's moves by its noise
+    step = lambda T, k: np.linalg.norm(T[k, :3, 3] - T[k - 1, :3, 3])  # noqa: E731
+    filt = np.mean([step(run.T_ecef_cam0_vo_nhc, k) for k in standing])
+    vo = np.mean([step(run.T_ecef_cam0_vo, k) for k in standing])
+    assert filt < 0.2 * vo
+
+
+def test_rear_axle_nhc_holds_through_turns():
+    """With the lever arm and mid-interval form, NHC can stay on in turns and still help."""
+    segs = [straight(100, 10), turn(np.pi / 2, 0.3, 6), straight(100, 10), turn(-np.pi / 2, 0.3, 6), straight(100, 10)]
+    vo, cam, rear = [], [], []
+    for s in range(8):
+        d = make_drive(segs, VONoise(seed=300 + s), camera_forward=1.1)
+        on_camera = config(yaw_rate_threshold=np.inf)  # the paper's NHC forced on in turns
+        on_axle = config(yaw_rate_threshold=np.inf, lever_arm=(0.0, 1.65, -1.1), mid_interval=True)
+        r_cam = run_filter(d.T_ecef_cam0[0], d.motions, on_camera)
+        r_axle = run_filter(d.T_ecef_cam0[0], d.motions, on_axle)
+        vo.append(rms(horizontal_errors(r_cam.T_ecef_cam0_vo, d.reference)) ** 2)
+        cam.append(rms(horizontal_errors(r_cam.T_ecef_cam0_vo_nhc, d.reference)) ** 2)
+        rear.append(rms(horizontal_errors(r_axle.T_ecef_cam0_vo_nhc, d.reference)) ** 2)
+    vo, cam, rear = (float(np.sqrt(np.mean(x))) for x in (vo, cam, rear))
+    print(f"\nturns with NHC on: VO {vo:.3f} m, camera NHC {cam:.3f} m, rear-axle NHC {rear:.3f} m")
+    assert cam > 2 * vo  # at the camera the constraint is false in turns (note 7)
+    assert rear < vo  # at the rear axle it holds
+
+
+def test_nees_within_chi2_band_with_rear_axle_nhc_through_turns():
+    # beyond the paper: NHC at the rear-axle ground point (camera 1.65 m above it), on in turns too,
+    # with body roll: the constraint model then matches the truth and the filter stays consistent
+    cfg = config(enabled=True, lateral_sigma=0.01, yaw_rate_threshold=np.inf, lever_arm=(0.0, 1.65, 0.0), mid_interval=True)
+    assert _fraction_in_band(cfg, slip=0.01, wobble=0.01) >= 0.95
