@@ -130,7 +130,8 @@ class ErrorStateEKF:
     def update(self, m: Measurement) -> np.ndarray:
         """Eq. 11's measurement update; returns the innovation z - H x (before the update)."""
         # filterpy keeps x as a (12, 1) column: z must be a column too, or x silently broadcasts.
-        assert m.z.ndim == 2 and m.z.shape[1] == 1, "z must be a column"
+        if m.z.ndim != 2 or m.z.shape != (m.H.shape[0], 1):
+            raise ValueError(f"measurement z must be a ({m.H.shape[0]}, 1) column, got shape {m.z.shape}")
         self.kf.update(m.z, R=m.R, H=m.H)
         return self.kf.y[:, 0].copy()
 

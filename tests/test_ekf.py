@@ -303,3 +303,10 @@ def test_nees_within_chi2_band_with_rear_axle_nhc_through_turns():
     # with body roll: the constraint model then matches the truth and the filter stays consistent
     cfg = config(enabled=True, lateral_sigma=0.01, yaw_rate_threshold=np.inf, lever_arm=(0.0, 1.65, 0.0), mid_interval=True)
     assert _fraction_in_band(cfg, slip=0.01, wobble=0.01) >= 0.95
+
+
+def test_update_refuses_a_flat_z_that_would_broadcast_x():
+    ekf = ErrorStateEKF(Config().filter)
+    m = vo_measurement(np.zeros(3), 0.1, np.eye(6) * 1e-6)
+    with pytest.raises(ValueError, match="column"):
+        ekf.update(type(m)(m.z.ravel(), m.H, m.R))
