@@ -134,9 +134,8 @@ TURNS = st.fixed_dictionaries({
 })  # fmt: skip
 
 
-@SETTINGS
-@given(TURNS)
-def test_gate_keeps_nhc_off_while_yaw_rate_exceeds_threshold(p):
+def check_gate(p: dict) -> None:
+    """The gate property on one generated turn; raises AssertionError where it does not hold."""
     d = make_drive(
         [straight(30.0, p["speed"]), turn(p["angle"], p["yaw_rate"], p["speed"]), straight(30.0, p["speed"])],
         VONoise(seed=p["seed"]),
@@ -159,3 +158,30 @@ def test_gate_keeps_nhc_off_while_yaw_rate_exceeds_threshold(p):
     if p["yaw_rate"] > 2 * p["threshold"]:
         inside = np.abs(d.true_yaw_rate) > 0.99 * p["yaw_rate"]
         assert inside.any() and not run.nhc_applied[inside].any()
+
+
+def gate_holds(p: dict) -> bool:
+    try:
+        check_gate(p)
+    except AssertionError:
+        return False
+    return True
+
+
+@SETTINGS
+@given(TURNS)
+def test_gate_keeps_nhc_off_while_yaw_rate_exceeds_threshold(p):
+    check_gate(p)
+
+
+def test_mutation_gate_on_the_wrong_axis_breaks_the_gate_property(monkeypatch):
+    """Mutant: the gate reads omega_z (camera roll axis) instead of omega_y (yaw)."""
+    import stereovo.filter
+
+    def wrong_axis_gate(omega_ec_c, cfg, recent=None):
+        return bool(cfg.enabled) and abs(float(omega_ec_c[2])) < cfg.yaw_rate_threshold
+
+    monkeypatch.setattr(stereovo.filter, "nhc_gate", wrong_axis_gate)
+    counterexample = find(TURNS, lambda p: not gate_holds(p), settings=SEARCH)
+    monkeypatch.undo()
+    assert gate_holds(counterexample)
