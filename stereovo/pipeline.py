@@ -51,6 +51,18 @@ class RunResult:
         return len(self.motions)
 
 
+def start_velocity(ref: Reference, timestamps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Initial v_c and omega_ec_c from the reference's first interval (eq. 6, 9 applied to the truth)."""
+    if len(ref) < 2:
+        return np.zeros(3), np.zeros(3)
+    from stereovo.geometry import R_to_euler
+    from stereovo.mechanisation import omega_from_euler, velocity_from_translation
+
+    dt = float(timestamps[1] - timestamps[0])
+    rel = inv_T(ref.T_enu_cam0[1]) @ ref.T_enu_cam0[0]  # T_c_p of the first interval
+    return velocity_from_translation(rel[:3, 3], dt), omega_from_euler(R_to_euler(rel[:3, :3]), dt)
+
+
 def start_state(dataset: StereoDataset) -> tuple[Reference, np.ndarray, np.ndarray]:
     """The reference (or a placement at the default georeference), and the initial v_c and omega_ec_c.
 
@@ -62,16 +74,7 @@ def start_state(dataset: StereoDataset) -> tuple[Reference, np.ndarray, np.ndarr
         n = len(dataset)
         T0 = np.tile(make_T(R_ENU_CAM_ODOMETRY, np.zeros(3)), (n, 1, 1))
         return Reference(T0, DEFAULT_LLA0.copy(), source="none (placed at the default georeference)"), np.zeros(3), np.zeros(3)
-    v0, w0 = np.zeros(3), np.zeros(3)
-    if len(ref) > 1:
-        dt = float(dataset.timestamps[1] - dataset.timestamps[0])
-        rel = inv_T(ref.T_enu_cam0[1]) @ ref.T_enu_cam0[0]  # T_c_p of the first interval
-        from stereovo.geometry import R_to_euler
-        from stereovo.mechanisation import omega_from_euler, velocity_from_translation
-
-        v0 = velocity_from_translation(rel[:3, 3], dt)
-        w0 = omega_from_euler(R_to_euler(rel[:3, :3]), dt)
-    return ref, v0, w0
+    return ref, *start_velocity(ref, np.asarray(dataset.timestamps))
 
 
 def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: str = "VO") -> tuple[list[Motion], float]:

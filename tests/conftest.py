@@ -41,3 +41,31 @@ def kitti_odometry_seq(kitti) -> Path:
     if not d.is_dir():
         pytest.skip(f"KITTI odometry extract {d} not found")
     return d
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The scenario suite's table (scenario x estimator x metric), and results/suite/summary.json."""
+    import sys
+
+    suite = sys.modules.get("scenario_suite")
+    if suite is None or not suite.SUMMARY:
+        return
+    import datetime
+    import json
+
+    rows = suite.SUMMARY
+    tr = terminalreporter
+    tr.section("scenario suite")
+    head = f"{'scenario':20s} {'frames':>6s} {'dist m':>7s} {'VO hRMS':>8s} {'NHC hRMS':>8s} {'VO %':>7s} {'NHC %':>7s} {'gain':>5s} {'NHC on':>6s}"
+    tr.write_line(head)
+    for name, r in rows.items():
+        tr.write_line(
+            f"{name:20s} {r['frames']:6d} {r['distance_m']:7.1f} {r['vo_horizontal_rms_m']:8.3f} {r['vo_nhc_horizontal_rms_m']:8.3f} "
+            f"{r['vo_relative_horizontal_error_pct']:7.3f} {r['vo_nhc_relative_horizontal_error_pct']:7.3f} {r['nhc_gain']:5.2f} "
+            f"{100 * r['nhc_applied_fraction']:5.0f}%"
+        )
+    out = REPO / "results" / "suite"
+    out.mkdir(parents=True, exist_ok=True)
+    payload = {"written": datetime.datetime.now().isoformat(timespec="seconds"), "exit_status": int(exitstatus), "scenarios": rows}
+    (out / "summary.json").write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    tr.write_line(f"written to {out / 'summary.json'}")

@@ -1,0 +1,153 @@
+"""The scenario suite's machinery: simulate each scenario once (cached on disk), run both estimators,
+evaluate against the exact ground truth, and collect a summary.
+
+Cache: ``$STEREOVO_CACHE`` (default ``~/.cache/stereovo``) / ``drives`` / ``<scenario>-<key>``, the key a
+hash of the scenario file's bytes, its seed and the simulator version, so a changed scenario or
+simulator gets a fresh drive and an interrupted one resumes. The estimator always runs anew: the
+suite judges the estimator as it is now.
+"""
+
+from __future__ import annotations
+
+import csv
+import hashlib
+import os
+import tomllib
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from stereovo.config import Config
+from stereovo.datasets import KittiRaw
+from stereovo.evaluation import DriveMetrics, drive_metrics
+from stereovo.pipeline import RunResult, run, run_filter_enu, start_velocity
+from stereovo.reference import Reference
+
+REPO = Path(__file__).resolve().parents[1]
+SCENARIOS = REPO / "scenarios"
+
+
+def cache_root() -> Path:
+    return Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo"))
+
+
+def suite_scenarios(slow: bool = False) -> list[Path]:
+    """Scenario files with an [expectations] table; ``slow`` selects the long ones (suite = "slow")."""
+    out = []
+    for p in sorted(SCENARIOS.glob("*.toml")):
+        exp = tomllib.loads(p.read_text()).get("expectations")
+        if exp is None:
+            continue
+        if (exp.get("suite", "default") == "slow") == slow:
+            out.append(p)
+    return out
+
+
+def drive_key(scenario: Path) -> str:
+    import sim
+
+    data = tomllib.loads(scenario.read_text())
+    h = hashlib.sha256(scenario.read_bytes())
+    h.update(f"seed={data.get('seed')};sim={sim.__version__}".encode())
+    return h.hexdigest()[:12]
+
+
+def simulated_drive(scenario: Path) -> Path:
+    """The scenario's drive, simulated on first use and cached (resumable)."""
+    from sim import simulate
+
+    out = cache_root() / "drives" / f"{scenario.stem}-{drive_key(scenario)}"
+    return simulate(scenario, out, progress=False)
+
+
+@dataclass
+class Segment:
+    label: str
+    first: int
+    last: int  # inclusive
+
+
+@dataclass
+class ScenarioRun:
+    name: str
+    expectations: dict
+    dataset: KittiRaw
+    result: RunResult
+    metrics: dict[str, DriveMetrics]
+    vehicle: dict[str, np.ndarray]  # columns of ground_truth/vehicle.csv
+    config: Config = field(default_factory=Config)
+
+    @property
+    def reference(self) -> Reference:
+        return self.dataset.reference
+
+    def segments(self) -> list[Segment]:
+        """Runs of equal ground-truth segment labels."""
+        labels = self.vehicle["segment"]
+        cuts = np.flatnonzero(labels[1:] != labels[:-1]) + 1
+        starts = np.concatenate([[0], cuts])
+        ends = np.concatenate([cuts - 1, [len(labels) - 1]])
+        return [Segment(str(labels[a]), int(a), int(b)) for a, b in zip(starts, ends)]
+
+
+def read_vehicle_csv(path: Path) -> dict[str, np.ndarray]:
+    with path.open() as f:
+        rows = list(csv.DictReader(f))
+    out: dict[str, np.ndarray] = {}
+    for key in rows[0]:
+        values = [r[key] for r in rows]
+        try:
+            out[key] = np.array([float(v) for v in values])
+        except ValueError:
+            out[key] = np.array(values)
+    return out
+
+
+def run_scenario(scenario: Path, config: Config | None = None) -> ScenarioRun:
+    config = config or Config()
+    drive = simulated_drive(scenario)
+    ds = KittiRaw(drive)
+    result = run(ds, config, progress=False, name=scenario.stem)
+    ref = ds.reference.T_enu_cam0
+    metrics = {"vo": drive_metrics(result.T_enu_vo, ref), "vo_nhc": drive_metrics(result.T_enu_vo_nhc, ref)}
+    expectations = tomllib.loads(scenario.read_text()).get("expectations", {})
+    vehicle = read_vehicle_csv(drive / "ground_truth" / "vehicle.csv")
+    return ScenarioRun(scenario.stem, expectations, ds, result, metrics, vehicle, config)
+
+
+def segment_rms(sr: ScenarioRun, seg: Segment) -> tuple[float, float]:
+    """Horizontal RMS of VO alone and VO+NHC over one segment, both restarted there from the truth.
+
+    Restarting isolates the segment: what NHC does on it is not mixed with the heading error the
+    drive carried in from earlier manoeuvres.
+    """
+    k0, k1 = seg.first, seg.last
+    ref_all = sr.reference
+    ref = Reference.from_T_ecef_cam0(ref_all.T_ecef_cam0[k0 : k1 + 1], "segment")
+    motions = sr.result.motions[k0 : k1 + 1]
+    t = sr.result.timestamps[k0 : k1 + 1]
+    v0, w0 = start_velocity(ref, t)
+    from stereovo.odometry import accumulate
+
+    T_vo = accumulate(ref.T_enu_cam0[0], motions[1:])
+    T_nhc, _ = run_filter_enu(motions, ref, v0, w0, sr.config)
+    e_vo = np.linalg.norm(T_vo[:, :2, 3] - ref.T_enu_cam0[:, :2, 3], axis=1)
+    e_nhc = np.linalg.norm(T_nhc[:, :2, 3] - ref.T_enu_cam0[:, :2, 3], axis=1)
+    return float(np.sqrt(np.mean(e_vo**2))), float(np.sqrt(np.mean(e_nhc**2)))
+
+
+#: filled by the tests, printed and written by the conftest's terminal summary
+SUMMARY: dict[str, dict] = {}
+
+
+def record(sr: ScenarioRun) -> None:
+    SUMMARY[sr.name] = {
+        "frames": sr.result.frames,
+        "distance_m": sr.metrics["vo"].distance_m,
+        "nhc_applied_fraction": float(sr.result.nhc_applied[1:].mean()),
+        "flagged_epochs": len(sr.result.flagged),
+        **{f"{est}_{k}": getattr(m, k) for est, m in sr.metrics.items()
+           for k in ("horizontal_rms_m", "horizontal_max_m", "relative_horizontal_error_pct")},
+        "nhc_gain": sr.metrics["vo"].horizontal_rms_m / max(sr.metrics["vo_nhc"].horizontal_rms_m, 1e-12),
+    }  # fmt: skip

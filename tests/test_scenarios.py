@@ -1,0 +1,95 @@
+"""The scenario suite: every scenario in scenarios/ with an [expectations] table, simulated once per
+session at full size (cached), estimated with VO alone and with VO+NHC, judged against exact truth.
+
+A new scenario is a new file: its [expectations] say what the estimators must reach there, e.g.
+
+    [expectations]
+    vo_max_rel_error_pct = 0.5      # relative horizontal error of VO alone at most this
+    vo_nhc_max_rel_error_pct = 0.3  # ... and of VO+NHC
+    nhc_gain_min = 1.2              # VO hRMS / VO+NHC hRMS at least this (NHC must help)
+    nhc_gain_max = 0.9              # ... at most this (NHC must hurt: a broken assumption)
+    nhc_valid = true                # NHC's assumption holds (checked on every straight segment)
+    suite = "default"               # or "slow": the long routes, run with -m slow / the benchmark
+
+Long scenarios are marked slow (``pytest -m slow``); the default run holds the short ones.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import scenario_suite as suite
+
+pytestmark = pytest.mark.render
+
+SHORT = suite.suite_scenarios(slow=False)
+LONG = suite.suite_scenarios(slow=True)
+PARAMS = [pytest.param(p, id=p.stem) for p in SHORT] + [pytest.param(p, id=p.stem, marks=pytest.mark.slow) for p in LONG]
+
+_RUNS: dict[str, suite.ScenarioRun] = {}
+
+#: shortest straight segment the property is checked on (frames; 3 s at 10 Hz)
+MIN_SEGMENT = 30
+
+
+@pytest.fixture(params=PARAMS)
+def scenario_run(request) -> suite.ScenarioRun:
+    path = request.param
+    if path.stem not in _RUNS:
+        pytest.importorskip("mujoco", reason="the scenario suite simulates its drives with MuJoCo")
+        _RUNS[path.stem] = suite.run_scenario(path)
+        suite.record(_RUNS[path.stem])
+    return _RUNS[path.stem]
+
+
+def test_no_epoch_is_flagged(scenario_run):
+    assert not scenario_run.result.flagged, [m.message for m in scenario_run.result.flagged[:3]]
+
+
+def test_accuracy_expectations(scenario_run):
+    sr, exp = scenario_run, scenario_run.expectations
+    vo, nhc = sr.metrics["vo"], sr.metrics["vo_nhc"]
+    gain = vo.horizontal_rms_m / nhc.horizontal_rms_m
+    checked = 0
+    if "vo_max_rel_error_pct" in exp:
+        assert vo.relative_horizontal_error_pct <= exp["vo_max_rel_error_pct"], vo
+        checked += 1
+    if "vo_nhc_max_rel_error_pct" in exp:
+        assert nhc.relative_horizontal_error_pct <= exp["vo_nhc_max_rel_error_pct"], nhc
+        checked += 1
+    if "nhc_gain_min" in exp:
+        assert gain >= exp["nhc_gain_min"], f"NHC gain {gain:.2f} < {exp['nhc_gain_min']}"
+        checked += 1
+    if "nhc_gain_max" in exp:
+        assert gain <= exp["nhc_gain_max"], f"NHC gain {gain:.2f} > {exp['nhc_gain_max']}: it should hurt here"
+        checked += 1
+    assert checked, f"{sr.name}: [expectations] names no accuracy bound"
+
+
+def test_nhc_does_not_increase_horizontal_rms_on_straight_segments(scenario_run):
+    sr = scenario_run
+    if not sr.expectations.get("nhc_valid", True):
+        pytest.skip(f"{sr.name}: NHC's assumption is broken on purpose (see test_accuracy_expectations)")
+    straights = [s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT]
+    assert straights, f"{sr.name} has no straight segment of {MIN_SEGMENT} frames"
+    for seg in straights:
+        rms_vo, rms_nhc = suite.segment_rms(sr, seg)
+        assert rms_nhc <= rms_vo, f"frames {seg.first}-{seg.last}: VO+NHC {rms_nhc:.4f} m > VO {rms_vo:.4f} m"
+
+
+def test_gate_switches_nhc_off_in_turns(scenario_run):
+    """Wherever the true yaw rate is clearly above the gate's threshold, NHC was not applied; and on
+    straights with a clearly small yaw rate it was (so the gate is not simply always shut)."""
+    sr = scenario_run
+    thr = sr.config.nhc.yaw_rate_threshold
+    yaw_rate = np.abs(sr.vehicle["yaw_rate"])
+    applied = sr.result.nhc_applied
+    turning = yaw_rate > 1.5 * thr
+    turning[0] = False
+    if turning.any():
+        assert not applied[turning].any(), f"NHC applied at {np.flatnonzero(applied & turning)[:5]} while turning"
+    calm = (yaw_rate < 0.5 * thr) & (sr.vehicle["v_forward"] > 1.0)
+    calm[0] = False
+    if sr.config.nhc.enabled and calm.any():
+        assert applied[calm].mean() > 0.9
