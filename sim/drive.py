@@ -1,0 +1,260 @@
+"""The drive loop: physics, driver, rendering and the KITTI writer, frame by frame.
+
+``simulate`` is resumable: frames whose two images are already on disk are not rendered again.
+Physics and ground truth are recomputed from the start on every run (a few milliseconds per
+frame, and deterministic), so an interrupted run continues exactly where it stopped.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable
+from concurrent.futures import Future, ThreadPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from sim import __version__
+from sim.controller import Driver, run_physics
+from sim.gl import BACKEND, mujoco
+from sim.kitti_writer import DriveWriter, drive_dir
+from sim.rig import RigSpec
+from sim.route import LABELS
+from sim.scenario import Scenario, ScenarioError, load_scenario
+from sim.scene import SceneOptions
+from sim.textures import ensure_textures
+from sim.traffic import OncomingTraffic
+from sim.truth import Truth, format_packet, oxts_packet, read_truth, slip_angle
+from sim.vehicle import build_vehicle, start
+from sim.windows import RenderWindows, texture_cache
+from sim.world import World
+
+START_TIME = "12:00:00"
+
+
+class SimulationError(RuntimeError):
+    """A drive that cannot be written (e.g. the output holds a different drive)."""
+
+
+@dataclass
+class FrameInfo:
+    """What a per-frame callback sees (tests use it to compare the files with MuJoCo itself)."""
+
+    k: int
+    t: float
+    truth: Truth
+    T_world_cam0: np.ndarray
+    rendered: bool
+    renderer: object | None  # sim.render.StereoRenderer when the frame was rendered
+    vehicle: object  # sim.vehicle.VehicleModel
+
+
+def simulator_version() -> str:
+    return f"stereovo-sim {__version__} (MuJoCo {mujoco.__version__})"
+
+
+def _hfield(world: World, res: float = 1.0, max_cells: int = 4_000_000):
+    """A height field of the world's ground for the physics (None when flat)."""
+    if world.flat:
+        return None
+    lo, hi = world.lo + 60.0, world.hi - 60.0
+    span = hi - lo
+    res = max(res, math.sqrt(span[0] * span[1] / max_cells))
+    nx, ny = int(span[0] / res) + 2, int(span[1] / res) + 2
+    xs = np.linspace(lo[0], lo[0] + (nx - 1) * res, nx)
+    ys = np.linspace(lo[1], lo[1] + (ny - 1) * res, ny)
+    X, Y = np.meshgrid(xs, ys)  # rows along y, as MuJoCo's height field data
+    h = world.height(np.c_[X.ravel(), Y.ravel()]).reshape(ny, nx)
+    return np.array([xs[0], xs[-1]]), np.array([ys[0], ys[-1]]), h
+
+
+def _check_meta(drive: Path, meta: dict) -> None:
+    path = drive / "sim_meta.json"
+    if not path.is_file():
+        if any((drive / "image_00" / "data").glob("*.png")):
+            raise SimulationError(f"{drive} holds images but no sim_meta.json: not a drive of this simulator; use another --out")
+        return
+    try:
+        old = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError) as exc:
+        raise SimulationError(f"{path} cannot be read ({exc}); delete the drive folder or use another --out") from exc
+    for key in ("fingerprint", "seed", "size", "simulator"):
+        if old.get(key) != meta.get(key):
+            raise SimulationError(
+                f"{drive} was written with {key} = {old.get(key)!r}, this run has {meta.get(key)!r}: "
+                "delete that drive folder or choose another --out"
+            )
+
+
+def _post(img: np.ndarray, gain: float, noise: float, rng: np.random.Generator | None) -> np.ndarray:
+    """Exposure gain and sensor noise on an 8-bit image."""
+    if gain == 1.0 and noise <= 0.0:
+        return img
+    x = img.astype(np.float32) * gain
+    if noise > 0.0 and rng is not None:
+        x += rng.standard_normal(x.shape, dtype=np.float32) * noise
+    return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+
+
+def simulate(
+    scenario: Path | str | Scenario,
+    out: Path | str,
+    frames: int | None = None,
+    size: tuple[int, int] | None = None,
+    seed: int | None = None,
+    progress: bool = True,
+    kitti_root: Path | str | None = None,
+    on_frame: Callable[[FrameInfo], None] | None = None,
+) -> Path:
+    """Simulate ``scenario`` into ``out`` (KITTI raw layout) and return the drive folder.
+
+    ``frames`` limits the number of frames (default: the scenario's, or the whole route); ``size``
+    (width, height) overrides the image size; ``seed`` the scenario's seed. Frames already on disk
+    from an earlier run of the same scenario, seed and size are kept and not rendered again.
+    """
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
+    seed = sc.seed if seed is None else int(seed)
+    rig = sc.rig(size)
+    route, timing, frame_times, georef = sc.build(seed)
+    n_default = sc.frames or (len(frame_times) if frame_times is not None else int(timing.duration * sc.rate_hz) + 11)
+    n_req = int(frames) if frames is not None else n_default
+    if n_req < 1:
+        raise ScenarioError(f"scenario {sc.source}: frames must be at least 1, got {n_req}")
+    out = Path(out)
+    drive = drive_dir(out, sc.date, sc.drive)
+    meta = _meta(sc, seed, rig, route, timing, georef)
+    _check_meta(drive, meta)
+    writer = DriveWriter(out, sc.date, sc.drive, rig)
+    n_total = max(n_req, writer.count_existing_pairs())
+    if frame_times is not None:
+        n_total = min(n_total, len(frame_times))
+    times = frame_times[:n_total] if frame_times is not None else np.arange(n_total) / sc.rate_hz
+    meta["frames"] = int(n_total)
+    meta["complete"] = False
+    writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta)  # marks the folder as ours
+
+    world = World(route, sc.world, seed)
+    vm = build_vehicle(sc.vehicle, rig, _hfield(world))
+    z0 = float(route.z[0])
+    start(vm, route.xy[0], z0, float(route.heading[0]), speed=sc.speed.initial_speed)
+    driver = Driver(route, timing, vm)
+    traffic = OncomingTraffic(route, sc.traffic.moving_cars, sc.traffic.speed, sc.traffic.spacing, sc.route["lane_offset"]) if sc.traffic.moving_cars else None
+    renderer = None
+    windows = None
+    pool = ThreadPoolExecutor(max_workers=1)
+    pending: list[Future] = []
+    t_prev = 0.0
+    try:
+        bar = tqdm(total=n_total, disable=not progress, unit="frame", desc=sc.name, dynamic_ncols=True)
+        for k in range(n_total):
+            t = float(times[k] - times[0])
+            run_physics(vm, driver, t)
+            tr = read_truth(vm)
+            T_wc = tr.T_world_veh() @ rig.T_veh_cam0
+            if traffic is not None:
+                traffic.step(t - t_prev, driver.state.s)
+            t_prev = t
+            writer.add(k, t, format_packet(oxts_packet(tr, georef)), T_wc, _vehicle_row(k, t, tr, driver, route, timing))
+            rendered = False
+            if not writer.has_pair(k):
+                if renderer is None:
+                    from sim.render import StereoRenderer
+
+                    renderer = StereoRenderer(rig)
+                    textures = ensure_textures(texture_cache(out))
+                    windows = RenderWindows(world, textures, rig, SceneOptions(moving_cars=sc.traffic.moving_cars))
+                _render_frame(renderer, windows, tr, traffic, world, sc, k, t)
+                left, right = renderer.render_pair()
+                gain = 1.0 + sc.camera.exposure_variation * math.sin(2 * math.pi * t / 23.0) * math.sin(2 * math.pi * t / 61.0 + 0.7)
+                rng = np.random.default_rng([seed, k]) if sc.camera.noise_sigma > 0 else None
+                left, right = _post(left, gain, sc.camera.noise_sigma, rng), _post(right, gain, sc.camera.noise_sigma, rng)
+                pending = [f for f in pending if not f.done()]
+                while len(pending) > 4:  # keep memory flat: at most a few pairs waiting for the disk
+                    pending.pop(0).result()
+                pending.append(pool.submit(writer.write_pair, k, left, right))
+                rendered = True
+            if on_frame is not None:
+                on_frame(FrameInfo(k, t, tr, T_wc, rendered, renderer if rendered else None, vm))
+            bar.update(1)
+        bar.close()
+        for f in pending:
+            f.result()
+        meta["complete"] = True
+        meta["render_models_built"] = windows.builds if windows else 0
+        if renderer is not None:
+            meta["gl_renderer"] = renderer.gl_renderer
+    finally:
+        for f in pending:
+            f.result()
+        pool.shutdown(wait=True)
+        if not meta["complete"]:  # interrupted: leave a consistent, shorter drive to resume from
+            n_ok = min(writer.count_existing_pairs(), len(writer.times))
+            writer.truncate(n_ok)
+            meta["frames"] = n_ok
+        writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta)
+        if renderer is not None:
+            renderer.close()
+    return drive
+
+
+def _render_frame(renderer, windows: RenderWindows, tr: Truth, traffic, world: World, sc: Scenario, k: int, t: float) -> None:
+    rw = windows.get(tr.p[:2])
+    if renderer.world is not rw:
+        renderer.load(rw)
+    renderer.set_rig_pose(tr.p, tr.R)
+    if traffic is not None:
+        for i, (p, yaw) in enumerate(traffic.poses(lambda s: float(np.interp(s, world.route.s, world.route.z)))):
+            renderer.set_car(i, p, yaw)
+    if sc.lighting.varying:
+        m = rw.model
+        az = math.radians(140.0 + 25.0 * math.sin(2 * math.pi * t / 90.0))
+        el = math.radians(50.0 + 8.0 * math.sin(2 * math.pi * t / 47.0))
+        m.light_dir[0] = [-math.cos(el) * math.cos(az), -math.cos(el) * math.sin(az), -math.sin(el)]
+        m.light_diffuse[0] = [0.62 * (1.0 + 0.15 * math.sin(2 * math.pi * t / 31.0))] * 3
+    renderer.update()
+
+
+def _vehicle_row(k: int, t: float, tr: Truth, driver: Driver, route, timing) -> list:
+    from scipy.spatial.transform import Rotation
+
+    yaw, pitch, roll = Rotation.from_matrix(tr.R).as_euler("ZYX")
+    i = driver.state.i_path
+    h = float(route.heading[i])
+    e = -(tr.p[0] - route.xy[i, 0]) * math.sin(h) + (tr.p[1] - route.xy[i, 1]) * math.cos(h)
+    label = "stopped" if driver.state.holding else LABELS[int(route.label[i])]
+    delta = math.atan(0.5 * (math.tan(tr.steer[0]) + math.tan(tr.steer[1])))  # bicycle-equivalent angle
+    _, v_ref, _ = timing.at(t)
+    return [k, t, float(tr.v_body[0]), float(tr.v_body[1]), float(tr.v_body[2]), float(tr.w_body[2]), delta,
+            tr.steer[0], tr.steer[1], slip_angle(tr.v_body), float(tr.p[0]), float(tr.p[1]), float(tr.p[2]),
+            float(roll), float(pitch), float(yaw), float(driver.state.s), float(e), float(v_ref), label]  # fmt: skip
+
+
+def _meta(sc: Scenario, seed: int, rig: RigSpec, route, timing, georef) -> dict:
+    return {
+        "scenario": sc.name,
+        "scenario_file": sc.source.name,
+        "description": sc.description,
+        "fingerprint": sc.fingerprint(),
+        "seed": seed,
+        "simulator": simulator_version(),
+        "gl_backend": BACKEND,
+        "size": [rig.width, rig.height],
+        "rate_hz": sc.rate_hz,
+        "fx": rig.fx, "fy": rig.fy, "u0": rig.u0, "v0": rig.v0, "baseline": rig.baseline,
+        "lever_arm_rear_axle_to_cam0": list(rig.lever_arm),
+        "lever_arm_frame": "vehicle: x forward, y left, z up; origin rear-axle midpoint at wheel-centre height",
+        "mount_rpy_deg": list(rig.mount_rpy_deg),
+        "R_vehicle_cam0": rig.R_veh_cam0.tolist(),
+        "georeference": {"lat": georef[0], "lon": georef[1], "alt": georef[2]},
+        "route_length_m": route.length,
+        "route_duration_s": timing.duration,
+        "route_type": sc.route.get("type", "scripted"),
+        "replay_oxts": sc.route.get("oxts"),
+        "moving_cars": sc.traffic.moving_cars,
+        "lighting_varying": sc.lighting.varying,
+        "noise_sigma": sc.camera.noise_sigma,
+        "exposure_variation": sc.camera.exposure_variation,
+    }  # fmt: skip
