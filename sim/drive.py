@@ -99,6 +99,49 @@ def _post(img: np.ndarray, gain: float, noise: float, rng: np.random.Generator |
     return np.clip(np.rint(x), 0, 255).astype(np.uint8)
 
 
+@dataclass
+class PhysicsRun:
+    """A scenario's car set up at its start: step it with ``advance(t)`` and read ``truth()``."""
+
+    scenario: Scenario
+    seed: int
+    route: object
+    timing: object
+    frame_times: np.ndarray | None
+    georef: tuple[float, float, float]
+    world: World
+    vehicle: object
+    driver: Driver
+
+    def advance(self, t: float) -> Truth:
+        run_physics(self.vehicle, self.driver, t)
+        return read_truth(self.vehicle)
+
+    def default_frames(self) -> int:
+        sc = self.scenario
+        if sc.frames:
+            return sc.frames
+        if self.frame_times is not None:
+            return len(self.frame_times)
+        return int(self.timing.time_at(self.route.length) * sc.rate_hz) + 1
+
+    def times(self, n: int) -> np.ndarray:
+        if self.frame_times is not None:
+            return np.asarray(self.frame_times[:n]) - self.frame_times[0]
+        return np.arange(n) / self.scenario.rate_hz
+
+
+def physics_run(scenario: Path | str | Scenario, seed: int | None = None, kitti_root: Path | str | None = None, rig: RigSpec | None = None) -> PhysicsRun:
+    """Route, world layout, car and driver of a scenario, ready to drive (no rendering)."""
+    sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
+    seed = sc.seed if seed is None else int(seed)
+    route, timing, frame_times, georef = sc.build(seed)
+    world = World(route, sc.world, seed)
+    vm = build_vehicle(sc.vehicle, rig or sc.rig(), _hfield(world))
+    start(vm, route.xy[0], float(route.z[0]), float(route.heading[0]), speed=sc.speed.initial_speed)
+    return PhysicsRun(sc, seed, route, timing, frame_times, georef, world, vm, Driver(route, timing, vm))
+
+
 def simulate(
     scenario: Path | str | Scenario,
     out: Path | str,
@@ -116,11 +159,11 @@ def simulate(
     from an earlier run of the same scenario, seed and size are kept and not rendered again.
     """
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
-    seed = sc.seed if seed is None else int(seed)
     rig = sc.rig(size)
-    route, timing, frame_times, georef = sc.build(seed)
-    n_default = sc.frames or (len(frame_times) if frame_times is not None else int(timing.duration * sc.rate_hz) + 11)
-    n_req = int(frames) if frames is not None else n_default
+    run = physics_run(sc, seed, rig=rig)
+    seed, route, timing, frame_times, georef, world = run.seed, run.route, run.timing, run.frame_times, run.georef, run.world
+    vm, driver = run.vehicle, run.driver
+    n_req = int(frames) if frames is not None else run.default_frames()
     if n_req < 1:
         raise ScenarioError(f"scenario {sc.source}: frames must be at least 1, got {n_req}")
     out = Path(out)
@@ -131,16 +174,11 @@ def simulate(
     n_total = max(n_req, writer.count_existing_pairs())
     if frame_times is not None:
         n_total = min(n_total, len(frame_times))
-    times = frame_times[:n_total] if frame_times is not None else np.arange(n_total) / sc.rate_hz
+    times = run.times(n_total)
     meta["frames"] = int(n_total)
     meta["complete"] = False
     writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta)  # marks the folder as ours
 
-    world = World(route, sc.world, seed)
-    vm = build_vehicle(sc.vehicle, rig, _hfield(world))
-    z0 = float(route.z[0])
-    start(vm, route.xy[0], z0, float(route.heading[0]), speed=sc.speed.initial_speed)
-    driver = Driver(route, timing, vm)
     traffic = OncomingTraffic(route, sc.traffic.moving_cars, sc.traffic.speed, sc.traffic.spacing, sc.route["lane_offset"]) if sc.traffic.moving_cars else None
     renderer = None
     windows = None
@@ -150,9 +188,8 @@ def simulate(
     try:
         bar = tqdm(total=n_total, disable=not progress, unit="frame", desc=sc.name, dynamic_ncols=True)
         for k in range(n_total):
-            t = float(times[k] - times[0])
-            run_physics(vm, driver, t)
-            tr = read_truth(vm)
+            t = float(times[k])
+            tr = run.advance(t)
             T_wc = tr.T_world_veh() @ rig.T_veh_cam0
             if traffic is not None:
                 traffic.step(t - t_prev, driver.state.s)
@@ -250,7 +287,7 @@ def _meta(sc: Scenario, seed: int, rig: RigSpec, route, timing, georef) -> dict:
         "R_vehicle_cam0": rig.R_veh_cam0.tolist(),
         "georeference": {"lat": georef[0], "lon": georef[1], "alt": georef[2]},
         "route_length_m": route.length,
-        "route_duration_s": timing.duration,
+        "route_duration_s": timing.time_at(route.length),
         "route_type": sc.route.get("type", "scripted"),
         "replay_oxts": sc.route.get("oxts"),
         "moving_cars": sc.traffic.moving_cars,

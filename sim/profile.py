@@ -1,7 +1,7 @@
 """Speed profiles and the timing reference the car's controller follows.
 
 A scripted route gets a speed limit per path sample (cruise speed, slower where the lateral
-acceleration v^2 * |curvature| would exceed a limit, zero at stops and at the end), made feasible by
+acceleration v^2 * |curvature| would exceed a limit, zero at stops), made feasible by
 a forward pass (acceleration limit) and a backward pass (deceleration limit). Integrating it in time,
 with the standing time of each stop inserted, gives s_ref(t) and v_ref(t). A replay takes s_ref(t)
 from the recorded drive instead.
@@ -37,6 +37,17 @@ class TimingProfile:
     def duration(self) -> float:
         return float(self.t[-1])
 
+    def time_at(self, s: float) -> float:
+        """First time the reference reaches arc length ``s``."""
+        i = int(np.searchsorted(self.s, s))
+        if i >= len(self.s):
+            return float(self.t[-1])
+        if i == 0:
+            return float(self.t[0])
+        s0, s1 = self.s[i - 1], self.s[i]
+        f = 0.0 if s1 <= s0 else (s - s0) / (s1 - s0)
+        return float(self.t[i - 1] + f * (self.t[i] - self.t[i - 1]))
+
     def at(self, t: float) -> tuple[float, float, float]:
         """(s_ref, v_ref, a_ref) at time ``t`` (held at the end)."""
         s = float(np.interp(t, self.t, self.s))
@@ -55,8 +66,6 @@ def speed_limit(route: Route, lim: SpeedLimits, preview: float = 6.0) -> np.ndar
     w = max(1, int(preview / max(np.diff(s).mean(), 1e-6)))
     k_max = np.array([kappa[max(0, i - w) : i + w + 1].max() for i in range(len(kappa))])
     v = np.minimum(lim.cruise, np.sqrt(lim.lateral_accel / np.maximum(k_max, 1e-9)))
-    end = int(np.searchsorted(s, route.length))
-    v[end:] = 0.0
     for s_stop, _ in route.stops:
         v[int(np.searchsorted(s, s_stop))] = 0.0
     v[0] = min(v[0], lim.initial_speed)
@@ -69,10 +78,13 @@ def speed_limit(route: Route, lim: SpeedLimits, preview: float = 6.0) -> np.ndar
 
 
 def scripted_timing(route: Route, lim: SpeedLimits) -> TimingProfile:
-    """Integrate the speed limit in time, standing still for each stop's duration."""
+    """Integrate the speed limit in time, standing still for each stop's duration.
+
+    The reference runs on over the straight run-out beyond the route's end (the car does not brake
+    at the end of a route; a drive simply ends when the car gets there)."""
     v = speed_limit(route, lim)
     s = route.s
-    end = int(np.searchsorted(s, route.length))
+    end = len(s) - 1
     stop_at = {int(np.searchsorted(s, s_stop)): d for s_stop, d in route.stops}
     t_list, s_list, v_list = [0.0], [s[0]], [v[0]]
     t = 0.0

@@ -310,9 +310,14 @@ class World:
         while sig < length - 10.0:
             lot = rng.uniform(14.0, 22.0)
             i0, i1 = np.searchsorted(ol.sigma, [sig, min(sig + lot, length - 0.5)])
-            if i1 - i0 < 4 or np.ptp(heading[i0:i1]) > math.radians(40):
-                sig += 4.0  # a corner: try a little further on
-                continue
+            turn = np.ptp(heading[i0:i1]) if i1 - i0 >= 4 else np.inf
+            if turn > math.radians(40):  # a curved frontage (cul-de-sac, roundabout): narrower lots
+                lot = 11.0
+                i1 = np.searchsorted(ol.sigma, min(sig + lot, length - 0.5))
+                turn = np.ptp(heading[i0:i1]) if i1 - i0 >= 4 else np.inf
+                if turn > math.radians(80):
+                    sig += 4.0  # a corner: try a little further on
+                    continue
             self._lot(ol, rng, sig, lot)
             sig += lot
 
@@ -345,7 +350,7 @@ class World:
                         self._add(line[len(line) // 2], props.hedge, seg, float(rng.uniform(1.1, 1.7)), kind="hedge")
         # the house
         if rng.random() < st.houses:
-            w = min(rng.uniform(8.0, 12.5), lot - 3.0)
+            w = min(rng.uniform(8.0, 12.5), lot - 2.5)
             d = rng.uniform(8.0, 11.0)
             yard = rng.uniform(*st.front_yard)
             for shrink in (0.0, 2.0):
