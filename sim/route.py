@@ -100,7 +100,9 @@ class RouteBuilder:
         self.run = []
 
     def _line(self, length: float, label: int, axis: bool = True) -> None:
-        n = max(1, int(round(length / DS)))
+        if length <= 1e-9:
+            return
+        n = max(1, math.ceil(length / DS - 1e-9))  # steps of at most DS
         step = length / n
         c, s = math.cos(self.psi), math.sin(self.psi)
         for _ in range(n):
@@ -112,8 +114,10 @@ class RouteBuilder:
 
     def _arc(self, radius: float, sweep: float, label: int, axis: bool = True) -> None:
         """Circular arc of ``radius`` turning by ``sweep`` radians (> 0 left)."""
+        if abs(sweep) < 1e-12:
+            return
         length = abs(sweep) * radius
-        n = max(1, int(round(length / DS)))
+        n = max(1, math.ceil(length / DS - 1e-9))  # steps of at most DS
         k = math.copysign(1.0 / radius, sweep)
         cx = self.x - math.sin(self.psi) / k
         cy = self.y + math.cos(self.psi) / k

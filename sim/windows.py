@@ -10,6 +10,7 @@ the route's length. The last two models are kept, for cars that hover near a cel
 from __future__ import annotations
 
 import math
+import os
 from collections import OrderedDict
 from pathlib import Path
 
@@ -63,5 +64,17 @@ class RenderWindows:
 
 
 def texture_cache(out: Path) -> Path:
-    """Where generated textures are kept: beside the drives, shared by all of them."""
+    """Where generated textures are kept (generated once, then reused by every drive):
+    ``$STEREOVO_SIM_CACHE``, else ``$XDG_CACHE_HOME/stereovo/textures`` (``~/.cache``), else
+    beside the drives in ``<out>/.sim_cache/textures`` when the home cache is not writable."""
+    env = os.environ.get("STEREOVO_SIM_CACHE")
+    if env:
+        return Path(env) / "textures"
+    home = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "stereovo" / "textures"
+    try:
+        home.mkdir(parents=True, exist_ok=True)
+        if os.access(home, os.W_OK):
+            return home
+    except OSError:
+        pass
     return Path(out) / ".sim_cache" / "textures"

@@ -1,0 +1,81 @@
+"""Scenario files: every shipped file loads; bad files fail with the file (and segment) named."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+from sim.scenario import ScenarioError, load_scenario
+from tests.sim.conftest import REPO, SCENARIOS, SHORT
+
+
+def test_every_shipped_scenario_loads_and_builds(monkeypatch, tmp_path):
+    monkeypatch.setenv("STEREOVO_KITTI", str(tmp_path))  # replays need a KITTI root to load
+    names = {p.stem for p in SCENARIOS.glob("*.toml")}
+    assert set(SHORT) <= names
+    for p in sorted(SCENARIOS.glob("*.toml")):
+        sc = load_scenario(p)
+        assert sc.name == p.stem
+        if sc.route["type"] == "scripted":
+            route, timing, _, _ = sc.build()
+            duration = timing.time_at(route.length)
+            if p.stem in SHORT:
+                assert 20.0 <= duration <= 40.0, f"{p.name}: {duration:.1f} s"
+
+
+def _write(tmp_path: Path, text: str) -> Path:
+    p = tmp_path / "bad.toml"
+    p.write_text(text)
+    return p
+
+
+GOOD = '[route]\nsegments = [ { straight = 50 } ]\n'
+
+
+def test_expectations_table_is_ignored_and_not_part_of_the_fingerprint(tmp_path):
+    a = load_scenario(_write(tmp_path, GOOD))
+    b = load_scenario(_write(tmp_path, GOOD + '\n[expectations]\nvo_nhc_relative_horizontal_pct = 0.5\nanything = "x"\n'))
+    assert a.fingerprint() == b.fingerprint()
+    c = load_scenario(_write(tmp_path, '[route]\nsegments = [ { straight = 51 } ]\n'))
+    assert c.fingerprint() != a.fingerprint()
+
+
+@pytest.mark.parametrize(
+    "text,message",
+    [
+        ("[route]\nsegments = [ { straight = 50 } ]\n[wheather]\nsun = 1\n", "unknown keys or tables"),
+        ("[route]\nsegments = [ { straight = 50 }, { spiral = 3 } ]\n", "segment 1"),
+        ("[route]\nsegments = [ { turn = 90, radius = 1 } ]\n", "segment 0 (turn) radius"),
+        ("[route]\nsegments = [ { roundabout = 45 } ]\n", "exit must be"),
+        ("[route]\nsegments = []\n", "non-empty"),
+        ("[route]\ntype = 'replay'\noxts = '/abs/path'\n", "relative to the KITTI root"),
+        ("[route]\nsegments = [ { straight = 50 } ]\n[camera]\nmount_rpy_deg = [0, 1]\n", "mount_rpy_deg"),
+        ("[route]\nsegments = [ { straight = 50 } ]\n[speed]\ncruise = 'fast'\n", "speed.cruise"),
+        ("route = [\n", "not valid TOML"),
+        ("size = [10, 10]\n[route]\nsegments = [ { straight = 50 } ]\n", "size"),
+    ],
+)
+def test_bad_scenarios_name_the_file_and_the_fault(tmp_path, text, message):
+    p = _write(tmp_path, text)
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    assert str(p) in str(exc.value) and message in str(exc.value)
+
+
+def test_missing_file_and_missing_kitti_root(tmp_path, monkeypatch):
+    with pytest.raises(ScenarioError, match="file not found"):
+        load_scenario(tmp_path / "nope.toml")
+    p = _write(tmp_path, "[route]\ntype = 'replay'\noxts = 'reference/oxts/x'\n")
+    with pytest.raises(ScenarioError, match="KITTI"):
+        load_scenario(p, kitti_root=tmp_path / "absent")
+
+
+def test_sim_never_imports_the_estimator():
+    """sim/ and the estimator meet only in files on disk (and the CLI)."""
+    for path in (REPO / "sim").rglob("*.py"):
+        tree = ast.parse(path.read_text())
+        for node in ast.walk(tree):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
+            assert not any(n == "stereovo" or n.startswith("stereovo.") for n in names), f"{path} imports {names}"
