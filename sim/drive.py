@@ -138,7 +138,7 @@ def physics_run(scenario: Path | str | Scenario, seed: int | None = None, kitti_
     route, timing, frame_times, georef = sc.build(seed)
     world = World(route, sc.world, seed)
     vm = build_vehicle(sc.vehicle, rig or sc.rig(), _hfield(world))
-    start(vm, route.xy[0], float(route.z[0]), float(route.heading[0]), speed=sc.speed.initial_speed)
+    start(vm, route.xy[0], float(route.z[0]), float(route.heading[0]), speed=float(timing.v[0]))
     return PhysicsRun(sc, seed, route, timing, frame_times, georef, world, vm, Driver(route, timing, vm))
 
 
