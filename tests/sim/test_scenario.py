@@ -79,3 +79,13 @@ def test_sim_never_imports_the_estimator():
         for node in ast.walk(tree):
             names = [a.name for a in node.names] if isinstance(node, ast.Import) else [node.module or ""] if isinstance(node, ast.ImportFrom) else []
             assert not any(n == "stereovo" or n.startswith("stereovo.") for n in names), f"{path} imports {names}"
+
+
+@pytest.mark.parametrize("name,length,frames", [("residential_1", 2205.0, 2762), ("residential_2", 4129.0, 5177), ("residential_3", 5060.0, 4663)])
+def test_long_routes_have_the_papers_lengths_and_frame_counts(name, length, frames):
+    sc = load_scenario(SCENARIOS / f"{name}.toml")
+    route, timing, _, _ = sc.build()
+    assert sc.frames == frames
+    assert abs(route.length - length) / length < 0.01
+    # the car reaches the end of the route within 1 % of the drive's duration
+    assert abs(timing.time_at(route.length) * sc.rate_hz - frames) / frames < 0.01
