@@ -8,11 +8,13 @@ world size (metres) the caller passes as ``tile``. Faces are counter-clockwise s
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 UP = np.array([0.0, 0.0, 1.0])
+_QUAD = np.array([[0, 1, 2], [0, 2, 3]])
 
 
 @dataclass
@@ -27,8 +29,10 @@ class MeshBuilder:
 
     def add(self, v: np.ndarray, n: np.ndarray, uv: np.ndarray, f: np.ndarray) -> None:
         v = np.asarray(v, dtype=float).reshape(-1, 3)
+        nn = np.empty_like(v)
+        nn[:] = n  # one normal for all, or one per vertex
         self.verts.append(v)
-        self.normals.append(np.broadcast_to(np.asarray(n, dtype=float), v.shape))
+        self.normals.append(nn)
         self.uvs.append(np.asarray(uv, dtype=float).reshape(-1, 2))
         self.faces.append(np.asarray(f, dtype=np.int64).reshape(-1, 3) + self.count)
         self.count += len(v)
@@ -41,6 +45,16 @@ class MeshBuilder:
         for v, n, uv, f in zip(other.verts, other.normals, other.uvs, other.faces):
             self.add(v @ R.T + t, np.asarray(n) @ R.T, uv, f - offset)
             offset += len(v)
+
+    def compact(self) -> MeshBuilder:
+        """The same triangles in single float32/int32 arrays (a quarter of the memory, for caching)."""
+        if self.empty():
+            return MeshBuilder()
+        v, n, uv, f = self.arrays()
+        out = MeshBuilder()
+        out.verts, out.normals, out.uvs = [v.astype(np.float32)], [n.astype(np.float32)], [uv.astype(np.float32)]
+        out.faces, out.count = [f.astype(np.int32)], len(v)
+        return out
 
     def empty(self) -> bool:
         return self.count == 0
@@ -57,20 +71,24 @@ class MeshBuilder:
     def quad(self, p: np.ndarray, uv: np.ndarray, normal: np.ndarray | None = None) -> None:
         """Four corners ``p`` (4,3) counter-clockwise seen from the front, with their uv (4,2)."""
         p = np.asarray(p, dtype=float)
-        if normal is None:
-            normal = np.cross(p[1] - p[0], p[2] - p[0])
-            normal = normal / max(np.linalg.norm(normal), 1e-12)
-        self.add(p, normal, uv, [[0, 1, 2], [0, 2, 3]])
+        if normal is None:  # cross product written out: numpy's is slow for one small vector
+            ax, ay, az = p[1] - p[0]
+            bx, by, bz = p[2] - p[0]
+            nx, ny, nz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+            norm = max(math.sqrt(nx * nx + ny * ny + nz * nz), 1e-12)
+            normal = (nx / norm, ny / norm, nz / norm)
+        self.add(p, normal, uv, _QUAD)
 
     def wall(self, a: np.ndarray, b: np.ndarray, z0: float, z1: float, tile: tuple[float, float], u0: float = 0.0, v0: float = 0.0) -> None:
         """Vertical rectangle from ground point ``a`` to ``b`` (its front is on the right of a->b)."""
-        a, b = np.asarray(a, float), np.asarray(b, float)
-        length = float(np.linalg.norm(b[:2] - a[:2]))
+        ax, ay, bx, by = float(a[0]), float(a[1]), float(b[0]), float(b[1])
+        length = math.hypot(bx - ax, by - ay)
         # (a, b, b-top, a-top) is counter-clockwise seen from the right of a->b; u runs from a to b
-        p = np.array([[a[0], a[1], z0], [b[0], b[1], z0], [b[0], b[1], z1], [a[0], a[1], z1]])
-        u = np.array([u0, u0 + length, u0 + length, u0]) / tile[0]
-        v = np.array([v0, v0, v0 + (z1 - z0), v0 + (z1 - z0)]) / tile[1]
-        self.quad(p, np.stack([u, v], axis=1))
+        p = np.array([[ax, ay, z0], [bx, by, z0], [bx, by, z1], [ax, ay, z1]])
+        ua, ub = u0 / tile[0], (u0 + length) / tile[0]
+        va, vb = v0 / tile[1], (v0 + (z1 - z0)) / tile[1]
+        normal = ((by - ay) / max(length, 1e-12), -(bx - ax) / max(length, 1e-12), 0.0)
+        self.quad(p, np.array([[ua, va], [ub, va], [ub, vb], [ua, vb]]), normal)
 
     def box(self, center: np.ndarray, half: np.ndarray, yaw: float, tile: tuple[float, float], top: bool = True, bottom: bool = False) -> None:
         """An upright box rotated by ``yaw`` about z; sides get uv by their own width and height."""

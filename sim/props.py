@@ -61,7 +61,7 @@ def house(out: Builders, center: np.ndarray, yaw: float, width: float, depth: fl
         a, b = xy[k], xy[(k + 1) % 4]
         length = float(np.linalg.norm(b - a))
         u0 = -0.5 * (length % bay)  # centre the window bays on the wall
-        fb.wall(np.r_[a, z0], np.r_[b, z0], z0 - 0.3, z0 + wall_h, TILE["facade"], u0=u0, v0=-0.3)
+        fb.wall(a, b, z0 - 0.3, z0 + wall_h, TILE["facade"], u0=u0, v0=-0.3)
     # gables on the two short ends (ridge along the width, parallel to the street)
     pitch = math.radians(rng.uniform(28.0, 42.0))
     ridge_h = hd * math.tan(pitch)
@@ -93,7 +93,7 @@ def house(out: Builders, center: np.ndarray, yaw: float, width: float, depth: fl
     xc = -hw + 0.5 * (width - nb * bay) + (k + 0.5) * bay
     front = c[:2] + (hd + 0.03) * ey
     a, b = front + (xc + 0.6) * ex, front + (xc - 0.6) * ex
-    out.setdefault("door", MeshBuilder()).wall(np.r_[a, z0], np.r_[b, z0], z0, z0 + 2.2, TILE["door"])
+    out.setdefault("door", MeshBuilder()).wall(a, b, z0, z0 + 2.2, TILE["door"])
     # a chimney on some roofs
     if rng.random() < 0.5:
         p = c[:2] + rng.uniform(-0.6, 0.6) * hw * ex + 0.3 * hd * ey
@@ -113,7 +113,7 @@ def garage(out: Builders, center: np.ndarray, yaw: float, seed: int) -> None:
     out.setdefault("roof_flat", MeshBuilder()).box(np.r_[c[:2], z0 + h + 0.1], np.array([w / 2 + 0.1, d / 2 + 0.1, 0.1]), yaw, TILE["plain"])
     front = c[:2] + (d / 2 + 0.03) * ey
     a, b = front + 1.3 * ex, front - 1.3 * ex
-    out.setdefault("garage", MeshBuilder()).wall(np.r_[a, z0], np.r_[b, z0], z0, z0 + 2.1, TILE["garage"])
+    out.setdefault("garage", MeshBuilder()).wall(a, b, z0, z0 + 2.1, TILE["garage"])
 
 
 def fence(out: Builders, pts: np.ndarray, height: float) -> None:
@@ -129,7 +129,7 @@ def fence(out: Builders, pts: np.ndarray, height: float) -> None:
         u += seg
     post = out.setdefault("metal", MeshBuilder())
     for p in pts:
-        post.box(np.r_[p[:2], p[2] + 0.5 * (height + 0.1)], np.array([0.05, 0.05, 0.5 * (height + 0.1)]), 0.0, TILE["plain"])
+        post.box(np.array([p[0], p[1], p[2] + 0.5 * (height + 0.1)]), np.array([0.05, 0.05, 0.5 * (height + 0.1)]), 0.0, TILE["plain"])
 
 
 def hedge(out: Builders, pts: np.ndarray, height: float, width: float = 0.8) -> None:
@@ -141,7 +141,7 @@ def hedge(out: Builders, pts: np.ndarray, height: float, width: float = 0.8) -> 
         if seg < 0.2:
             continue
         mid = 0.5 * (a + b)
-        hb.box(np.r_[mid[:2], mid[2] + height / 2], np.array([seg / 2 + 0.2, width / 2, height / 2]), math.atan2(d[1], d[0]), TILE["hedge"])
+        hb.box(np.array([mid[0], mid[1], mid[2] + height / 2]), np.array([seg / 2 + 0.2, width / 2, height / 2]), math.atan2(d[1], d[0]), TILE["hedge"])
 
 
 def tree(out: Builders, base: np.ndarray, seed: int, scale: float = 1.0) -> None:

@@ -132,7 +132,7 @@ Item = tuple[Callable[..., None], tuple[Any, ...]]
 class World:
     """The world of a route; ``tile_meshes(key)`` builds the meshes of one map tile."""
 
-    def __init__(self, route: Route, style: WorldStyle | None = None, seed: int = 0, cache_tiles: int = 160):
+    def __init__(self, route: Route, style: WorldStyle | None = None, seed: int = 0, cache_tiles: int = 120):
         self.route = route
         self.style = style or WorldStyle()
         self.seed = seed
@@ -187,6 +187,7 @@ class World:
         out: dict[str, MeshBuilder] = {}
         for func, args in self.items.get(key, []):
             func(out, *args)
+        out = {mat: mb.compact() for mat, mb in out.items() if not mb.empty()}
         self._cache[key] = out
         while len(self._cache) > self._cache_tiles:
             self._cache.popitem(last=False)
