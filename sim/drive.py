@@ -29,7 +29,7 @@ from sim.textures import ensure_textures
 from sim.traffic import OncomingTraffic
 from sim.truth import Truth, format_packet, oxts_packet, read_truth, slip_angle
 from sim.vehicle import build_vehicle, start
-from sim.windows import RenderWindows, texture_cache
+from sim.windows import RenderWindows, release_free_memory, texture_cache
 from sim.world import World
 
 START_TIME = "12:00:00"
@@ -241,6 +241,7 @@ def _render_frame(renderer, windows: RenderWindows, tr: Truth, traffic, world: W
     rw = windows.get(tr.p[:2])
     if renderer.world is not rw:
         renderer.load(rw)
+        release_free_memory()
     renderer.set_rig_pose(tr.p, tr.R)
     if traffic is not None:
         for i, (p, yaw) in enumerate(traffic.poses(lambda s: float(np.interp(s, world.route.s, world.route.z)))):

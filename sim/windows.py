@@ -63,6 +63,17 @@ class RenderWindows:
         return rw
 
 
+def release_free_memory() -> None:
+    """Hand memory freed by a dropped render model back to the system (glibc keeps it otherwise,
+    fragmented, and the process would look as if it grew with every rebuild). No-op elsewhere."""
+    try:
+        import ctypes
+
+        ctypes.CDLL("libc.so.6").malloc_trim(0)
+    except (OSError, AttributeError):
+        pass
+
+
 def texture_cache(out: Path) -> Path:
     """Where generated textures are kept (generated once, then reused by every drive):
     ``$STEREOVO_SIM_CACHE``, else ``$XDG_CACHE_HOME/stereovo/textures`` (``~/.cache``), else
