@@ -177,7 +177,7 @@ def simulate(
     times = run.times(n_total)
     meta["frames"] = int(n_total)
     meta["complete"] = False
-    writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta)  # marks the folder as ours
+    writer.write_meta(meta)  # marks the folder as this scenario's before any image is written
 
     traffic = OncomingTraffic(route, sc.traffic.moving_cars, sc.traffic.speed, sc.traffic.spacing, sc.route["lane_offset"]) if sc.traffic.moving_cars else None
     renderer = None
@@ -208,9 +208,8 @@ def simulate(
                 gain = 1.0 + sc.camera.exposure_variation * math.sin(2 * math.pi * t / 23.0) * math.sin(2 * math.pi * t / 61.0 + 0.7)
                 rng = np.random.default_rng([seed, k]) if sc.camera.noise_sigma > 0 else None
                 left, right = _post(left, gain, sc.camera.noise_sigma, rng), _post(right, gain, sc.camera.noise_sigma, rng)
-                pending = [f for f in pending if not f.done()]
-                while len(pending) > 4:  # keep memory flat: at most a few pairs waiting for the disk
-                    pending.pop(0).result()
+                while pending and (pending[0].done() or len(pending) > 4):  # at most a few pairs wait for the disk
+                    pending.pop(0).result()  # (re-raises a failed write)
                 pending.append(pool.submit(writer.write_pair, k, left, right))
                 rendered = True
             if on_frame is not None:

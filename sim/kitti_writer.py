@@ -164,6 +164,9 @@ class DriveWriter:
         self.poses.append((self._T0_inv @ T_world_cam0)[:3, :4].copy())
         self.vehicle_rows.append(vehicle_row)
 
+    def write_meta(self, meta: dict) -> None:
+        atomic_write_text(self.dir / "sim_meta.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
+
     def finish(self, start_time: np.datetime64, meta: dict) -> None:
         """Timestamps, poses, vehicle table and metadata for the frames added so far."""
         stamps = format_timestamps(start_time, self.times)
@@ -178,7 +181,7 @@ class DriveWriter:
         for row in self.vehicle_rows:
             wr.writerow([f"{x:.9g}" if isinstance(x, float) else x for x in row])
         atomic_write_text(self.dir / "ground_truth" / "vehicle.csv", buf.getvalue())
-        atomic_write_text(self.dir / "sim_meta.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
+        self.write_meta(meta)
 
     def truncate(self, n: int) -> None:
         """Keep the ground truth of frames 0..n-1 only (an interrupted run: frames without images)."""
