@@ -26,7 +26,7 @@ from scipy.ndimage import gaussian_filter1d
 from scipy.spatial import cKDTree
 
 from sim import props
-from sim.meshgen import UP, MeshBuilder
+from sim.meshgen import MeshBuilder
 from sim.route import Route, Strip
 from sim.scene import TILE_M, tile_key
 
@@ -519,4 +519,4 @@ def _runs(mask: np.ndarray) -> list[np.ndarray]:
     return np.split(idx, breaks + 1)
 
 
-__all__ = ["World", "WorldStyle", "UP"]
+__all__ = ["World", "WorldStyle"]

@@ -4,7 +4,6 @@ surfaces they show (which pins the principal point and the pixel-centre conventi
 
 from __future__ import annotations
 
-from pathlib import Path
 
 import cv2
 import numpy as np
