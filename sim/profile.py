@@ -69,6 +69,7 @@ def speed_limit(route: Route, lim: SpeedLimits, preview: float = 6.0) -> np.ndar
     for s_stop, _ in route.stops:
         v[int(np.searchsorted(s, s_stop))] = 0.0
     v[0] = min(v[0], lim.initial_speed)
+    v[-1] = 0.0  # the car comes to rest at the far end of the run-out (past the route's end)
     ds = np.diff(s)
     for i in range(1, len(v)):  # forward: v^2 <= v_prev^2 + 2 a ds
         v[i] = min(v[i], np.sqrt(v[i - 1] ** 2 + 2 * lim.accel * ds[i - 1]))
