@@ -33,7 +33,7 @@ def find_raw_drives(root: Path) -> dict[str, Path]:
 
 
 def bench_kitti(root: Path, out: Path, config: Path | None = None, console: Console | None = None,
-                scratch: Path = Path("runs") / "bench-kitti") -> dict[str, Path]:
+                scratch: Path = Path("runs") / "bench-kitti", reuse_motions: bool = False) -> dict[str, Path]:
     """Run the paper's three drives where present under ``root`` (and any other raw drive found)."""
     from stereovo.cli import run_drive
     from stereovo.report import paper_key_for, write_bench_report
@@ -49,7 +49,7 @@ def bench_kitti(root: Path, out: Path, config: Path | None = None, console: Cons
     runs, keys = {}, {}
     for name in order:
         console.rule(name)
-        metrics = run_drive(drives[name], scratch / name, config, title=name)
+        metrics = run_drive(drives[name], scratch / name, config, title=name, reuse_motions=reuse_motions)
         _keep_small(scratch / name, out / name)
         runs[name], keys[name] = metrics, paper_key_for(name)
     if not runs:
@@ -64,7 +64,7 @@ def sim_scenarios(scenario_dir: Path = REPO / "scenarios") -> list[Path]:
 
 def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_root: Path | None = None,
               console: Console | None = None, scratch: Path = Path("runs") / "bench-sim",
-              scenarios: list[Path] | None = None) -> dict[str, Path]:
+              scenarios: list[Path] | None = None, reuse_motions: bool = False) -> dict[str, Path]:
     """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables."""
     from sim import simulate as sim_simulate
 
@@ -82,7 +82,7 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
             console.print(f"[yellow]skipped {name}:[/] {exc}")
             missing.append(f"{name} ({exc})")
             continue
-        metrics = run_drive(drive, scratch / name, config, title=name)
+        metrics = run_drive(drive, scratch / name, config, title=name, reuse_motions=reuse_motions)
         _keep_small(scratch / name, out / name)
         runs[name], keys[name] = metrics, paper_key_for(name)
     if not runs:

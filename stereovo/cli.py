@@ -38,10 +38,14 @@ def _default_out(name: str) -> Path:
 
 
 def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
-              progress: bool = True, title: Optional[str] = None, quiet: bool = False):
-    """Run both estimators on one drive and write the report folder; returns the metrics."""
+              progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False):
+    """Run both estimators on one drive and write the report folder; returns the metrics.
+
+    ``reuse_motions``: take the front end's output from OUT/motions.npz of an earlier run (the
+    filter and the evaluation run again, e.g. with another [nhc] configuration).
+    """
     from stereovo.datasets import open_dataset
-    from stereovo.pipeline import run, save_motions
+    from stereovo.pipeline import load_motions, run, save_motions
     from stereovo.report import print_results_table, write_run_report
 
     config = _load_config(config_path)
@@ -53,11 +57,19 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     if not quiet:
         console.print(f"[bold]{ds.name}[/] {drive}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
-    result = run(ds, config, progress=progress, name=title or drive.name)
+    motions_file = out / "motions.npz"
+    motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
+    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions)
     out.mkdir(parents=True, exist_ok=True)
-    save_motions(out / "motions.npz", result.motions)
-    fps_vo = len(ds) / result.vo_seconds
-    fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
+    if motions is None:
+        save_motions(motions_file, result.motions)
+        fps_vo = len(ds) / result.vo_seconds
+        fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
+    else:  # the front end did not run: keep the speed the earlier run measured
+        from stereovo.report import read_metrics_json
+
+        old, _ = read_metrics_json(out / "metrics.json")
+        fps_vo, fps_nhc = old["vo"].frames_per_second, old["vo_nhc"].frames_per_second
     extra = {
         "config": config,
         "drive": str(drive),
@@ -142,23 +154,25 @@ def demo(
 
 @app.command()
 def bench(
-    kitti_root: Optional[Path] = typer.Option(None, help="KITTI root holding raw drives (<date>/<date>_drive_NNNN_sync)"),
+    kitti_root: Optional[Path] = typer.Option(None, help="KITTI root holding raw drives (<date>/<date>_drive_NNNN_sync); with --sim: where the replays' OXTS records are"),
     sim: bool = typer.Option(False, "--sim", help="the long simulated routes and the simulated replays of the paper's drives"),
     out: Optional[Path] = typer.Option(None, help="results folder (default results/kitti or results/sim)"),
     drives_dir: Path = typer.Option(Path("drives"), help="where simulated drives are generated and cached"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration"),
+    reuse_motions: bool = typer.Option(False, help="re-run only the filter on the motion streams of an earlier bench"),
 ) -> None:
     """The paper's tables on its three KITTI drives (--kitti-root), or on the simulated routes (--sim)."""
     from stereovo.bench import bench_kitti, bench_sim
 
-    if (kitti_root is None) == (not sim):
-        _fail(StereoVOError("give --kitti-root ROOT or --sim"))
+    if kitti_root is None and not sim:
+        _fail(StereoVOError("give --kitti-root ROOT (the paper's KITTI drives) or --sim (with --kitti-root for the replays)"))
     try:
         if sim:
             root = kitti_root or (Path(os.environ["STEREOVO_KITTI"]) if os.environ.get("STEREOVO_KITTI") else None)
-            paths = bench_sim(out or REPO / "results" / "sim", drives_dir, config, kitti_root=root, console=console)
+            paths = bench_sim(out or REPO / "results" / "sim", drives_dir, config, kitti_root=root, console=console,
+                              reuse_motions=reuse_motions)  # fmt: skip
         else:
-            paths = bench_kitti(kitti_root, out or REPO / "results" / "kitti", config, console=console)
+            paths = bench_kitti(kitti_root, out or REPO / "results" / "kitti", config, console=console, reuse_motions=reuse_motions)
     except StereoVOError as exc:
         _fail(exc)
     console.print(f"wrote {paths['markdown']}")

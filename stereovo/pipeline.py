@@ -37,6 +37,8 @@ class RunResult:
     T_enu_vo: np.ndarray  # (N, 4, 4) VO alone
     T_enu_vo_nhc: np.ndarray  # (N, 4, 4) VO + NHC
     nhc_applied: np.ndarray  # (N,) bool, NHC update made at that epoch
+    v_c_nhc: np.ndarray  # (N, 3) the filter's corrected velocity per epoch (camera frame, m/s)
+    omega_nhc: np.ndarray  # (N, 3) the filter's corrected angular rate per epoch (rad/s)
     lla0: np.ndarray
     vo_seconds: float = float("nan")  # wall time of the front end (decoding included)
     filter_seconds: float = float("nan")
@@ -101,18 +103,19 @@ def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: 
 
 
 def run_filter_enu(motions: list[Motion], ref: Reference, v0: np.ndarray, w0: np.ndarray, config: Config):
-    """VO + NHC poses in the reference's ENU frame, and where NHC was applied."""
+    """VO + NHC poses in the reference's ENU frame, where NHC was applied, corrected v_c and omega."""
     from stereovo.filter import VONHCFilter
 
     T_ecef_enu0 = T_ecef_enu(ref.lla0)
     flt = VONHCFilter(T_ecef_enu0 @ ref.T_enu_cam0[0], config, v_c0=v0, omega0=w0)
-    out = [ref.T_enu_cam0[0].copy()]
-    applied = [False]
+    out, applied, v, w = [ref.T_enu_cam0[0].copy()], [False], [np.asarray(v0, float)], [np.asarray(w0, float)]
     for m in motions[1:]:
         ep = flt.step(m)
         out.append(inv_T(T_ecef_enu0) @ ep.T_ecef_cam0)
         applied.append(bool(ep.nhc_applied))
-    return np.stack(out), np.array(applied)
+        v.append(ep.v_c)
+        w.append(ep.omega_ec_c)
+    return np.stack(out), np.array(applied), np.stack(v), np.stack(w)
 
 
 def run(dataset: StereoDataset, config: Config | None = None, progress: bool = True, name: str | None = None,
@@ -129,10 +132,10 @@ def run(dataset: StereoDataset, config: Config | None = None, progress: bool = T
         raise StereoVOError(f"{len(motions)} motions for {len(dataset)} frames")
     T_vo = accumulate(ref.T_enu_cam0[0], motions[1:])
     t0 = time.perf_counter()
-    T_nhc, applied = run_filter_enu(motions, ref, v0, w0, config)
+    T_nhc, applied, v_nhc, w_nhc = run_filter_enu(motions, ref, v0, w0, config)
     filter_seconds = time.perf_counter() - t0
     return RunResult(name or dataset.root.name, np.asarray(dataset.timestamps), motions, T_vo, T_nhc, applied,
-                     ref.lla0, vo_seconds, filter_seconds)  # fmt: skip
+                     v_nhc, w_nhc, ref.lla0, vo_seconds, filter_seconds)  # fmt: skip
 
 
 # -- motion streams on disk ----------------------------------------------------------------------

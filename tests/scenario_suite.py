@@ -45,11 +45,13 @@ def suite_scenarios(slow: bool = False) -> list[Path]:
 
 
 def drive_key(scenario: Path) -> str:
+    """Scenario content (the simulator's own fingerprint, which leaves [expectations] out, so
+    editing expectations keeps the drive), seed and simulator version."""
     import sim
+    from sim.scenario import load_scenario
 
-    data = tomllib.loads(scenario.read_text())
-    h = hashlib.sha256(scenario.read_bytes())
-    h.update(f"seed={data.get('seed')};sim={sim.__version__}".encode())
+    sc = load_scenario(scenario)
+    h = hashlib.sha256(f"{sc.fingerprint()};seed={sc.seed};sim={sim.__version__}".encode())
     return h.hexdigest()[:12]
 
 
@@ -131,10 +133,35 @@ def segment_rms(sr: ScenarioRun, seg: Segment) -> tuple[float, float]:
     from stereovo.odometry import accumulate
 
     T_vo = accumulate(ref.T_enu_cam0[0], motions[1:])
-    T_nhc, _ = run_filter_enu(motions, ref, v0, w0, sr.config)
+    T_nhc = run_filter_enu(motions, ref, v0, w0, sr.config)[0]
     e_vo = np.linalg.norm(T_vo[:, :2, 3] - ref.T_enu_cam0[:, :2, 3], axis=1)
     e_nhc = np.linalg.norm(T_nhc[:, :2, 3] - ref.T_enu_cam0[:, :2, 3], axis=1)
     return float(np.sqrt(np.mean(e_vo**2))), float(np.sqrt(np.mean(e_nhc**2)))
+
+
+def rate_errors(sr: ScenarioRun) -> dict[str, np.ndarray]:
+    """Per-epoch errors of the lateral velocity v_x and yaw rate omega_y, VO alone and corrected by
+    the filter, against the truth's eq. 6/9 rates (epoch k: the interval k-1 -> k; NaN at epoch 0
+    and where VO failed)."""
+    from stereovo.geometry import R_to_euler, inv_T
+    from stereovo.mechanisation import omega_from_euler, velocity_from_translation
+
+    ref, t = sr.reference.T_enu_cam0, sr.result.timestamps
+    n = len(ref)
+    out = {k: np.full(n, np.nan) for k in ("vx_vo", "vx_nhc", "wy_vo", "wy_nhc")}
+    for k in range(1, n):
+        m = sr.result.motions[k]
+        if not m.ok:
+            continue
+        dt = t[k] - t[k - 1]
+        rel = inv_T(ref[k]) @ ref[k - 1]
+        v_true = velocity_from_translation(rel[:3, 3], dt)
+        w_true = omega_from_euler(R_to_euler(rel[:3, :3]), dt)
+        out["vx_vo"][k] = velocity_from_translation(m.T, m.dt)[0] - v_true[0]
+        out["wy_vo"][k] = omega_from_euler(m.angles, m.dt)[1] - w_true[1]
+        out["vx_nhc"][k] = sr.result.v_c_nhc[k, 0] - v_true[0]
+        out["wy_nhc"][k] = sr.result.omega_nhc[k, 1] - w_true[1]
+    return out
 
 
 #: filled by the tests, printed and written by the conftest's terminal summary

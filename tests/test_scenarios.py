@@ -9,6 +9,7 @@ A new scenario is a new file: its [expectations] say what the estimators must re
     nhc_gain_min = 1.2              # VO hRMS / VO+NHC hRMS at least this (NHC must help)
     nhc_gain_max = 0.9              # ... at most this (NHC must hurt: a broken assumption)
     nhc_valid = true                # NHC's assumption holds (checked on every straight segment)
+    straight_segments_known_issue = "..."  # a known failure of the straight-segment property (strict xfail)
     suite = "default"               # or "slow": the long routes, run with -m slow / the benchmark
 
 Long scenarios are marked slow (``pytest -m slow``); the default run holds the short ones.
@@ -67,8 +68,11 @@ def test_accuracy_expectations(scenario_run):
     assert checked, f"{sr.name}: [expectations] names no accuracy bound"
 
 
-def test_nhc_does_not_increase_horizontal_rms_on_straight_segments(scenario_run):
+def test_nhc_does_not_increase_horizontal_rms_on_straight_segments(scenario_run, request):
     sr = scenario_run
+    known = sr.expectations.get("straight_segments_known_issue")
+    if known:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=f"{sr.name}: {known}"))
     if not sr.expectations.get("nhc_valid", True):
         pytest.skip(f"{sr.name}: NHC's assumption is broken on purpose (see test_accuracy_expectations)")
     straights = [s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT]
@@ -76,6 +80,28 @@ def test_nhc_does_not_increase_horizontal_rms_on_straight_segments(scenario_run)
     for seg in straights:
         rms_vo, rms_nhc = suite.segment_rms(sr, seg)
         assert rms_nhc <= rms_vo, f"frames {seg.first}-{seg.last}: VO+NHC {rms_nhc:.4f} m > VO {rms_vo:.4f} m"
+
+
+def test_nhc_corrects_lateral_velocity_and_yaw_rate_on_straight_segments(scenario_run):
+    """The mechanism, epoch by epoch: where NHC was applied on a straight, the filter's v_x and
+    omega_y are closer to the truth than VO's (RMS over the segment). This holds per segment with
+    certainty where the horizontal RMS above is a single noisy realisation."""
+    sr = scenario_run
+    if not sr.expectations.get("nhc_valid", True):
+        pytest.skip(f"{sr.name}: NHC's assumption is broken on purpose")
+    err = suite.rate_errors(sr)
+    for seg in (s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT):
+        sel = np.zeros(len(err["vx_vo"]), bool)
+        sel[seg.first + 1 : seg.last + 1] = True
+        sel &= sr.result.nhc_applied & np.isfinite(err["vx_vo"])
+        if sel.sum() < MIN_SEGMENT // 2:
+            continue
+
+        def rms(x):
+            return float(np.sqrt(np.mean(x[sel] ** 2)))
+
+        assert rms(err["vx_nhc"]) < rms(err["vx_vo"]), f"frames {seg.first}-{seg.last}: v_x error not reduced"
+        assert rms(err["wy_nhc"]) < rms(err["wy_vo"]), f"frames {seg.first}-{seg.last}: omega_y error not reduced"
 
 
 def test_gate_switches_nhc_off_in_turns(scenario_run):
