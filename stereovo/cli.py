@@ -18,12 +18,13 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 console = Console()
+err_console = Console(stderr=True, soft_wrap=True)  # no wrapping inside file names
 
 REPO = Path(__file__).resolve().parents[1]
 
 
 def _fail(exc: Exception) -> None:
-    console.print(f"[bold red]error:[/] {exc}")
+    err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
     raise typer.Exit(2)
 
 

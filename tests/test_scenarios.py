@@ -38,7 +38,7 @@ MIN_SEGMENT = 30
 def scenario_run(request) -> suite.ScenarioRun:
     path = request.param
     if path.stem not in _RUNS:
-        pytest.importorskip("mujoco", reason="the scenario suite simulates its drives with MuJoCo")
+        pytest.importorskip("sim.gl", reason="the scenario suite simulates its drives with MuJoCo")
         _RUNS[path.stem] = suite.run_scenario(path)
         suite.record(_RUNS[path.stem])
     return _RUNS[path.stem]
