@@ -6,6 +6,7 @@ Later (integrator): cached Motion streams of simulated and KITTI drives with the
 
     PYTHONPATH=. python bench/sweep_nhc_threshold.py                      # synthetic
     PYTHONPATH=. python bench/sweep_nhc_threshold.py run1.pkl run2.pkl    # cached streams
+    PYTHONPATH=. python bench/sweep_nhc_threshold.py runs/bench-sim/*      # `stereovo run` folders
 
 A cached stream is a pickle of ``(name, motions, reference)``: ``motions`` a list of
 ``stereovo.types.Motion`` (one per frame, FIRST at frame 0; or one per frame after the first) and
@@ -57,6 +58,18 @@ def synthetic_streams(seeds: Sequence[int] = (0, 1, 2), camera_forward: float = 
 
 
 def load_stream(path: Path) -> Stream:
+    """A pickled stream, or a results folder of ``stereovo run`` (motions.npz + metrics.json naming the drive)."""
+    if path.is_dir():
+        import json
+
+        from stereovo.datasets import open_dataset
+        from stereovo.pipeline import load_motions
+
+        try:
+            drive = json.loads((path / "metrics.json").read_text())["meta"]["drive"]
+        except (OSError, KeyError, ValueError) as exc:
+            raise SystemExit(f"{path}: not a results folder of `stereovo run` ({exc})") from exc
+        return path.name, load_motions(path / "motions.npz"), open_dataset(drive).reference
     try:
         name, motions, reference = pickle.loads(path.read_bytes())
     except (OSError, pickle.UnpicklingError, ValueError, TypeError) as exc:
@@ -114,7 +127,7 @@ SYNTHETIC_SCENARIOS = {  # name: (camera ahead of the rear axle (m), white later
 
 def main(argv: Sequence[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("streams", nargs="*", type=Path, help="pickled (name, motions, reference) streams")
+    ap.add_argument("streams", nargs="*", type=Path, help="pickled (name, motions, reference) streams or `stereovo run` folders")
     ap.add_argument("--thresholds", type=float, nargs="*", default=list(DEFAULT_THRESHOLDS))
     ap.add_argument("--seeds", type=int, default=4, help="synthetic drives per scenario")
     ap.add_argument("--rear-axle", action="store_true", help="also sweep NHC at the rear axle, mid-interval")

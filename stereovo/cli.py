@@ -73,7 +73,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         fps_vo, fps_nhc = old["vo"].frames_per_second, old["vo_nhc"].frames_per_second
     extra = {
         "config": config,
-        "drive": str(drive),
+        "drive": str(drive.resolve()),
         "flagged_epochs": [{"index": m.index, "status": m.status.value, "message": m.message} for m in result.flagged],
         "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
         "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),

@@ -131,3 +131,16 @@ def test_simulate_writes_a_drive_the_reader_opens(tmp_path):
 def test_simulate_rejects_a_bad_size(tmp_path):
     r = invoke("simulate", SCENARIOS / "turn_90.toml", "--out", tmp_path, "--size", "big")
     assert r.exit_code == 2 and "WxH" in r.output
+
+
+@pytest.mark.render
+def test_demo_runs_end_to_end(tmp_path):
+    """The README's first command, shortened to 25 frames: simulate, run both, write table and figures."""
+    pytest.importorskip("sim.gl", reason="the demo needs MuJoCo")
+    r = invoke("demo", "--out", tmp_path, "--frames", 25)
+    assert r.exit_code == 0, r.output
+    for name in ("metrics.json", "trajectories.png", "errors.png"):
+        assert (tmp_path / "results" / name).stat().st_size > 0
+    assert "Stereo VO with NHC" in r.output
+    data = json.loads((tmp_path / "results" / "metrics.json").read_text())
+    assert data["vo"]["frames"] == 25 and data["vo_nhc"]["distance_m"] > 15
