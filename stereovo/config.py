@@ -31,9 +31,11 @@ class TrackingConfig:
     quality_level: float = 0.01  # Shi-Tomasi
     min_distance: int = 8  # px between corners
     block_size: int = 5  # Shi-Tomasi window
-    klt_window: int = 13  # pyramidal Lucas-Kanade window (px)
+    klt_window: int = 11  # pyramidal Lucas-Kanade window (px)
     klt_levels: int = 3  # pyramid levels above the image for an unguided pass (stereo of new corners: +1)
-    klt_levels_guided: int = 1  # for passes that start from a prediction (KLT cost grows with levels)
+    # levels for passes that start from a prediction; fewer would be cheaper, but on the simulated
+    # drives 1 level instead of 3 doubled VO's error (coarse-to-fine keeps KLT out of false minima)
+    klt_levels_guided: int = 3
     klt_iterations: int = 15
     klt_epsilon: float = 0.01
     max_row_difference: float = 1.5  # px, left-right on the rectified pair
@@ -48,7 +50,7 @@ class MotionConfig:
 
     ransac_iterations: int = 50  # the paper's 50
     sample_size: int = 3  # points per hypothesis
-    inlier_threshold: float = 2.0  # px, reprojection error in both images
+    inlier_threshold: float = 1.0  # px, reprojection error in each image (2.0 let in biased tracks)
     gn_iterations: int = 10  # Gauss-Newton iterations on the final inlier set
     gn_sample_iterations: int = 5  # Gauss-Newton iterations per RANSAC hypothesis
     min_inliers: int = 12
