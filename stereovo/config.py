@@ -116,6 +116,23 @@ class NHCConfig:
     zupt_speed: float = 0.2  # m/s
     zupt_chi2: float = 11.34  # 99 % of chi-square(3)
     zupt_sigma: float = 0.005  # m/s (and rad/s for the angular rate)
+    # Beyond the paper, off by default: the camera-to-vehicle mount yaw delta (PAPER-NOTES note 8).
+    # delta > 0: the camera points LEFT of the vehicle's forward axis (a yaw about the vehicle's up
+    # axis; the simulator's mount_rpy_deg[2] in radians). NHC then constrains the vehicle's lateral
+    # velocity v_x cos(delta) - v_z sin(delta) instead of the camera's v_x. mount_yaw is the prior
+    # (or, without estimation, the known) value; 0 with estimation off is the paper's NHC exactly.
+    # With estimate_mount_yaw the error filter carries d_delta as a 13th state (docs/filter.md,
+    # "Mount yaw"), observed by NHC on gated epochs faster than mount_yaw_min_speed.
+    estimate_mount_yaw: bool = False
+    mount_yaw: float = 0.0  # rad
+    mount_yaw_sigma: float = 0.035  # rad (2 degrees), prior sigma of delta
+    mount_yaw_q: float = 1e-12  # rad^2/s, random walk of delta (0.2 mrad = 0.01 deg in 10 h)
+    mount_yaw_min_speed: float = 2.0  # m/s, |v_c| below this: NHC does not update delta
+    # The filter with delta estimated runs beside the one with delta = mount_yaw fixed; the epochs
+    # report the first once ln p(NHC innovations | estimated) - ln p(... | fixed) exceeds this
+    # (nats; 0 = equal prior odds). Estimating delta costs NHC most of its position gain when the
+    # mount is in fact aligned (docs/filter.md), so it is used only where the data ask for it.
+    mount_yaw_min_log_evidence: float = 0.0  # nats
 
 
 @dataclass

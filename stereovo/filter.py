@@ -19,14 +19,17 @@ otherwise the pose holds (as VO alone does, where such a motion is the identity)
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
+from scipy.stats import multivariate_normal
 
-from stereovo.config import Config
-from stereovo.ekf import ErrorStateEKF, Measurement, NominalState, transition_matrix, vo_measurement
+from stereovo.config import Config, FilterConfig, NHCConfig
+from stereovo.ekf import DIM_X, ErrorStateEKF, Measurement, NominalState, initial_covariance, process_noise, transition_matrix, vo_measurement
 from stereovo.errors import StereoVOError
 from stereovo.mechanisation import (
     attitude_increment,
@@ -36,7 +39,7 @@ from stereovo.mechanisation import (
     so3_exp,
     velocity_from_translation,
 )
-from stereovo.nhc import nhc_gate, nhc_measurement, zupt_gate, zupt_measurement
+from stereovo.nhc import MOUNT, mount_yaw_nhc_measurement, nhc_gate, nhc_measurement, zupt_gate, zupt_measurement
 from stereovo.types import Motion, MotionStatus
 
 
@@ -57,6 +60,14 @@ class FilterEpoch:
     status: MotionStatus
     P: np.ndarray  # 12x12 after the epoch: pose errors at this epoch, rate errors of its interval
     innovation: np.ndarray | None  # NHC innovation z - H x where NHC was applied
+    # the mount yaw (beyond the paper; docs/filter.md "Mount yaw"): the estimate after this epoch
+    # (or the configured value), its sigma (0 when not estimated), ln of the Bayes factor of "delta
+    # estimated" against "delta = the configured mount_yaw" over the NHC innovations so far, and
+    # whether this epoch's pose, v_c and omega come from the filter with the estimated mount
+    mount_yaw: float = 0.0  # rad
+    mount_yaw_sigma: float = 0.0  # rad
+    mount_yaw_log_evidence: float = 0.0  # nats
+    mount_yaw_selected: bool = False
 
 
 def _check_motion(m: Motion) -> None:
@@ -74,6 +85,60 @@ def _check_motion(m: Motion) -> None:
         raise StereoVOError(f"{where}: R_pnp must be a finite 6x6 matrix, got shape {R.shape}")
     if float(np.abs(R - R.T).max()) > 1e-9 * float(np.abs(R).max()) or float(np.diag(R).min()) <= 0.0:
         raise StereoVOError(f"{where}: R_pnp must be symmetric with a positive diagonal")
+
+
+class MountYawEKF(ErrorStateEKF):
+    """The 12-state error filter augmented with the mount-yaw error d_delta (index MOUNT = 12).
+
+    delta is a constant with a tiny random walk (``mount_yaw_q``): Phi is the identity on it, the
+    VO update does not see it, NHC does (:func:`stereovo.nhc.mount_yaw_nhc_measurement`). The
+    nominal delta lives here, beside its error, since only the feedback changes it.
+    """
+
+    def __init__(self, cfg: FilterConfig, nhc: NHCConfig):
+        self.cfg, self.nhc = cfg, nhc
+        n = DIM_X + 1
+        self.kf = KalmanFilter(dim_x=n, dim_z=6)
+        self.kf.x = np.zeros((n, 1))
+        P0 = np.zeros((n, n))
+        P0[:DIM_X, :DIM_X] = initial_covariance(cfg)
+        P0[MOUNT, MOUNT] = nhc.mount_yaw_sigma**2
+        self.kf.P = P0
+        self._zero_Q = np.zeros((n, n))
+        self._I = np.eye(n)
+        self.mount_yaw = float(nhc.mount_yaw)
+
+    @property
+    def mount_yaw_sigma(self) -> float:
+        return float(np.sqrt(self.kf.P[MOUNT, MOUNT]))
+
+    @staticmethod
+    def _pad(M: np.ndarray, corner: float = 0.0) -> np.ndarray:
+        """A 12-column (and 12-row if square) matrix of the paper's filter, padded for d_delta."""
+        rows = M.shape[0] + (1 if M.shape[0] == DIM_X else 0)
+        out = np.zeros((rows, DIM_X + 1))
+        out[: M.shape[0], :DIM_X] = M
+        if rows == DIM_X + 1:
+            out[MOUNT, MOUNT] = corner
+        return out
+
+    def add_process_noise(self, dt: float) -> None:
+        self.kf.predict(F=self._I, Q=self._pad(process_noise(self.cfg, dt), self.nhc.mount_yaw_q * dt))
+
+    def propagate(self, Phi: np.ndarray) -> None:
+        self.kf.predict(F=self._pad(Phi, 1.0), Q=self._zero_Q)
+
+    def update(self, m: Measurement) -> np.ndarray:
+        H = m.H if m.H.shape[1] == DIM_X + 1 else self._pad(m.H)
+        return super().update(Measurement(m.z, H, m.R))
+
+    def feedback(self, nominal: NominalState) -> NominalState:
+        """As the paper's filter, plus delta += d_delta; x is then reset to zero (13 entries)."""
+        self.mount_yaw += float(self.kf.x[MOUNT, 0])
+        self.kf.x = self.kf.x[:DIM_X]  # the paper's feedback on the first 12 (it resets x to 12 zeros)
+        corrected = super().feedback(nominal)
+        self.kf.x = np.zeros((DIM_X + 1, 1))
+        return corrected
 
 
 class VONHCFilter:
@@ -96,7 +161,10 @@ class VONHCFilter:
         T0 = np.asarray(T_ecef_cam0, dtype=float)
         if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
             raise StereoVOError(f"initial pose T_ecef_cam0 must be a finite 4x4 matrix, got shape {T0.shape}")
-        self.ekf = ErrorStateEKF(self.config.filter)
+        nhc = self.config.nhc
+        self.ekf = MountYawEKF(self.config.filter, nhc) if nhc.estimate_mount_yaw else ErrorStateEKF(self.config.filter)
+        # NHC in the vehicle frame (beyond the paper): with a configured or estimated mount yaw
+        self._vehicle_frame_nhc = bool(nhc.estimate_mount_yaw) or nhc.mount_yaw != 0.0
         self.r_e = T0[:3, 3].copy()
         self.R_c_e = T0[:3, :3].copy()
         self.v_c = np.zeros(3) if v_c0 is None else np.asarray(v_c0, dtype=float).copy()
@@ -105,9 +173,28 @@ class VONHCFilter:
         if self.config.nhc.gate_window < 1:
             raise StereoVOError(f"[nhc] gate_window must be at least 1, got {self.config.nhc.gate_window}")
         self._recent_yaw_rates: deque[float] = deque(maxlen=self.config.nhc.gate_window)
+        # sum of ln N(innovation; 0, S) over the NHC updates so far (kept only where it is compared)
+        self.nhc_log_likelihood = 0.0
+        self._keep_log_likelihood = bool(nhc.estimate_mount_yaw)
+        # With the mount yaw estimated, the filter with the configured (fixed) mount runs beside it,
+        # and each epoch reports the one the NHC innovations favour (two-model selection).
+        self._fixed_mount: VONHCFilter | None = None
+        self._selected = True
+        if nhc.estimate_mount_yaw:
+            fixed = copy.deepcopy(self.config)
+            fixed.nhc.estimate_mount_yaw = False
+            self._fixed_mount = type(self)(T0, fixed, v_c0, omega0)
+            self._fixed_mount._keep_log_likelihood = True
+            self._selected = False
 
     @property
     def T_ecef_cam0(self) -> np.ndarray:
+        """The filter's camera-0 pose (with the mount yaw estimated: that of the selected model)."""
+        if self._fixed_mount is not None and not self._selected:
+            return self._fixed_mount.T_ecef_cam0
+        return self._own_pose()
+
+    def _own_pose(self) -> np.ndarray:
         T = np.eye(4)
         T[:3, :3] = self.R_c_e
         T[:3, 3] = self.r_e
@@ -115,11 +202,50 @@ class VONHCFilter:
 
     # --- hooks (a subclass may override one, e.g. the mutation test flips the NHC innovation) ---
     def _nhc_measurement(self, v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float) -> Measurement:
+        if self._vehicle_frame_nhc:
+            return mount_yaw_nhc_measurement(v_c, omega_ec_c, dt, self.mount_yaw, self.config.nhc)
         return nhc_measurement(v_c, omega_ec_c, dt, self.config.nhc)
+
+    @property
+    def mount_yaw(self) -> float:
+        """The mount yaw NHC uses (rad; > 0 = camera left of the vehicle's forward axis)."""
+        if isinstance(self.ekf, MountYawEKF):
+            return self.ekf.mount_yaw
+        return float(self.config.nhc.mount_yaw)
+
+    @property
+    def mount_yaw_sigma(self) -> float:
+        """Standard deviation of the mount-yaw estimate (rad); 0 when it is not estimated."""
+        return self.ekf.mount_yaw_sigma if isinstance(self.ekf, MountYawEKF) else 0.0
+
+    @property
+    def mount_yaw_log_evidence(self) -> float:
+        """ln p(NHC innovations | delta estimated) - ln p(same | delta = configured mount_yaw) (nats)."""
+        if self._fixed_mount is None:
+            return 0.0
+        return self.nhc_log_likelihood - self._fixed_mount.nhc_log_likelihood
 
     # --- the epoch ---
     def step(self, motion: Motion) -> FilterEpoch:
-        """Run one epoch (order in the module docstring) and return both poses."""
+        """Run one epoch (order in the module docstring) and return both poses.
+
+        With ``estimate_mount_yaw`` both models step; the epoch reported is that of the filter
+        with the estimated mount once the log evidence for it exceeds ``mount_yaw_min_log_evidence``
+        (a model selection: the estimate costs NHC part of its gain, docs/filter.md), else that
+        of the filter with the configured mount, carrying the estimate's fields all the same.
+        """
+        ep = self._step(motion)
+        if self._fixed_mount is None:
+            return ep
+        ep_fixed = self._fixed_mount.step(motion)
+        evidence = self.mount_yaw_log_evidence
+        self._selected = evidence > self.config.nhc.mount_yaw_min_log_evidence
+        chosen = ep if self._selected else ep_fixed
+        return replace(chosen, mount_yaw=ep.mount_yaw, mount_yaw_sigma=ep.mount_yaw_sigma,
+                       mount_yaw_log_evidence=evidence, mount_yaw_selected=self._selected)
+
+    def _step(self, motion: Motion) -> FilterEpoch:
+        """One epoch of this filter alone."""
         cfg = self.config
         zeros = np.zeros(3)
         nhc_applied = zupt_applied = False
@@ -169,6 +295,8 @@ class VONHCFilter:
             zupt_applied = True
         elif nhc_gate(w_vo, cfg.nhc, gate_rates):
             innovation = self.ekf.update(self._nhc_measurement(v_vo, w_vo, dt))
+            if self._keep_log_likelihood:
+                self.nhc_log_likelihood += float(multivariate_normal.logpdf(innovation, cov=self.ekf.kf.S))
             nhc_applied = True
         if cfg.nhc.gate_previous:
             self._recent_yaw_rates.append(float(w_vo[1]))
@@ -193,7 +321,7 @@ class VONHCFilter:
         return FilterEpoch(
             index=motion.index,
             t=motion.t,
-            T_ecef_cam0=self.T_ecef_cam0,
+            T_ecef_cam0=self._own_pose(),
             T_ecef_cam0_vo=self.T_vo.copy(),
             v_c=self.v_c.copy(),
             omega_ec_c=self.omega_ec_c.copy(),
@@ -202,8 +330,10 @@ class VONHCFilter:
             nhc_applied=nhc_applied,
             zupt_applied=zupt_applied,
             status=motion.status,
-            P=self.ekf.P.copy(),
+            P=self.ekf.P[:DIM_X, :DIM_X].copy(),
             innovation=innovation,
+            mount_yaw=self.mount_yaw,
+            mount_yaw_sigma=self.mount_yaw_sigma,
         )
 
 
@@ -226,6 +356,21 @@ class FilterRun:
     nhc_applied: np.ndarray  # (N,) bool
     P_diag: np.ndarray  # (N, 12)
     epochs: list[FilterEpoch]
+
+    @property
+    def mount_yaw(self) -> np.ndarray:
+        """(N,) the mount-yaw estimate after each epoch (rad; the configured value when not estimated)."""
+        return np.array([e.mount_yaw for e in self.epochs])
+
+    @property
+    def mount_yaw_sigma(self) -> np.ndarray:
+        """(N,) its standard deviation (rad; 0 when not estimated)."""
+        return np.array([e.mount_yaw_sigma for e in self.epochs])
+
+    @property
+    def mount_yaw_selected(self) -> np.ndarray:
+        """(N,) bool: the epoch's pose is that of the filter with the estimated mount yaw."""
+        return np.array([e.mount_yaw_selected for e in self.epochs])
 
 
 def run_filter(T_ecef_cam0: np.ndarray, motions: Iterable[Motion], config: Config | None = None,

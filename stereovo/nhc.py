@@ -9,6 +9,13 @@ the camera's lever arm from the rear axle give the camera a real lateral velocit
 Beyond the paper (off by default): with a lever arm l (camera -> rear-axle midpoint, camera frame)
 the constrained velocity is the rear axle's, ``v_c + omega x l``; with ``mid_interval`` it is
 expressed in the frame halfway through the epoch, ``v_c + (dt/2) omega x v_c`` to first order.
+
+Also beyond the paper (off by default): a camera yawed by ``delta`` on its mount (note 8; delta > 0
+= camera pointing left of the vehicle's forward axis) sees the vehicle's forward motion as
+``v_x = v sin(delta)``, ``v_z = v cos(delta)``. NHC then constrains the VEHICLE's lateral velocity,
+the constrained velocity projected on the vehicle's right axis expressed in the camera frame,
+``e(delta) = (cos delta, 0, -sin delta)``: ``z = 0 - e(delta) . h``. With ``estimate_mount_yaw``
+the error state carries ``d_delta`` (true minus estimated) as a 13th entry, index MOUNT.
 """
 
 from __future__ import annotations
@@ -62,6 +69,61 @@ def nhc_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHC
     H[:, VEL] = J_v[rows]
     H[:, RATE] = J_w[rows]
     z = (0.0 - h[rows]).reshape(-1, 1)  # eq. 18: 0 - v_x_c
+    return Measurement(z, H, np.diag(np.square(sigmas)))
+
+
+#: Index of the mount-yaw error d_delta in the augmented error state (after the paper's 12).
+MOUNT = DIM_X
+
+
+def vehicle_lateral_axis(mount_yaw: float) -> np.ndarray:
+    """The vehicle's right axis in camera coordinates for a mount yaw delta (rad, > 0 = camera left).
+
+    The camera's z axis points delta to the left of the vehicle's forward axis, so the vehicle's
+    forward axis is (sin delta, 0, cos delta) and its right axis (cos delta, 0, -sin delta) in the
+    camera frame; the camera's y axis stays the vehicle's down axis.
+    """
+    return np.array([np.cos(mount_yaw), 0.0, -np.sin(mount_yaw)])
+
+
+def vehicle_lateral_axis_derivative(mount_yaw: float) -> np.ndarray:
+    """d e(delta) / d delta = (-sin delta, 0, -cos delta)."""
+    return np.array([-np.sin(mount_yaw), 0.0, -np.cos(mount_yaw)])
+
+
+def mount_yaw_from_velocity(v_c: np.ndarray) -> float:
+    """The mount yaw (rad) that makes ``v_c`` purely forward in the vehicle frame: atan2(v_x, v_z)."""
+    return float(np.arctan2(v_c[0], v_c[2]))
+
+
+def observes_mount_yaw(v_c: np.ndarray, cfg: NHCConfig) -> bool:
+    """True when this epoch's NHC may update delta: estimation on and |v_c| >= mount_yaw_min_speed."""
+    return bool(cfg.estimate_mount_yaw) and float(np.linalg.norm(v_c)) >= cfg.mount_yaw_min_speed
+
+
+def mount_yaw_nhc_measurement(
+    v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, mount_yaw: float, cfg: NHCConfig
+) -> Measurement:
+    """NHC in the vehicle frame: ``z = 0 - e(delta) . h`` (and ``0 - h_y`` with ``cfg.vertical``).
+
+    ``h`` and its Jacobians are :func:`constrained_velocity`'s (lever arm, mid-interval). With
+    ``cfg.estimate_mount_yaw`` H has DIM_X + 1 columns, the last one ``de/d delta . h`` (zero where
+    :func:`observes_mount_yaw` says no); otherwise DIM_X (a known, fixed mount yaw).
+    """
+    h, J_v, J_w = constrained_velocity(v_c, omega_ec_c, dt, cfg)
+    e = vehicle_lateral_axis(mount_yaw)
+    h_rows, Jv_rows, Jw_rows, sigmas = [e @ h], [e @ J_v], [e @ J_w], [cfg.lateral_sigma]
+    if cfg.vertical:  # a mount yaw leaves the camera's y axis the vehicle's down axis
+        h_rows.append(h[1])
+        Jv_rows.append(J_v[1])
+        Jw_rows.append(J_w[1])
+        sigmas.append(cfg.vertical_sigma)
+    H = np.zeros((len(h_rows), DIM_X + (1 if cfg.estimate_mount_yaw else 0)))
+    H[:, VEL] = np.array(Jv_rows)
+    H[:, RATE] = np.array(Jw_rows)
+    if observes_mount_yaw(v_c, cfg):
+        H[0, MOUNT] = float(vehicle_lateral_axis_derivative(mount_yaw) @ h)
+    z = (0.0 - np.array(h_rows, dtype=float)).reshape(-1, 1)  # eq. 18, in the vehicle frame
     return Measurement(z, H, np.diag(np.square(sigmas)))
 
 
