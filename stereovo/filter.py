@@ -26,7 +26,6 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
-from scipy.stats import multivariate_normal
 
 from stereovo.config import Config, FilterConfig, NHCConfig
 from stereovo.ekf import DIM_X, ErrorStateEKF, Measurement, NominalState, initial_covariance, process_noise, transition_matrix, vo_measurement
@@ -85,6 +84,43 @@ def _check_motion(m: Motion) -> None:
         raise StereoVOError(f"{where}: R_pnp must be a finite 6x6 matrix, got shape {R.shape}")
     if float(np.abs(R - R.T).max()) > 1e-9 * float(np.abs(R).max()) or float(np.diag(R).min()) <= 0.0:
         raise StereoVOError(f"{where}: R_pnp must be symmetric with a positive diagonal")
+
+
+def _innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float, int]:
+    """(y^T S^-1 y, ln det S, len(y)): the pieces of ln N(y; 0, c S) for any scale c (kept apart so
+    that the evidence below can rescale S; scipy's logpdf gives only the sum)."""
+    S = np.atleast_2d(S)
+    return float(y @ np.linalg.solve(S, y)), float(np.linalg.slogdet(S)[1]), len(y)
+
+
+@dataclass
+class _EvidenceSums:
+    """Running sums for the log evidence of "mount yaw estimated" (model 1) against "fixed" (model 0)
+    over the epochs where both applied NHC (the same epochs: both gate on the VO's omega_y).
+
+    ln p(y | model) = -1/2 sum(y^T (c S)^-1 y + ln det(c S)) + const; with a common scale c the
+    ln c and constant terms cancel, leaving ``(nis0 - nis1) / (2 c) - (logdet1 - logdet0) / 2``.
+    c is model 1's mean NIS per row (its residuals hold no mount bias), floored at 1: R_pnp is often
+    too small (3x in sigma on the simulated drives) and would otherwise make every systematic VO
+    lateral error decisive evidence for a mount yaw.
+    """
+
+    d_nis: float = 0.0  # sum of nis0 - nis1
+    d_logdet: float = 0.0  # sum of logdet1 - logdet0
+    nis1: float = 0.0
+    rows: int = 0
+
+    def add(self, stats1: tuple[float, float, int], stats0: tuple[float, float, int]) -> None:
+        self.d_nis += stats0[0] - stats1[0]
+        self.d_logdet += stats1[1] - stats0[1]
+        self.nis1 += stats1[0]
+        self.rows += stats1[2]
+
+    def log_evidence(self) -> float:
+        if self.rows == 0:
+            return 0.0
+        c = max(1.0, self.nis1 / self.rows)
+        return self.d_nis / (2.0 * c) - 0.5 * self.d_logdet
 
 
 class MountYawEKF(ErrorStateEKF):
@@ -173,9 +209,10 @@ class VONHCFilter:
         if self.config.nhc.gate_window < 1:
             raise StereoVOError(f"[nhc] gate_window must be at least 1, got {self.config.nhc.gate_window}")
         self._recent_yaw_rates: deque[float] = deque(maxlen=self.config.nhc.gate_window)
-        # sum of ln N(innovation; 0, S) over the NHC updates so far (kept only where it is compared)
-        self.nhc_log_likelihood = 0.0
-        self._keep_log_likelihood = bool(nhc.estimate_mount_yaw)
+        # (y^T S^-1 y, ln det S, rows) of this epoch's NHC innovation, kept where models are compared
+        self.nhc_innovation_stats: tuple[float, float, int] | None = None
+        self._keep_innovation_stats = bool(nhc.estimate_mount_yaw)
+        self._evidence = _EvidenceSums()
         # With the mount yaw estimated, the filter with the configured (fixed) mount runs beside it,
         # and each epoch reports the one the NHC innovations favour (two-model selection).
         self._fixed_mount: VONHCFilter | None = None
@@ -184,7 +221,7 @@ class VONHCFilter:
             fixed = copy.deepcopy(self.config)
             fixed.nhc.estimate_mount_yaw = False
             self._fixed_mount = type(self)(T0, fixed, v_c0, omega0)
-            self._fixed_mount._keep_log_likelihood = True
+            self._fixed_mount._keep_innovation_stats = True
             self._selected = False
 
     @property
@@ -220,10 +257,9 @@ class VONHCFilter:
 
     @property
     def mount_yaw_log_evidence(self) -> float:
-        """ln p(NHC innovations | delta estimated) - ln p(same | delta = configured mount_yaw) (nats)."""
-        if self._fixed_mount is None:
-            return 0.0
-        return self.nhc_log_likelihood - self._fixed_mount.nhc_log_likelihood
+        """ln p(NHC innovations | delta estimated) - ln p(same | delta = configured mount_yaw) (nats),
+        with the innovation covariances scaled by the estimated model's own mean NIS (at least 1)."""
+        return self._evidence.log_evidence()
 
     # --- the epoch ---
     def step(self, motion: Motion) -> FilterEpoch:
@@ -238,6 +274,8 @@ class VONHCFilter:
         if self._fixed_mount is None:
             return ep
         ep_fixed = self._fixed_mount.step(motion)
+        if self.nhc_innovation_stats is not None and self._fixed_mount.nhc_innovation_stats is not None:
+            self._evidence.add(self.nhc_innovation_stats, self._fixed_mount.nhc_innovation_stats)
         evidence = self.mount_yaw_log_evidence
         self._selected = evidence > self.config.nhc.mount_yaw_min_log_evidence
         chosen = ep if self._selected else ep_fixed
@@ -246,6 +284,7 @@ class VONHCFilter:
 
     def _step(self, motion: Motion) -> FilterEpoch:
         """One epoch of this filter alone."""
+        self.nhc_innovation_stats = None
         cfg = self.config
         zeros = np.zeros(3)
         nhc_applied = zupt_applied = False
@@ -295,8 +334,8 @@ class VONHCFilter:
             zupt_applied = True
         elif nhc_gate(w_vo, cfg.nhc, gate_rates):
             innovation = self.ekf.update(self._nhc_measurement(v_vo, w_vo, dt))
-            if self._keep_log_likelihood:
-                self.nhc_log_likelihood += float(multivariate_normal.logpdf(innovation, cov=self.ekf.kf.S))
+            if self._keep_innovation_stats:
+                self.nhc_innovation_stats = _innovation_stats(innovation, self.ekf.kf.S)
             nhc_applied = True
         if cfg.nhc.gate_previous:
             self._recent_yaw_rates.append(float(w_vo[1]))

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import copy
 import json
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -24,7 +25,7 @@ from scipy.spatial.transform import Rotation
 from stereovo import synthetic as sy
 from stereovo.config import Config
 from stereovo.ekf import Measurement
-from stereovo.filter import FilterRun, VONHCFilter, run_filter
+from stereovo.filter import FilterRun, VONHCFilter, _EvidenceSums, run_filter
 from stereovo.nhc import (
     MOUNT,
     constrained_velocity,
@@ -263,6 +264,35 @@ def test_correlated_vo_lateral_bias_is_read_as_a_mount_yaw():
     est = estimates(0.0, range(3), segments=STRAIGHT, lateral_bias=b)
     assert np.all(est[:, 2])
     assert est[:, 0] == pytest.approx(np.full(3, np.arctan2(b, 10.0)), rel=0.15)
+
+
+class _UnscaledEvidence(_EvidenceSums):
+    def log_evidence(self) -> float:
+        return 0.0 if self.rows == 0 else self.d_nis / 2.0 - 0.5 * self.d_logdet
+
+
+class UnscaledEvidenceFilter(VONHCFilter):
+    """Mutant: the evidence taken at R_pnp's word (no rescaling by the innovations' own NIS)."""
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        self._evidence = _UnscaledEvidence()
+
+
+@pytest.mark.parametrize("mutant", [False, True])
+def test_overconfident_r_pnp_does_not_make_vo_bias_a_mount(mutant):
+    """R_pnp's sigmas 3x too small (as the front end's are on the simulated drives) and a VO lateral
+    bias along R_pnp's structure of 0.1 sigma per epoch (1.7 sigma of the 300-epoch mean: not
+    significant): the estimated mount is selected on none of 6 drives; the mutant that takes the
+    innovations at R_pnp's word selects it on at least half of them."""
+    cfg = config(estimate=True, lateral_sigma=0.002)  # R_pnp, not the pseudo-noise, dominates S
+    selected = []
+    for seed in range(6):
+        d = mounted_drive(STRAIGHT, sy.VONoise(seed=seed, lateral_bias_sigmas=0.1), 0.0)
+        told = [m if m.R_pnp is None else replace(m, R_pnp=m.R_pnp / 9.0) for m in d.motions]
+        run = run_filter(d.T_ecef_cam0[0], told, cfg, UnscaledEvidenceFilter if mutant else VONHCFilter)
+        selected.append(bool(run.mount_yaw_selected[-1]))
+    assert (sum(selected) >= 3) if mutant else not any(selected), selected
 
 
 def test_slow_epochs_leave_delta_alone_and_failed_epochs_coast():
