@@ -15,6 +15,10 @@ A motion that is not OK (no R_pnp; docs/filter.md): with ``coast_on_failure`` th
 mechanises with the last corrected v_c and omega_ec_c, skips both updates and lets Q inflate P;
 otherwise the pose holds (as VO alone does, where such a motion is the identity). A FIRST motion
 (frame 0) changes nothing.
+
+Beyond the paper, ``[nhc] estimate_mount_yaw``: the filter carries the camera-to-vehicle mount yaw
+as a 13th error state (:class:`MountYawEKF`), a twin with the configured mount runs beside it, and
+each epoch reports the one the NHC innovations' evidence favours (docs/filter.md, "Mount yaw").
 """
 
 from __future__ import annotations
@@ -84,6 +88,19 @@ def _check_motion(m: Motion) -> None:
         raise StereoVOError(f"{where}: R_pnp must be a finite 6x6 matrix, got shape {R.shape}")
     if float(np.abs(R - R.T).max()) > 1e-9 * float(np.abs(R).max()) or float(np.diag(R).min()) <= 0.0:
         raise StereoVOError(f"{where}: R_pnp must be symmetric with a positive diagonal")
+
+
+def _check_mount_yaw_config(nhc: NHCConfig) -> None:
+    """Refuse mount-yaw settings the filter cannot use, naming the key."""
+    values = {"mount_yaw": nhc.mount_yaw, "mount_yaw_sigma": nhc.mount_yaw_sigma, "mount_yaw_q": nhc.mount_yaw_q,
+              "mount_yaw_min_speed": nhc.mount_yaw_min_speed}  # fmt: skip
+    for key, value in values.items():
+        if not np.isfinite(value):
+            raise StereoVOError(f"[nhc] {key} must be a finite number, got {value}")
+    if nhc.estimate_mount_yaw and nhc.mount_yaw_sigma <= 0.0:
+        raise StereoVOError(f"[nhc] mount_yaw_sigma must be positive to estimate the mount yaw, got {nhc.mount_yaw_sigma}")
+    if nhc.mount_yaw_q < 0.0 or nhc.mount_yaw_min_speed < 0.0:
+        raise StereoVOError("[nhc] mount_yaw_q and mount_yaw_min_speed must not be negative")
 
 
 def _innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float, int]:
@@ -198,6 +215,7 @@ class VONHCFilter:
         if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
             raise StereoVOError(f"initial pose T_ecef_cam0 must be a finite 4x4 matrix, got shape {T0.shape}")
         nhc = self.config.nhc
+        _check_mount_yaw_config(nhc)
         self.ekf = MountYawEKF(self.config.filter, nhc) if nhc.estimate_mount_yaw else ErrorStateEKF(self.config.filter)
         # NHC in the vehicle frame (beyond the paper): with a configured or estimated mount yaw
         self._vehicle_frame_nhc = bool(nhc.estimate_mount_yaw) or nhc.mount_yaw != 0.0

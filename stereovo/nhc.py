@@ -91,11 +91,6 @@ def vehicle_lateral_axis_derivative(mount_yaw: float) -> np.ndarray:
     return np.array([-np.sin(mount_yaw), 0.0, -np.cos(mount_yaw)])
 
 
-def mount_yaw_from_velocity(v_c: np.ndarray) -> float:
-    """The mount yaw (rad) that makes ``v_c`` purely forward in the vehicle frame: atan2(v_x, v_z)."""
-    return float(np.arctan2(v_c[0], v_c[2]))
-
-
 def observes_mount_yaw(v_c: np.ndarray, cfg: NHCConfig) -> bool:
     """True when this epoch's NHC may update delta: estimation on and |v_c| >= mount_yaw_min_speed."""
     return bool(cfg.estimate_mount_yaw) and float(np.linalg.norm(v_c)) >= cfg.mount_yaw_min_speed

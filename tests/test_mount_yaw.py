@@ -25,6 +25,7 @@ from scipy.spatial.transform import Rotation
 from stereovo import synthetic as sy
 from stereovo.config import Config
 from stereovo.ekf import Measurement
+from stereovo.errors import StereoVOError
 from stereovo.filter import FilterRun, VONHCFilter, _EvidenceSums, run_filter
 from stereovo.nhc import (
     MOUNT,
@@ -139,6 +140,10 @@ def test_config_from_toml(tmp_path):
     cfg = Config.from_toml(p)
     assert cfg.nhc.estimate_mount_yaw and cfg.nhc.mount_yaw_sigma == 0.02 and cfg.nhc.mount_yaw_min_speed == 3.0
     assert Config().nhc.estimate_mount_yaw is False and Config().nhc.mount_yaw == 0.0
+    T0 = sy.make_drive([sy.straight(10)]).T_ecef_cam0[0]
+    for key, value in (("mount_yaw_sigma", 0.0), ("mount_yaw_q", -1.0), ("mount_yaw", float("nan"))):
+        with pytest.raises(StereoVOError, match=key):
+            VONHCFilter(T0, config(estimate=True, **{key: value}))
 
 
 # ------------------------------------------------------------------------------ a known mount
