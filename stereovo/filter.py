@@ -15,18 +15,24 @@ A motion that is not OK (no R_pnp; docs/filter.md): with ``coast_on_failure`` th
 mechanises with the last corrected v_c and omega_ec_c, skips both updates and lets Q inflate P;
 otherwise the pose holds (as VO alone does, where such a motion is the identity). A FIRST motion
 (frame 0) changes nothing.
+
+Beyond the paper, ``[nhc] estimate_mount_yaw``: the filter carries the camera-to-vehicle mount yaw
+as a 13th error state (:class:`MountYawEKF`), a twin with the configured mount runs beside it, and
+each epoch reports the one the NHC innovations' evidence favours (docs/filter.md, "Mount yaw").
 """
 
 from __future__ import annotations
 
+import copy
 from collections import deque
 from collections.abc import Iterable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
+from filterpy.kalman import KalmanFilter
 
-from stereovo.config import Config
-from stereovo.ekf import ErrorStateEKF, Measurement, NominalState, transition_matrix, vo_measurement
+from stereovo.config import Config, FilterConfig, NHCConfig
+from stereovo.ekf import DIM_X, ErrorStateEKF, Measurement, NominalState, initial_covariance, process_noise, transition_matrix, vo_measurement
 from stereovo.errors import StereoVOError
 from stereovo.mechanisation import (
     attitude_increment,
@@ -36,7 +42,7 @@ from stereovo.mechanisation import (
     so3_exp,
     velocity_from_translation,
 )
-from stereovo.nhc import nhc_gate, nhc_measurement, zupt_gate, zupt_measurement
+from stereovo.nhc import MOUNT, mount_yaw_nhc_measurement, nhc_gate, nhc_measurement, zupt_gate, zupt_measurement
 from stereovo.types import Motion, MotionStatus
 
 
@@ -57,6 +63,14 @@ class FilterEpoch:
     status: MotionStatus
     P: np.ndarray  # 12x12 after the epoch: pose errors at this epoch, rate errors of its interval
     innovation: np.ndarray | None  # NHC innovation z - H x where NHC was applied
+    # the mount yaw (beyond the paper; docs/filter.md "Mount yaw"): the estimate after this epoch
+    # (or the configured value), its sigma (0 when not estimated), ln of the Bayes factor of "delta
+    # estimated" against "delta = the configured mount_yaw" over the NHC innovations so far, and
+    # whether this epoch's pose, v_c and omega come from the filter with the estimated mount
+    mount_yaw: float = 0.0  # rad
+    mount_yaw_sigma: float = 0.0  # rad
+    mount_yaw_log_evidence: float = 0.0  # nats
+    mount_yaw_selected: bool = False
 
 
 def _check_motion(m: Motion) -> None:
@@ -74,6 +88,110 @@ def _check_motion(m: Motion) -> None:
         raise StereoVOError(f"{where}: R_pnp must be a finite 6x6 matrix, got shape {R.shape}")
     if float(np.abs(R - R.T).max()) > 1e-9 * float(np.abs(R).max()) or float(np.diag(R).min()) <= 0.0:
         raise StereoVOError(f"{where}: R_pnp must be symmetric with a positive diagonal")
+
+
+def _check_mount_yaw_config(nhc: NHCConfig) -> None:
+    """Refuse mount-yaw settings the filter cannot use, naming the key."""
+    values = {"mount_yaw": nhc.mount_yaw, "mount_yaw_sigma": nhc.mount_yaw_sigma, "mount_yaw_q": nhc.mount_yaw_q,
+              "mount_yaw_min_speed": nhc.mount_yaw_min_speed}  # fmt: skip
+    for key, value in values.items():
+        if not np.isfinite(value):
+            raise StereoVOError(f"[nhc] {key} must be a finite number, got {value}")
+    if nhc.estimate_mount_yaw and nhc.mount_yaw_sigma <= 0.0:
+        raise StereoVOError(f"[nhc] mount_yaw_sigma must be positive to estimate the mount yaw, got {nhc.mount_yaw_sigma}")
+    if nhc.mount_yaw_q < 0.0 or nhc.mount_yaw_min_speed < 0.0:
+        raise StereoVOError("[nhc] mount_yaw_q and mount_yaw_min_speed must not be negative")
+
+
+def _innovation_stats(y: np.ndarray, S: np.ndarray) -> tuple[float, float, int]:
+    """(y^T S^-1 y, ln det S, len(y)): the pieces of ln N(y; 0, c S) for any scale c (kept apart so
+    that the evidence below can rescale S; scipy's logpdf gives only the sum)."""
+    S = np.atleast_2d(S)
+    return float(y @ np.linalg.solve(S, y)), float(np.linalg.slogdet(S)[1]), len(y)
+
+
+@dataclass
+class _EvidenceSums:
+    """Running sums for the log evidence of "mount yaw estimated" (model 1) against "fixed" (model 0)
+    over the epochs where both applied NHC (the same epochs: both gate on the VO's omega_y).
+
+    ln p(y | model) = -1/2 sum(y^T (c S)^-1 y + ln det(c S)) + const; with a common scale c the
+    ln c and constant terms cancel, leaving ``(nis0 - nis1) / (2 c) - (logdet1 - logdet0) / 2``.
+    c is model 1's mean NIS per row (its residuals hold no mount bias), floored at 1: R_pnp is often
+    too small (3x in sigma on the simulated drives) and would otherwise make every systematic VO
+    lateral error decisive evidence for a mount yaw.
+    """
+
+    d_nis: float = 0.0  # sum of nis0 - nis1
+    d_logdet: float = 0.0  # sum of logdet1 - logdet0
+    nis1: float = 0.0
+    rows: int = 0
+
+    def add(self, stats1: tuple[float, float, int], stats0: tuple[float, float, int]) -> None:
+        self.d_nis += stats0[0] - stats1[0]
+        self.d_logdet += stats1[1] - stats0[1]
+        self.nis1 += stats1[0]
+        self.rows += stats1[2]
+
+    def log_evidence(self) -> float:
+        if self.rows == 0:
+            return 0.0
+        c = max(1.0, self.nis1 / self.rows)
+        return self.d_nis / (2.0 * c) - 0.5 * self.d_logdet
+
+
+class MountYawEKF(ErrorStateEKF):
+    """The 12-state error filter augmented with the mount-yaw error d_delta (index MOUNT = 12).
+
+    delta is a constant with a tiny random walk (``mount_yaw_q``): Phi is the identity on it, the
+    VO update does not see it, NHC does (:func:`stereovo.nhc.mount_yaw_nhc_measurement`). The
+    nominal delta lives here, beside its error, since only the feedback changes it.
+    """
+
+    def __init__(self, cfg: FilterConfig, nhc: NHCConfig):
+        self.cfg, self.nhc = cfg, nhc
+        n = DIM_X + 1
+        self.kf = KalmanFilter(dim_x=n, dim_z=6)
+        self.kf.x = np.zeros((n, 1))
+        P0 = np.zeros((n, n))
+        P0[:DIM_X, :DIM_X] = initial_covariance(cfg)
+        P0[MOUNT, MOUNT] = nhc.mount_yaw_sigma**2
+        self.kf.P = P0
+        self._zero_Q = np.zeros((n, n))
+        self._I = np.eye(n)
+        self.mount_yaw = float(nhc.mount_yaw)
+
+    @property
+    def mount_yaw_sigma(self) -> float:
+        return float(np.sqrt(self.kf.P[MOUNT, MOUNT]))
+
+    @staticmethod
+    def _pad(M: np.ndarray, corner: float = 0.0) -> np.ndarray:
+        """A 12-column (and 12-row if square) matrix of the paper's filter, padded for d_delta."""
+        rows = M.shape[0] + (1 if M.shape[0] == DIM_X else 0)
+        out = np.zeros((rows, DIM_X + 1))
+        out[: M.shape[0], :DIM_X] = M
+        if rows == DIM_X + 1:
+            out[MOUNT, MOUNT] = corner
+        return out
+
+    def add_process_noise(self, dt: float) -> None:
+        self.kf.predict(F=self._I, Q=self._pad(process_noise(self.cfg, dt), self.nhc.mount_yaw_q * dt))
+
+    def propagate(self, Phi: np.ndarray) -> None:
+        self.kf.predict(F=self._pad(Phi, 1.0), Q=self._zero_Q)
+
+    def update(self, m: Measurement) -> np.ndarray:
+        H = m.H if m.H.shape[1] == DIM_X + 1 else self._pad(m.H)
+        return super().update(Measurement(m.z, H, m.R))
+
+    def feedback(self, nominal: NominalState) -> NominalState:
+        """As the paper's filter, plus delta += d_delta; x is then reset to zero (13 entries)."""
+        self.mount_yaw += float(self.kf.x[MOUNT, 0])
+        self.kf.x = self.kf.x[:DIM_X]  # the paper's feedback on the first 12 (it resets x to 12 zeros)
+        corrected = super().feedback(nominal)
+        self.kf.x = np.zeros((DIM_X + 1, 1))
+        return corrected
 
 
 class VONHCFilter:
@@ -96,7 +214,11 @@ class VONHCFilter:
         T0 = np.asarray(T_ecef_cam0, dtype=float)
         if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
             raise StereoVOError(f"initial pose T_ecef_cam0 must be a finite 4x4 matrix, got shape {T0.shape}")
-        self.ekf = ErrorStateEKF(self.config.filter)
+        nhc = self.config.nhc
+        _check_mount_yaw_config(nhc)
+        self.ekf = MountYawEKF(self.config.filter, nhc) if nhc.estimate_mount_yaw else ErrorStateEKF(self.config.filter)
+        # NHC in the vehicle frame (beyond the paper): with a configured or estimated mount yaw
+        self._vehicle_frame_nhc = bool(nhc.estimate_mount_yaw) or nhc.mount_yaw != 0.0
         self.r_e = T0[:3, 3].copy()
         self.R_c_e = T0[:3, :3].copy()
         self.v_c = np.zeros(3) if v_c0 is None else np.asarray(v_c0, dtype=float).copy()
@@ -105,9 +227,29 @@ class VONHCFilter:
         if self.config.nhc.gate_window < 1:
             raise StereoVOError(f"[nhc] gate_window must be at least 1, got {self.config.nhc.gate_window}")
         self._recent_yaw_rates: deque[float] = deque(maxlen=self.config.nhc.gate_window)
+        # (y^T S^-1 y, ln det S, rows) of this epoch's NHC innovation, kept where models are compared
+        self.nhc_innovation_stats: tuple[float, float, int] | None = None
+        self._keep_innovation_stats = bool(nhc.estimate_mount_yaw)
+        self._evidence = _EvidenceSums()
+        # With the mount yaw estimated, the filter with the configured (fixed) mount runs beside it,
+        # and each epoch reports the one the NHC innovations favour (two-model selection).
+        self._fixed_mount: VONHCFilter | None = None
+        self._selected = True
+        if nhc.estimate_mount_yaw:
+            fixed = copy.deepcopy(self.config)
+            fixed.nhc.estimate_mount_yaw = False
+            self._fixed_mount = type(self)(T0, fixed, v_c0, omega0)
+            self._fixed_mount._keep_innovation_stats = True
+            self._selected = False
 
     @property
     def T_ecef_cam0(self) -> np.ndarray:
+        """The filter's camera-0 pose (with the mount yaw estimated: that of the selected model)."""
+        if self._fixed_mount is not None and not self._selected:
+            return self._fixed_mount.T_ecef_cam0
+        return self._own_pose()
+
+    def _own_pose(self) -> np.ndarray:
         T = np.eye(4)
         T[:3, :3] = self.R_c_e
         T[:3, 3] = self.r_e
@@ -115,11 +257,52 @@ class VONHCFilter:
 
     # --- hooks (a subclass may override one, e.g. the mutation test flips the NHC innovation) ---
     def _nhc_measurement(self, v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float) -> Measurement:
+        if self._vehicle_frame_nhc:
+            return mount_yaw_nhc_measurement(v_c, omega_ec_c, dt, self.mount_yaw, self.config.nhc)
         return nhc_measurement(v_c, omega_ec_c, dt, self.config.nhc)
+
+    @property
+    def mount_yaw(self) -> float:
+        """The mount yaw NHC uses (rad; > 0 = camera left of the vehicle's forward axis)."""
+        if isinstance(self.ekf, MountYawEKF):
+            return self.ekf.mount_yaw
+        return float(self.config.nhc.mount_yaw)
+
+    @property
+    def mount_yaw_sigma(self) -> float:
+        """Standard deviation of the mount-yaw estimate (rad); 0 when it is not estimated."""
+        return self.ekf.mount_yaw_sigma if isinstance(self.ekf, MountYawEKF) else 0.0
+
+    @property
+    def mount_yaw_log_evidence(self) -> float:
+        """ln p(NHC innovations | delta estimated) - ln p(same | delta = configured mount_yaw) (nats),
+        with the innovation covariances scaled by the estimated model's own mean NIS (at least 1)."""
+        return self._evidence.log_evidence()
 
     # --- the epoch ---
     def step(self, motion: Motion) -> FilterEpoch:
-        """Run one epoch (order in the module docstring) and return both poses."""
+        """Run one epoch (order in the module docstring) and return both poses.
+
+        With ``estimate_mount_yaw`` both models step; the epoch reported is that of the filter
+        with the estimated mount once the log evidence for it exceeds ``mount_yaw_min_log_evidence``
+        (a model selection: the estimate costs NHC part of its gain, docs/filter.md), else that
+        of the filter with the configured mount, carrying the estimate's fields all the same.
+        """
+        ep = self._step(motion)
+        if self._fixed_mount is None:
+            return ep
+        ep_fixed = self._fixed_mount.step(motion)
+        if self.nhc_innovation_stats is not None and self._fixed_mount.nhc_innovation_stats is not None:
+            self._evidence.add(self.nhc_innovation_stats, self._fixed_mount.nhc_innovation_stats)
+        evidence = self.mount_yaw_log_evidence
+        self._selected = evidence > self.config.nhc.mount_yaw_min_log_evidence
+        chosen = ep if self._selected else ep_fixed
+        return replace(chosen, mount_yaw=ep.mount_yaw, mount_yaw_sigma=ep.mount_yaw_sigma,
+                       mount_yaw_log_evidence=evidence, mount_yaw_selected=self._selected)
+
+    def _step(self, motion: Motion) -> FilterEpoch:
+        """One epoch of this filter alone."""
+        self.nhc_innovation_stats = None
         cfg = self.config
         zeros = np.zeros(3)
         nhc_applied = zupt_applied = False
@@ -169,6 +352,8 @@ class VONHCFilter:
             zupt_applied = True
         elif nhc_gate(w_vo, cfg.nhc, gate_rates):
             innovation = self.ekf.update(self._nhc_measurement(v_vo, w_vo, dt))
+            if self._keep_innovation_stats:
+                self.nhc_innovation_stats = _innovation_stats(innovation, self.ekf.kf.S)
             nhc_applied = True
         if cfg.nhc.gate_previous:
             self._recent_yaw_rates.append(float(w_vo[1]))
@@ -193,7 +378,7 @@ class VONHCFilter:
         return FilterEpoch(
             index=motion.index,
             t=motion.t,
-            T_ecef_cam0=self.T_ecef_cam0,
+            T_ecef_cam0=self._own_pose(),
             T_ecef_cam0_vo=self.T_vo.copy(),
             v_c=self.v_c.copy(),
             omega_ec_c=self.omega_ec_c.copy(),
@@ -202,8 +387,10 @@ class VONHCFilter:
             nhc_applied=nhc_applied,
             zupt_applied=zupt_applied,
             status=motion.status,
-            P=self.ekf.P.copy(),
+            P=self.ekf.P[:DIM_X, :DIM_X].copy(),
             innovation=innovation,
+            mount_yaw=self.mount_yaw,
+            mount_yaw_sigma=self.mount_yaw_sigma,
         )
 
 
@@ -226,6 +413,21 @@ class FilterRun:
     nhc_applied: np.ndarray  # (N,) bool
     P_diag: np.ndarray  # (N, 12)
     epochs: list[FilterEpoch]
+
+    @property
+    def mount_yaw(self) -> np.ndarray:
+        """(N,) the mount-yaw estimate after each epoch (rad; the configured value when not estimated)."""
+        return np.array([e.mount_yaw for e in self.epochs])
+
+    @property
+    def mount_yaw_sigma(self) -> np.ndarray:
+        """(N,) its standard deviation (rad; 0 when not estimated)."""
+        return np.array([e.mount_yaw_sigma for e in self.epochs])
+
+    @property
+    def mount_yaw_selected(self) -> np.ndarray:
+        """(N,) bool: the epoch's pose is that of the filter with the estimated mount yaw."""
+        return np.array([e.mount_yaw_selected for e in self.epochs])
 
 
 def run_filter(T_ecef_cam0: np.ndarray, motions: Iterable[Motion], config: Config | None = None,
