@@ -50,7 +50,9 @@ class MotionConfig:
 
     ransac_iterations: int = 50  # the paper's 50
     sample_size: int = 3  # points per hypothesis
-    inlier_threshold: float = 1.0  # px, reprojection error in each image (2.0 let in biased tracks)
+    # px, reprojection error in each image (2.0 let in biased tracks); the final fit widens it to
+    # 3.03 robust sigmas of its residuals where the noise is larger, so R_pnp stays honest
+    inlier_threshold: float = 1.0
     gn_iterations: int = 10  # Gauss-Newton iterations on the final inlier set
     gn_sample_iterations: int = 5  # Gauss-Newton iterations per RANSAC hypothesis
     min_inliers: int = 12

@@ -159,9 +159,9 @@ class MotionEstimator:
         self.cfg = config or MotionConfig()
         self.rng = np.random.default_rng(self.cfg.seed)
 
-    def _inlier_mask(self, pred: np.ndarray, obs: np.ndarray) -> np.ndarray:
+    def _inlier_mask(self, pred: np.ndarray, obs: np.ndarray, threshold: float | None = None) -> np.ndarray:
         d = obs - pred
-        thr2 = self.cfg.inlier_threshold**2
+        thr2 = (threshold or self.cfg.inlier_threshold) ** 2
         return ((d[..., 0] ** 2 + d[..., 1] ** 2) < thr2) & ((d[..., 2] ** 2 + d[..., 3] ** 2) < thr2)
 
     def estimate(
@@ -191,14 +191,19 @@ class MotionEstimator:
         if counts[best] < c.min_inliers:
             return f"RANSAC found at most {counts[best]} inliers of {n} (need {c.min_inliers})"
         params, inl = hyp[best], masks[best]
-        # final fit on all inliers, inliers re-selected once with the refined motion
-        for _ in range(2):
+        # final fit on all inliers, inliers re-selected with the refined motion. The threshold never
+        # cuts into the noise itself: at least 3.03 robust sigmas (99 % of a 2-D Gaussian), or a
+        # truncated residual distribution would make eq. 4's sigma^2, and so R_pnp, too small.
+        threshold = c.inlier_threshold
+        for _ in range(3):
             with np.errstate(all="ignore"):
                 params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations)
                 pred, _ = predict(params, X_p, self.rig, jacobian=False)
             if not np.all(np.isfinite(params)):
                 return "Gauss-Newton diverged on the inlier set"
-            new = self._inlier_mask(pred, obs)
+            sigma_robust = 1.4826 * float(np.median(np.abs(L)))
+            threshold = max(c.inlier_threshold, 3.03 * sigma_robust)
+            new = self._inlier_mask(pred, obs, threshold)
             if new.sum() < c.min_inliers:
                 return f"only {new.sum()} inliers after the final fit (need {c.min_inliers})"
             if np.array_equal(new, inl):
