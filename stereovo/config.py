@@ -41,6 +41,7 @@ class TrackingConfig:
     max_row_difference: float = 1.5  # px, left-right on the rectified pair
     min_disparity: float = 0.5  # px
     circular_threshold: float = 1.0  # px, prev-left -> cur-left -> cur-right -> prev-right -> prev-left
+    detect_in_free_cells_only: bool = False  # True: search only grid runs with room (cheaper, local quality threshold)
     min_texture_std: float = 2.0  # grey levels: below this a frame counts as blank
 
 

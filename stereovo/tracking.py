@@ -125,15 +125,27 @@ class StereoTracker:
         # Only runs of cells with room worth filling are searched (a third of a cell's cap, or empty):
         # the corner measure costs as much as the area it covers.
         need = ((c.max_per_cell - counts) >= max(1, c.max_per_cell // 3)).reshape(c.grid_rows, c.grid_cols)
+        if not c.detect_in_free_cells_only:
+            need[:] = True
         h, w = img.shape
         xs = np.round(np.arange(c.grid_cols + 1) * w / c.grid_cols).astype(int)
         ys = np.round(np.arange(c.grid_rows + 1) * h / c.grid_rows).astype(int)
         found = []
-        for r in range(c.grid_rows):
+        rows = range(c.grid_rows) if c.detect_in_free_cells_only else [None]
+        for r in rows:
+            if r is None:  # one search over the whole image: the quality threshold is global
+                pts = cv2.goodFeaturesToTrack(
+                    img, maxCorners=4 * need.size * c.max_per_cell, qualityLevel=c.quality_level,
+                    minDistance=c.min_distance, mask=mask, blockSize=c.block_size,
+                )  # fmt: skip
+                if pts is not None:
+                    found.append(pts.reshape(-1, 2))
+                continue
             cols = np.flatnonzero(need[r])
             if len(cols) == 0:
                 continue
-            for run in np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1):
+            runs = np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1) if c.detect_in_free_cells_only else [cols]
+            for run in runs:
                 x0, x1, y0, y1 = xs[run[0]], xs[run[-1] + 1], ys[r], ys[r + 1]
                 pts = cv2.goodFeaturesToTrack(
                     img[y0:y1, x0:x1], maxCorners=4 * len(run) * c.max_per_cell, qualityLevel=c.quality_level,
