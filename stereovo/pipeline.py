@@ -102,12 +102,16 @@ def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: 
     return motions, time.perf_counter() - t0
 
 
-def run_filter_enu(motions: list[Motion], ref: Reference, v0: np.ndarray, w0: np.ndarray, config: Config):
-    """VO + NHC poses in the reference's ENU frame, where NHC was applied, corrected v_c and omega."""
+def run_filter_enu(motions: list[Motion], ref: Reference, v0: np.ndarray, w0: np.ndarray, config: Config,
+                   filter_cls: type | None = None):
+    """VO + NHC poses in the reference's ENU frame, where NHC was applied, corrected v_c and omega.
+
+    ``filter_cls`` swaps in a subclass of VONHCFilter (the tests' deliberately broken filters).
+    """
     from stereovo.filter import VONHCFilter
 
     T_ecef_enu0 = T_ecef_enu(ref.lla0)
-    flt = VONHCFilter(T_ecef_enu0 @ ref.T_enu_cam0[0], config, v_c0=v0, omega0=w0)
+    flt = (filter_cls or VONHCFilter)(T_ecef_enu0 @ ref.T_enu_cam0[0], config, v_c0=v0, omega0=w0)
     out, applied, v, w = [ref.T_enu_cam0[0].copy()], [False], [np.asarray(v0, float)], [np.asarray(w0, float)]
     for m in motions[1:]:
         ep = flt.step(m)

@@ -118,7 +118,7 @@ def run_scenario(scenario: Path, config: Config | None = None) -> ScenarioRun:
     return ScenarioRun(scenario.stem, expectations, ds, result, metrics, vehicle, config)
 
 
-def segment_rms(sr: ScenarioRun, seg: Segment) -> tuple[float, float]:
+def segment_rms(sr: ScenarioRun, seg: Segment, filter_cls: type | None = None) -> tuple[float, float]:
     """Horizontal RMS of VO alone and VO+NHC over one segment, both restarted there from the truth.
 
     Restarting isolates the segment: what NHC does on it is not mixed with the heading error the
@@ -133,7 +133,7 @@ def segment_rms(sr: ScenarioRun, seg: Segment) -> tuple[float, float]:
     from stereovo.odometry import accumulate
 
     T_vo = accumulate(ref.T_enu_cam0[0], motions[1:])
-    T_nhc = run_filter_enu(motions, ref, v0, w0, sr.config)[0]
+    T_nhc = run_filter_enu(motions, ref, v0, w0, sr.config, filter_cls)[0]
     e_vo = np.linalg.norm(T_vo[:, :2, 3] - ref.T_enu_cam0[:, :2, 3], axis=1)
     e_nhc = np.linalg.norm(T_nhc[:, :2, 3] - ref.T_enu_cam0[:, :2, 3], axis=1)
     return float(np.sqrt(np.mean(e_vo**2))), float(np.sqrt(np.mean(e_nhc**2)))

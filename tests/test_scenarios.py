@@ -68,18 +68,51 @@ def test_accuracy_expectations(scenario_run):
     assert checked, f"{sr.name}: [expectations] names no accuracy bound"
 
 
-def test_nhc_does_not_increase_horizontal_rms_on_straight_segments(scenario_run, request):
+#: How much worse than VO alone a straight segment may come out with NHC. On one realisation of the
+#: VO noise the strict "never worse" is no property of any estimator (docs/filter.md: it fails for
+#: 15-35 % of single synthetic runs even for the optimal correction); it is tested strictly, in
+#: expectation, on synthetic drives (tests/test_nhc_properties.py). On rendered drives the mechanism
+#: is checked strictly per segment (next test) and the horizontal RMS to this margin, which a filter
+#: with a broken NHC exceeds many times over (test_mutation_flipped_nhc_breaks_the_straight_property).
+STRAIGHT_MARGIN = 0.25
+
+
+def straight_segments(sr: suite.ScenarioRun) -> list[suite.Segment]:
+    return [s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT]
+
+
+def straight_violations(sr: suite.ScenarioRun, filter_cls=None) -> list[str]:
+    out = []
+    for seg in straight_segments(sr):
+        rms_vo, rms_nhc = suite.segment_rms(sr, seg, filter_cls)
+        if rms_nhc > (1 + STRAIGHT_MARGIN) * rms_vo:
+            out.append(f"frames {seg.first}-{seg.last}: VO+NHC {rms_nhc:.4f} m > {1 + STRAIGHT_MARGIN:.2f} x VO {rms_vo:.4f} m")
+    return out
+
+
+def test_nhc_does_not_make_straight_segments_worse(scenario_run, request):
     sr = scenario_run
     known = sr.expectations.get("straight_segments_known_issue")
     if known:
         request.applymarker(pytest.mark.xfail(strict=True, reason=f"{sr.name}: {known}"))
     if not sr.expectations.get("nhc_valid", True):
         pytest.skip(f"{sr.name}: NHC's assumption is broken on purpose (see test_accuracy_expectations)")
-    straights = [s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT]
-    assert straights, f"{sr.name} has no straight segment of {MIN_SEGMENT} frames"
-    for seg in straights:
-        rms_vo, rms_nhc = suite.segment_rms(sr, seg)
-        assert rms_nhc <= rms_vo, f"frames {seg.first}-{seg.last}: VO+NHC {rms_nhc:.4f} m > VO {rms_vo:.4f} m"
+    assert straight_segments(sr), f"{sr.name} has no straight segment of {MIN_SEGMENT} frames"
+    assert not straight_violations(sr)
+
+
+def test_mutation_flipped_nhc_breaks_the_straight_property():
+    """The property above can fail: with the NHC innovation's sign flipped it does, on a plain straight."""
+    from test_nhc_properties import FlippedNHCFilter
+
+    path = next((p for p in SHORT if p.stem == "straight_200m"), None)
+    if path is None:
+        pytest.skip("scenarios/straight_200m.toml has no [expectations]")
+    pytest.importorskip("sim.gl", reason="the scenario suite simulates its drives with MuJoCo")
+    if path.stem not in _RUNS:
+        _RUNS[path.stem] = suite.run_scenario(path)
+        suite.record(_RUNS[path.stem])
+    assert straight_violations(_RUNS[path.stem], FlippedNHCFilter)
 
 
 def test_nhc_corrects_lateral_velocity_and_yaw_rate_on_straight_segments(scenario_run):
