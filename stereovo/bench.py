@@ -9,6 +9,8 @@ from __future__ import annotations
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 from rich.console import Console
 
 from stereovo.errors import StereoVOError
@@ -57,6 +59,86 @@ def bench_kitti(root: Path, out: Path, config: Path | None = None, console: Cons
     return write_bench_report(out, runs, "KITTI raw drives: VO and VO+NHC against the OXTS reference", keys, missing)
 
 
+#: the scenario-suite issue's targets on the long simulated routes
+TARGET_REL_PCT = 0.2
+TARGET_RATIO = 0.5
+
+
+def rate_diagnostics(drive: Path, run_dir: Path, config: Path | None) -> dict:
+    """What limits NHC on a drive: VO's and the filter's lateral-velocity and yaw-rate errors against
+    the exact truth, on the epochs where NHC was applied, and the heading error at the end."""
+    from stereovo.cli import _load_config
+    from stereovo.datasets import open_dataset
+    from stereovo.evaluation import rate_errors
+    from stereovo.pipeline import load_motions, run
+
+    ds = open_dataset(drive)
+    r = run(ds, _load_config(config), progress=False, motions=load_motions(run_dir / "motions.npz"))
+    ref = ds.reference.T_enu_cam0
+    e = rate_errors(r.motions, r.v_c_nhc, r.omega_nhc, ref, r.timestamps)
+    on = r.nhc_applied & np.isfinite(e["vx_vo"])
+    dt = np.diff(r.timestamps, prepend=r.timestamps[0])
+
+    def heading(T):
+        z = T[-1, :3, 2]
+        return np.degrees(np.arctan2(z[0], z[1]))
+
+    def dh(T):
+        return float((heading(T) - heading(ref) + 180) % 360 - 180)
+
+    return {
+        "nhc_applied": float(r.nhc_applied[1:].mean()),
+        "vx_rms_vo": float(np.sqrt(np.mean(e["vx_vo"][on] ** 2))), "vx_rms_nhc": float(np.sqrt(np.mean(e["vx_nhc"][on] ** 2))),
+        "wy_mean_vo": float(np.mean(e["wy_vo"][on])), "wy_mean_nhc": float(np.mean(e["wy_nhc"][on])),
+        "wy_std_vo": float(np.std(e["wy_vo"][on])), "wy_std_nhc": float(np.std(e["wy_nhc"][on])),
+        "yaw_from_bias_vo_deg": float(np.degrees(np.mean(e["wy_vo"][on]) * np.sum(dt[on]))),
+        "heading_error_end_vo_deg": dh(r.T_enu_vo), "heading_error_end_nhc_deg": dh(r.T_enu_vo_nhc),
+    }  # fmt: skip
+
+
+def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
+    """The long routes against the issue's targets, and the measurements that say what limits NHC."""
+    lines = [
+        "## Targets on the long routes and what limits them",
+        "",
+        f"Targets: VO+NHC relative horizontal error at most {TARGET_REL_PCT} % on each long route, and at most "
+        f"{TARGET_RATIO:g} of VO alone.",
+        "",
+        "| route | VO (%) | VO+NHC (%) | VO+NHC / VO | <= 0.2 % | <= half of VO |",
+        "| --- | ---: | ---: | ---: | --- | --- |",
+    ]
+    for name, m in runs.items():
+        if not name.startswith("residential_"):
+            continue
+        vo, nhc = m["vo"].relative_horizontal_error_pct, m["vo_nhc"].relative_horizontal_error_pct
+        lines.append(f"| {name} | {vo:.3f} | {nhc:.3f} | {nhc / vo:.2f} | {'yes' if nhc <= TARGET_REL_PCT else 'no'} | "
+                     f"{'yes' if nhc <= TARGET_RATIO * vo else 'no'} |")  # fmt: skip
+    lines += [
+        "",
+        "Per-epoch errors against the exact truth, on the epochs where NHC was applied: the lateral velocity "
+        "v_x (RMS) and the yaw rate omega_y (mean: its bias; std: its noise), VO alone and as corrected by the "
+        "filter; the heading error the yaw-rate bias alone builds over those epochs; the heading error at the end.",
+        "",
+        "| drive | NHC on | v_x RMS VO / NHC (m/s) | omega_y mean VO / NHC (mrad/s) | omega_y std VO / NHC (mrad/s) | "
+        "heading from the bias (deg) | heading error at the end VO / NHC (deg) |",
+        "| --- | ---: | --- | --- | --- | ---: | --- |",
+    ]
+    for name, d in diagnostics.items():
+        lines.append(
+            f"| {name} | {100 * d['nhc_applied']:.0f} % | {d['vx_rms_vo']:.4f} / {d['vx_rms_nhc']:.4f} | "
+            f"{1e3 * d['wy_mean_vo']:+.3f} / {1e3 * d['wy_mean_nhc']:+.3f} | {1e3 * d['wy_std_vo']:.3f} / {1e3 * d['wy_std_nhc']:.3f} | "
+            f"{d['yaw_from_bias_vo_deg']:+.2f} | {d['heading_error_end_vo_deg']:+.2f} / {d['heading_error_end_nhc_deg']:+.2f} |"
+        )
+    lines += [
+        "",
+        "NHC corrects the yaw rate only through its correlation with the lateral velocity in R_pnp: it removes "
+        "the part of the yaw-rate noise that comes with v_x noise (the std falls), but a yaw-rate bias that "
+        "comes without a lateral-velocity bias is invisible to it (the mean stays). Where VO's heading error is "
+        "mostly such a bias, NHC cannot halve the error.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
 def sim_scenarios(scenario_dir: Path = REPO / "scenarios") -> list[Path]:
     """The long simulated routes and the replays of the paper's drives."""
     return sorted(scenario_dir.glob("residential_*.toml")) + sorted(scenario_dir.glob("replay_*.toml"))
@@ -72,7 +154,7 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     from stereovo.report import paper_key_for, write_bench_report
 
     console = console or Console()
-    runs, keys, missing = {}, {}, []
+    runs, keys, missing, diagnostics = {}, {}, [], {}
     for scenario in scenarios or sim_scenarios():
         name = scenario.stem
         console.rule(name)
@@ -85,6 +167,13 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
         metrics = run_drive(drive, scratch / name, config, title=name, reuse_motions=reuse_motions)
         _keep_small(scratch / name, out / name)
         runs[name], keys[name] = metrics, paper_key_for(name)
+        diagnostics[name] = rate_diagnostics(drive, scratch / name, config)
     if not runs:
         raise StereoVOError("no simulated route could be run")
-    return write_bench_report(out, runs, "Simulated drives: VO and VO+NHC against exact ground truth", keys, missing)
+    title = "Simulated drives: VO and VO+NHC against exact ground truth"
+    if config is not None:
+        title += f" (configuration {Path(config).name})"
+    paths = write_bench_report(out, runs, title, keys, missing, extra={"rate_diagnostics": diagnostics})
+    with paths["markdown"].open("a") as f:
+        f.write("\n" + targets_markdown(runs, diagnostics))
+    return paths

@@ -224,3 +224,31 @@ def drive_metrics(
         frames=len(err),
         frames_per_second=frames_per_second,
     )
+
+
+def rate_errors(motions: list, v_c_nhc: np.ndarray, omega_nhc: np.ndarray, T_ref: np.ndarray,
+                timestamps: np.ndarray) -> dict[str, np.ndarray]:
+    """Per-epoch errors of the lateral velocity v_x and the yaw rate omega_y (camera frame), of VO
+    alone and as corrected by the filter, against the reference's own eq. 6/9 rates.
+
+    Epoch k is the interval k-1 -> k; NaN at epoch 0 and where VO failed. Keys: vx_vo, vx_nhc,
+    wy_vo, wy_nhc (m/s, rad/s).
+    """
+    from stereovo.geometry import R_to_euler
+    from stereovo.mechanisation import omega_from_euler, velocity_from_translation
+
+    n = len(T_ref)
+    out = {k: np.full(n, np.nan) for k in ("vx_vo", "vx_nhc", "wy_vo", "wy_nhc")}
+    for k in range(1, n):
+        m = motions[k]
+        if not m.ok:
+            continue
+        dt = timestamps[k] - timestamps[k - 1]
+        rel = inv_T(T_ref[k]) @ T_ref[k - 1]
+        v_true = velocity_from_translation(rel[:3, 3], dt)
+        w_true = omega_from_euler(R_to_euler(rel[:3, :3]), dt)
+        out["vx_vo"][k] = velocity_from_translation(m.T, m.dt)[0] - v_true[0]
+        out["wy_vo"][k] = omega_from_euler(m.angles, m.dt)[1] - w_true[1]
+        out["vx_nhc"][k] = v_c_nhc[k, 0] - v_true[0]
+        out["wy_nhc"][k] = omega_nhc[k, 1] - w_true[1]
+    return out

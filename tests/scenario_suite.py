@@ -140,28 +140,11 @@ def segment_rms(sr: ScenarioRun, seg: Segment, filter_cls: type | None = None) -
 
 
 def rate_errors(sr: ScenarioRun) -> dict[str, np.ndarray]:
-    """Per-epoch errors of the lateral velocity v_x and yaw rate omega_y, VO alone and corrected by
-    the filter, against the truth's eq. 6/9 rates (epoch k: the interval k-1 -> k; NaN at epoch 0
-    and where VO failed)."""
-    from stereovo.geometry import R_to_euler, inv_T
-    from stereovo.mechanisation import omega_from_euler, velocity_from_translation
+    """Per-epoch v_x and omega_y errors of VO alone and of the filter (stereovo.evaluation.rate_errors)."""
+    from stereovo.evaluation import rate_errors as _rate_errors
 
-    ref, t = sr.reference.T_enu_cam0, sr.result.timestamps
-    n = len(ref)
-    out = {k: np.full(n, np.nan) for k in ("vx_vo", "vx_nhc", "wy_vo", "wy_nhc")}
-    for k in range(1, n):
-        m = sr.result.motions[k]
-        if not m.ok:
-            continue
-        dt = t[k] - t[k - 1]
-        rel = inv_T(ref[k]) @ ref[k - 1]
-        v_true = velocity_from_translation(rel[:3, 3], dt)
-        w_true = omega_from_euler(R_to_euler(rel[:3, :3]), dt)
-        out["vx_vo"][k] = velocity_from_translation(m.T, m.dt)[0] - v_true[0]
-        out["wy_vo"][k] = omega_from_euler(m.angles, m.dt)[1] - w_true[1]
-        out["vx_nhc"][k] = sr.result.v_c_nhc[k, 0] - v_true[0]
-        out["wy_nhc"][k] = sr.result.omega_nhc[k, 1] - w_true[1]
-    return out
+    r = sr.result
+    return _rate_errors(r.motions, r.v_c_nhc, r.omega_nhc, sr.reference.T_enu_cam0, r.timestamps)
 
 
 #: filled by the tests, printed and written by the conftest's terminal summary
