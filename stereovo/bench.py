@@ -129,14 +129,31 @@ def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
             f"{1e3 * d['wy_mean_vo']:+.3f} / {1e3 * d['wy_mean_nhc']:+.3f} | {1e3 * d['wy_std_vo']:.3f} / {1e3 * d['wy_std_nhc']:.3f} | "
             f"{d['yaw_from_bias_vo_deg']:+.2f} | {d['heading_error_end_vo_deg']:+.2f} / {d['heading_error_end_nhc_deg']:+.2f} |"
         )
-    lines += [
-        "",
-        "NHC corrects the yaw rate only through its correlation with the lateral velocity in R_pnp: it removes "
-        "the part of the yaw-rate noise that comes with v_x noise (the std falls), but a yaw-rate bias that "
-        "comes without a lateral-velocity bias is invisible to it (the mean stays). Where VO's heading error is "
-        "mostly such a bias, NHC cannot halve the error.",
-    ]
+    long = [d for n, d in diagnostics.items() if n.startswith("residential_")]
+    if long:
+        def cut(key):
+            return [100 * (1 - d[f"{key}_nhc"] / d[f"{key}_vo"]) for d in long]
+
+        std_cut, mean_cut = cut("wy_std"), cut("wy_mean")
+        share = [d["yaw_from_bias_vo_deg"] / d["heading_error_end_vo_deg"] for d in long if d["heading_error_end_vo_deg"]]
+        lines += [
+            "",
+            f"On the long routes NHC cuts the yaw-rate noise by {min(std_cut):.0f}-{max(std_cut):.0f} % but its bias only by "
+            f"{min(mean_cut):.0f}-{max(mean_cut):.0f} %: NHC reaches the yaw rate through its correlation with the lateral "
+            "velocity in R_pnp, and a yaw-rate bias that comes without a lateral-velocity bias is nearly invisible to it. "
+            f"That bias alone accounts for {100 * min(share):.0f}-{100 * max(share):.0f} % of VO's heading error at the end, "
+            "so NHC cannot halve the position error here; the error it does remove is the noise part.",
+        ]
     return "\n".join(lines) + "\n"
+
+
+def _complete(drive: Path) -> bool:
+    import json
+
+    try:
+        return bool(json.loads((drive / "sim_meta.json").read_text()).get("complete"))
+    except (OSError, ValueError):
+        return False
 
 
 def sim_scenarios(scenario_dir: Path = REPO / "scenarios") -> list[Path]:
@@ -159,7 +176,11 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
         name = scenario.stem
         console.rule(name)
         try:
-            drive = sim_simulate(scenario, drives_dir / name, progress=True, kitti_root=kitti_root)
+            done = [p for p in (drives_dir / name).glob("*/*_drive_*_sync") if _complete(p)]
+            if reuse_motions and done and (scratch / name / "motions.npz").exists():
+                drive = done[0]  # the filter alone runs again: no need to re-check the drive
+            else:
+                drive = sim_simulate(scenario, drives_dir / name, progress=True, kitti_root=kitti_root)
         except (FileNotFoundError, StereoVOError, ValueError) as exc:
             console.print(f"[yellow]skipped {name}:[/] {exc}")
             missing.append(f"{name} ({exc})")
