@@ -38,11 +38,11 @@ def current_rss_mib() -> float:
     return float("nan")
 
 
-def run(ds: StereoDataset, laps: int, prefetch: int) -> dict:
+def run(ds: StereoDataset, laps: int, prefetch: int, cfg: Config | None = None) -> dict:
     """Frames/s over ``laps`` passes of the dataset (a fresh odometry each lap), RSS per lap."""
     times, rss, failed = [], [], 0
     for _ in range(laps):
-        vo = StereoOdometry(ds.rig, Config())
+        vo = StereoOdometry(ds.rig, cfg or Config())
         t0 = time.perf_counter()
         for item in stream(ds, prefetch=prefetch):
             if isinstance(item, ImageError):
@@ -54,6 +54,39 @@ def run(ds: StereoDataset, laps: int, prefetch: int) -> dict:
         rss.append(current_rss_mib())
     per_frame = float(np.median(times))
     return {"frames": len(ds) * laps, "ms_per_frame": 1e3 * per_frame, "fps": 1.0 / per_frame, "rss_mib": rss, "failed": failed}
+
+
+def stage_times(ds: StereoDataset, cfg: Config, frames: int = 100) -> dict[str, float]:
+    """Where a frame's time goes (ms per frame, one pass, decoding inline): PNG decoding of the pair,
+    Shi-Tomasi corners, the KLT passes, RANSAC + Gauss-Newton, and the rest (bucketing, checks)."""
+    vo = StereoOdometry(ds.rig, cfg)
+    spent = {"decode": 0.0, "corners": 0.0, "klt": 0.0, "motion": 0.0}
+
+    def timed(key, fn):
+        def wrapper(*a, **k):
+            t = time.perf_counter()
+            try:
+                return fn(*a, **k)
+            finally:
+                spent[key] += time.perf_counter() - t
+
+        return wrapper
+
+    vo.tracker._detect = timed("corners", vo.tracker._detect)
+    vo.tracker._klt = timed("klt", vo.tracker._klt)
+    vo.estimator.estimate = timed("motion", vo.estimator.estimate)
+    n = min(frames, len(ds))
+    t_all = time.perf_counter()
+    for i in range(n):
+        t = time.perf_counter()
+        frame = ds[i]
+        spent["decode"] += time.perf_counter() - t
+        vo.step(frame)
+    total = time.perf_counter() - t_all
+    out = {k: 1e3 * v / n for k, v in spent.items()}
+    out["other"] = 1e3 * total / n - sum(out.values())
+    out["total"] = 1e3 * total / n
+    return out
 
 
 def resized_copy(ds: StereoDataset, size: tuple[int, int], out: Path, frames: int) -> StereoDataset:
@@ -79,6 +112,7 @@ def main() -> None:
     ap.add_argument("--no-write", action="store_true", help="print only; leave results/performance.md alone")
     args = ap.parse_args()
 
+    load0 = os.getloadavg()[0]
     rows = []
     kitti_seq = args.kitti / "odometry" / "sequences" / "00"
     kitti_raw = args.kitti / "raw" / "2011_09_26" / "2011_09_26_drive_0005_sync"
@@ -90,14 +124,20 @@ def main() -> None:
         elif datasets:
             name, ds = datasets[0]
             datasets.append((f"{name} resized", resized_copy(ds, (1384, 1032), Path(tmp), 100)))
+        fast = Config()
+        fast.tracking.detect_in_free_cells_only = True
+        stages = []
         for name, ds in datasets:
-            for prefetch in (0, 4):
-                r = run(ds, args.laps, prefetch)
-                size = f"{ds.rig.width}x{ds.rig.height}"
-                mode = "decode on a prefetch thread" if prefetch else "decode inline"
+            size = f"{ds.rig.width}x{ds.rig.height}"
+            for prefetch, cfg, mode in ((0, None, "decode inline"), (4, None, "decode on a prefetch thread"),
+                                        (4, fast, "prefetch; corners in free cells only")):  # fmt: skip
+                r = run(ds, args.laps, prefetch, cfg)
                 rows.append((name, size, mode, r))
-                print(f"{name:38s} {size:>10s} {mode:28s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
+                print(f"{name:38s} {size:>10s} {mode:36s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
                       f"RSS per lap {', '.join(f'{x:.0f}' for x in r['rss_mib'])} MiB  failed epochs {r['failed']}")
+            st = stage_times(ds, Config())
+            stages.append((name, size, st))
+            print(f"{name:38s} {size:>10s} stages (ms/frame): " + ", ".join(f"{k} {v:.1f}" for k, v in st.items()))
     peak = peak_rss_mib()
     print(f"peak RSS {peak:.0f} MiB")
     if args.no_write:
@@ -105,13 +145,24 @@ def main() -> None:
     lines = [
         "## VO front end + motion estimation (`python -m bench.bench_vo`)",
         "",
-        f"Machine: {machine()}. One process; PNG decoding counted; median over {args.laps} passes of each sequence.",
+        f"Machine: {machine()}; load average at the start {load0:.2f} (the 2 cores may be shared). One process; PNG "
+        f"decoding counted; median over {args.laps} passes of each sequence.",
         "",
         "| sequence | size | decoding | ms/frame | frames/s | RSS after each pass (MiB) |",
         "| --- | --- | --- | ---: | ---: | --- |",
     ]
     for name, size, mode, r in rows:
         lines.append(f"| {name} | {size} | {mode} | {r['ms_per_frame']:.1f} | {r['fps']:.1f} | {', '.join(f'{x:.0f}' for x in r['rss_mib'])} |")
+    lines += [
+        "",
+        "Where the time goes, default configuration, one pass with decoding inline (ms per frame):",
+        "",
+        "| sequence | size | PNG decoding (2 images) | Shi-Tomasi corners | KLT (4 passes) | RANSAC + Gauss-Newton | other | total |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, size, st in stages:
+        lines.append(f"| {name} | {size} | {st['decode']:.1f} | {st['corners']:.1f} | {st['klt']:.1f} | {st['motion']:.1f} | "
+                     f"{st['other']:.1f} | {st['total']:.1f} |")  # fmt: skip
     lines += ["", f"Peak RSS of the benchmark process: {peak:.0f} MiB. Targets: >= 30 frames/s at KITTI size, >= 10 frames/s at 1384x1032; "
               "libviso2 measured on these machines: 35 ms/frame at 1242x375 with PNG decoding, 106 ms at 1384x1032."]
     print(f"wrote {update_section('vo', chr(10).join(lines))}")
