@@ -1,8 +1,9 @@
 """Sweep NHC's yaw-rate gate threshold over Motion streams with references.
 
-Now (no front end yet): synthetic residential drives from ``stereovo.synthetic`` with a camera
-1.1 m ahead of the rear axle and a small white slip, so that NHC is violated in turns as on a car.
-Later (integrator): cached Motion streams of simulated and KITTI drives with their references::
+Without arguments: synthetic residential drives from ``stereovo.synthetic`` with a camera 1.1 m
+ahead of the rear axle and a small white slip, so that NHC is violated in turns as on a car. With
+arguments: cached Motion streams of rendered and KITTI drives with their references (the folders
+that ``stereovo run`` and ``stereovo bench`` write); docs/filter.md holds both sweeps::
 
     PYTHONPATH=. python bench/sweep_nhc_threshold.py                      # synthetic
     PYTHONPATH=. python bench/sweep_nhc_threshold.py run1.pkl run2.pkl    # cached streams
