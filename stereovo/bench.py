@@ -129,21 +129,30 @@ def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
             f"{1e3 * d['wy_mean_vo']:+.3f} / {1e3 * d['wy_mean_nhc']:+.3f} | {1e3 * d['wy_std_vo']:.3f} / {1e3 * d['wy_std_nhc']:.3f} | "
             f"{d['yaw_from_bias_vo_deg']:+.2f} | {d['heading_error_end_vo_deg']:+.2f} / {d['heading_error_end_nhc_deg']:+.2f} |"
         )
-    long = [d for n, d in diagnostics.items() if n.startswith("residential_")]
+    long = {n: d for n, d in diagnostics.items() if n.startswith("residential_")}
     if long:
-        def cut(key):
-            return [100 * (1 - d[f"{key}_nhc"] / d[f"{key}_vo"]) for d in long]
+        def span(values, scale=100.0):
+            values = [scale * v for v in values]
+            return f"{min(values):.0f}-{max(values):.0f}"
 
-        std_cut, mean_cut = cut("wy_std"), cut("wy_mean")
-        share = [d["yaw_from_bias_vo_deg"] / d["heading_error_end_vo_deg"] for d in long if d["heading_error_end_vo_deg"]]
+        def share(d, est):  # heading error the yaw-rate bias alone builds, over the one at the end
+            built = d["yaw_from_bias_vo_deg"] * (d[f"wy_mean_{est}"] / d["wy_mean_vo"] if d["wy_mean_vo"] else 0.0)
+            return built / d[f"heading_error_end_{est}_deg"] if d[f"heading_error_end_{est}_deg"] else float("nan")
+
+        ds = list(long.values())
+        missed = [n for n in long if n in runs and runs[n]["vo_nhc"].relative_horizontal_error_pct
+                  > TARGET_RATIO * runs[n]["vo"].relative_horizontal_error_pct]  # fmt: skip
         lines += [
             "",
-            f"On the long routes NHC cuts the yaw-rate noise by {min(std_cut):.0f}-{max(std_cut):.0f} % but its bias only by "
-            f"{min(mean_cut):.0f}-{max(mean_cut):.0f} %: NHC reaches the yaw rate through its correlation with the lateral "
-            "velocity in R_pnp, and a yaw-rate bias that comes without a lateral-velocity bias is nearly invisible to it. "
-            f"That bias alone accounts for {100 * min(share):.0f}-{100 * max(share):.0f} % of VO's heading error at the end, "
-            "so NHC cannot halve the position error here; the error it does remove is the noise part.",
+            f"On the long routes NHC cuts the yaw-rate noise (std) by {span([1 - d['wy_std_nhc'] / d['wy_std_vo'] for d in ds])} % "
+            f"and its bias (mean) by {span([1 - d['wy_mean_nhc'] / d['wy_mean_vo'] for d in ds])} %. NHC reaches the yaw rate "
+            "only through its correlation with the lateral velocity in R_pnp, so a yaw-rate bias that comes without a "
+            "lateral-velocity bias is hard for it to see. The bias alone builds "
+            f"{span([share(d, 'vo') for d in ds])} % of VO's heading error at the end, and the bias left after NHC "
+            f"{span([share(d, 'nhc') for d in ds])} % of the heading error VO+NHC ends with: what NHC leaves is bias, not noise.",
         ]
+        if missed:
+            lines[-1] += f" That remaining bias is what keeps {', '.join(missed)} above half of VO's error."
     return "\n".join(lines) + "\n"
 
 
