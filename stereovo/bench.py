@@ -107,12 +107,15 @@ def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
         "| route | VO (%) | VO+NHC (%) | VO+NHC / VO | <= 0.2 % | <= half of VO |",
         "| --- | ---: | ---: | ---: | --- | --- |",
     ]
+    missed = []  # long routes above the ratio target
     for name, m in runs.items():
         if not name.startswith("residential_"):
             continue
         vo, nhc = m["vo"].relative_horizontal_error_pct, m["vo_nhc"].relative_horizontal_error_pct
+        halved = nhc <= TARGET_RATIO * vo
+        missed += [] if halved else [name]
         lines.append(f"| {name} | {vo:.3f} | {nhc:.3f} | {nhc / vo:.2f} | {'yes' if nhc <= TARGET_REL_PCT else 'no'} | "
-                     f"{'yes' if nhc <= TARGET_RATIO * vo else 'no'} |")  # fmt: skip
+                     f"{'yes' if halved else 'no'} |")  # fmt: skip
     lines += [
         "",
         "Per-epoch errors against the exact truth, on the epochs where NHC was applied: the lateral velocity "
@@ -131,17 +134,14 @@ def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
         )
     long = {n: d for n, d in diagnostics.items() if n.startswith("residential_")}
     if long:
-        def span(values, scale=100.0):
-            values = [scale * v for v in values]
-            return f"{min(values):.0f}-{max(values):.0f}"
+        def span(fractions):
+            return f"{100 * min(fractions):.0f}-{100 * max(fractions):.0f}"
 
         def share(d, est):  # heading error the yaw-rate bias alone builds, over the one at the end
             built = d["yaw_from_bias_vo_deg"] * (d[f"wy_mean_{est}"] / d["wy_mean_vo"] if d["wy_mean_vo"] else 0.0)
             return built / d[f"heading_error_end_{est}_deg"] if d[f"heading_error_end_{est}_deg"] else float("nan")
 
         ds = list(long.values())
-        missed = [n for n in long if n in runs and runs[n]["vo_nhc"].relative_horizontal_error_pct
-                  > TARGET_RATIO * runs[n]["vo"].relative_horizontal_error_pct]  # fmt: skip
         lines += [
             "",
             f"On the long routes NHC cuts the yaw-rate noise (std) by {span([1 - d['wy_std_nhc'] / d['wy_std_vo'] for d in ds])} % "
