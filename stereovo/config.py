@@ -41,7 +41,10 @@ class TrackingConfig:
     max_row_difference: float = 1.5  # px, left-right on the rectified pair
     min_disparity: float = 0.5  # px
     circular_threshold: float = 1.0  # px, prev-left -> cur-left -> cur-right -> prev-right -> prev-left
-    detect_in_free_cells_only: bool = False  # True: search only grid runs with room (cheaper, local quality threshold)
+    # True: search only the runs of grid cells with room (a third of the cap or more); the cost of the
+    # corner measure follows the area searched. False: the whole image every frame
+    detect_in_free_cells_only: bool = True
+    quality_refresh_every: int = 10  # frames; free-cells search: re-measure the image's strongest corner
     min_texture_std: float = 2.0  # grey levels: below this a frame counts as blank
 
 

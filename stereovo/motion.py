@@ -54,7 +54,7 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     params (..., 6); X_p (..., n, 3). Returns pred (..., n, 4) and H (..., n, 4, 6) (or None).
     """
     R, dR = rotation_and_derivatives(params[..., :3])
-    Xc = np.einsum("...ij,...nj->...ni", R, X_p) + params[..., None, 3:]
+    Xc = X_p @ np.swapaxes(R, -1, -2) + params[..., None, 3:]
     x, y, z = Xc[..., 0], Xc[..., 1], Xc[..., 2]
     iz = 1.0 / z
     fx, fy, b = rig.fx, rig.fy, rig.baseline
@@ -73,7 +73,7 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     dP[..., 2, 2] = -fx * (x - b) * iz2
     dP[..., 1, 2] = dP[..., 3, 2] = -fy * y * iz2
     dXc = np.empty(z.shape + (3, 6))
-    dXc[..., :3] = np.einsum("...kij,...nj->...nik", dR, X_p)  # d Xc_i / d angle_k
+    dXc[..., :3] = np.moveaxis(X_p[..., None, :, :] @ np.swapaxes(dR, -1, -2), -3, -1)  # d Xc_i / d angle_k
     dXc[..., 3:] = np.eye(3)
     return pred, dP @ dXc
 
@@ -91,8 +91,8 @@ def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarra
         pred, H = predict(params, X_p, rig)
         L = obs - pred
         if W is not None:
-            L = np.einsum("nij,...nj->...ni", W, L)
-            H = np.einsum("nij,...njk->...nik", W, H)
+            L = (W @ L[..., None])[..., 0]
+            H = W @ H
         return H.reshape(*H.shape[:-3], -1, 6), L.reshape(*L.shape[:-2], -1)
 
     for _ in range(iterations):

@@ -73,11 +73,14 @@ class StereoTracker:
         self._next_id = 0
         self.features = StereoFeatures.empty()
         self._prev_images: tuple[np.ndarray, np.ndarray] | None = None
+        self._strongest: float | None = None  # strongest Shi-Tomasi response of the image (free-cells search)
+        self._since_refresh = 0
 
     def reset(self) -> None:
         """Forget the previous frame (after a failed epoch the next frame starts a new track set)."""
         self.features = StereoFeatures.empty()
         self._prev_images = None
+        self._strongest = None
 
     # -- building blocks -------------------------------------------------------------------------
     def _klt(self, img_a: np.ndarray, img_b: np.ndarray, pts: np.ndarray, guess: np.ndarray | None, levels: int):
@@ -122,37 +125,16 @@ class StereoTracker:
         mask = np.full(img.shape, 255, np.uint8)
         for x, y in existing:
             cv2.circle(mask, (int(x), int(y)), c.min_distance, 0, -1)
-        # Only runs of cells with room worth filling are searched (a third of a cell's cap, or empty):
-        # the corner measure costs as much as the area it covers.
-        need = ((c.max_per_cell - counts) >= max(1, c.max_per_cell // 3)).reshape(c.grid_rows, c.grid_cols)
-        if not c.detect_in_free_cells_only:
-            need[:] = True
-        h, w = img.shape
-        xs = np.round(np.arange(c.grid_cols + 1) * w / c.grid_cols).astype(int)
-        ys = np.round(np.arange(c.grid_rows + 1) * h / c.grid_rows).astype(int)
-        found = []
-        rows = range(c.grid_rows) if c.detect_in_free_cells_only else [None]
-        for r in rows:
-            if r is None:  # one search over the whole image: the quality threshold is global
-                pts = cv2.goodFeaturesToTrack(
-                    img, maxCorners=4 * need.size * c.max_per_cell, qualityLevel=c.quality_level,
-                    minDistance=c.min_distance, mask=mask, blockSize=c.block_size,
-                )  # fmt: skip
-                if pts is not None:
-                    found.append(pts.reshape(-1, 2))
-                continue
-            cols = np.flatnonzero(need[r])
-            if len(cols) == 0:
-                continue
-            runs = np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1) if c.detect_in_free_cells_only else [cols]
-            for run in runs:
-                x0, x1, y0, y1 = xs[run[0]], xs[run[-1] + 1], ys[r], ys[r + 1]
-                pts = cv2.goodFeaturesToTrack(
-                    img[y0:y1, x0:x1], maxCorners=4 * len(run) * c.max_per_cell, qualityLevel=c.quality_level,
-                    minDistance=c.min_distance, mask=mask[y0:y1, x0:x1], blockSize=c.block_size,
-                )  # fmt: skip
-                if pts is not None:
-                    found.append(pts.reshape(-1, 2) + np.float32([x0, y0]))
+        if c.detect_in_free_cells_only:
+            # only runs of cells with room worth filling (a third of a cell's cap, or empty) are searched
+            need = ((c.max_per_cell - counts) >= max(1, c.max_per_cell // 3)).reshape(c.grid_rows, c.grid_cols)
+            found = self._detect_in_runs(img, mask, need)
+        else:  # one search over the whole image
+            pts = cv2.goodFeaturesToTrack(
+                img, maxCorners=4 * n_cells * c.max_per_cell, qualityLevel=c.quality_level,
+                minDistance=c.min_distance, mask=mask, blockSize=c.block_size,
+            )  # fmt: skip
+            found = [pts.reshape(-1, 2)] if pts is not None else []
         if not found:
             return np.empty((0, 2), np.float32)
         corners = np.concatenate(found)
@@ -167,6 +149,45 @@ class StereoTracker:
         keep = rank < (c.max_per_cell - counts[cells])
         new = corners[keep]
         return new[:room]
+
+    def _detect_in_runs(self, img: np.ndarray, mask: np.ndarray, need: np.ndarray) -> list[np.ndarray]:
+        """Corners in each horizontal run of cells that needs them, strongest first within a run.
+
+        Shi-Tomasi's quality threshold is relative to the strongest corner of the IMAGE, not of the
+        run (a run of road or sky would otherwise lower it and let in weak corners that KLT cannot
+        hold; on KITTI raw 0005 that cost 0.2 % of scale). The image's strongest response is measured
+        over the whole image every ``quality_refresh_every`` frames and raised by any run that beats it.
+        """
+        c = self.cfg
+        h, w = img.shape
+        if self._strongest is None or self._since_refresh >= c.quality_refresh_every:
+            self._strongest = float(cv2.cornerMinEigenVal(img, c.block_size).max())
+            self._since_refresh = 0
+        self._since_refresh += 1
+        xs = np.round(np.arange(c.grid_cols + 1) * w / c.grid_cols).astype(int)
+        ys = np.round(np.arange(c.grid_rows + 1) * h / c.grid_rows).astype(int)
+        pad = c.block_size // 2 + 2  # support of the corner measure: block window + Sobel aperture
+        found = []
+        for r in range(c.grid_rows):
+            cols = np.flatnonzero(need[r])
+            for run in np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1) if len(cols) else []:
+                x0, x1, y0, y1 = xs[run[0]], xs[run[-1] + 1], ys[r], ys[r + 1]
+                # the window reaches past the run by the measure's support, masked out there: a crop's
+                # own border would be reflected, and a reflected oblique edge is a false corner
+                X0, X1, Y0, Y1 = max(x0 - pad, 0), min(x1 + pad, w), max(y0 - pad, 0), min(y1 + pad, h)
+                run_mask = np.zeros((Y1 - Y0, X1 - X0), np.uint8)
+                run_mask[y0 - Y0 : y1 - Y0, x0 - X0 : x1 - X0] = mask[y0:y1, x0:x1]
+                pts, quality = cv2.goodFeaturesToTrackWithQuality(
+                    img[Y0:Y1, X0:X1], 4 * len(run) * c.max_per_cell, c.quality_level, c.min_distance, run_mask,
+                    blockSize=c.block_size,
+                )  # fmt: skip
+                if pts is None or len(pts) == 0:
+                    continue
+                quality = quality.reshape(-1)
+                self._strongest = max(self._strongest, float(quality[0]))
+                strong = quality >= c.quality_level * self._strongest
+                found.append(pts.reshape(-1, 2)[strong] + np.float32([X0, Y0]))
+        return found
 
     # -- one frame -------------------------------------------------------------------------------
     def process(self, left: np.ndarray, right: np.ndarray, predicted_left: np.ndarray | None = None) -> StereoTracks:
