@@ -5,7 +5,7 @@ Counts PNG decoding. Runs on a KITTI extract at its own size (1241x376 / 1242x37
 resized to 1384x1032 with the rig scaled to match. Writes the ``vo`` section of
 results/performance.md.
 
-    python -m bench.bench_vo [--kitti ROOT] [--sim-drive DIR] [--laps 2]
+    python -m bench.bench_vo [--kitti ROOT] [--sim-drive DIR [--sim-frames 400]] [--laps 3]
 """
 
 from __future__ import annotations
@@ -53,7 +53,8 @@ def run(ds: StereoDataset, laps: int, prefetch: int, cfg: Config | None = None) 
         times.append((time.perf_counter() - t0) / len(ds))
         rss.append(current_rss_mib())
     per_frame = float(np.median(times))
-    return {"frames": len(ds) * laps, "ms_per_frame": 1e3 * per_frame, "fps": 1.0 / per_frame, "rss_mib": rss, "failed": failed}
+    return {"frames": len(ds) * laps, "ms_per_frame": 1e3 * per_frame, "ms_range": (1e3 * min(times), 1e3 * max(times)),
+            "fps": 1.0 / per_frame, "rss_mib": rss, "failed": failed}  # fmt: skip
 
 
 def stage_times(ds: StereoDataset, cfg: Config, frames: int = 100) -> dict[str, float]:
@@ -108,7 +109,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--kitti", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", Path(__file__).resolve().parents[2] / "shared" / "kitti")))
     ap.add_argument("--sim-drive", type=Path, default=None, help="a simulated drive (KITTI raw layout) at 1384x1032")
-    ap.add_argument("--laps", type=int, default=2, help="passes over each sequence (memory must stay flat)")
+    ap.add_argument("--sim-frames", type=int, default=400, help="frames of the simulated drive to use (from its start)")
+    ap.add_argument("--laps", type=int, default=3, help="passes over each sequence (memory must stay flat)")
     ap.add_argument("--no-write", action="store_true", help="print only; leave results/performance.md alone")
     args = ap.parse_args()
 
@@ -120,17 +122,18 @@ def main() -> None:
     datasets = [(name, open_dataset(p)) for name, p in sources if p.exists()]
     with tempfile.TemporaryDirectory() as tmp:
         if args.sim_drive is not None:
-            datasets.append(("simulated drive", open_dataset(args.sim_drive)))
+            sim = open_dataset(args.sim_drive)
+            datasets.append(("simulated drive", sim.limit(0, min(args.sim_frames, len(sim)))))
         elif datasets:
             name, ds = datasets[0]
             datasets.append((f"{name} resized", resized_copy(ds, (1384, 1032), Path(tmp), 100)))
-        fast = Config()
-        fast.tracking.detect_in_free_cells_only = True
+        whole = Config()
+        whole.tracking.detect_in_free_cells_only = False
         stages = []
         for name, ds in datasets:
             size = f"{ds.rig.width}x{ds.rig.height}"
             for prefetch, cfg, mode in ((0, None, "decode inline"), (4, None, "decode on a prefetch thread"),
-                                        (4, fast, "prefetch; corners in free cells only")):  # fmt: skip
+                                        (4, whole, "prefetch; corners searched over the whole image")):  # fmt: skip
                 r = run(ds, args.laps, prefetch, cfg)
                 rows.append((name, size, mode, r))
                 print(f"{name:38s} {size:>10s} {mode:36s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
@@ -148,11 +151,13 @@ def main() -> None:
         f"Machine: {machine()}; load average at the start {load0:.2f} (the 2 cores may be shared). One process; PNG "
         f"decoding counted; median over {args.laps} passes of each sequence.",
         "",
-        "| sequence | size | decoding | ms/frame | frames/s | RSS after each pass (MiB) |",
-        "| --- | --- | --- | ---: | ---: | --- |",
+        "| sequence | size | decoding | ms/frame | passes: fastest-slowest (ms) | frames/s | RSS after each pass (MiB) |",
+        "| --- | --- | --- | ---: | ---: | ---: | --- |",
     ]
     for name, size, mode, r in rows:
-        lines.append(f"| {name} | {size} | {mode} | {r['ms_per_frame']:.1f} | {r['fps']:.1f} | {', '.join(f'{x:.0f}' for x in r['rss_mib'])} |")
+        lo, hi = r["ms_range"]
+        lines.append(f"| {name} | {size} | {mode} | {r['ms_per_frame']:.1f} | {lo:.1f}-{hi:.1f} | {r['fps']:.1f} | "
+                     f"{', '.join(f'{x:.0f}' for x in r['rss_mib'])} |")  # fmt: skip
     lines += [
         "",
         "Where the time goes, default configuration, one pass with decoding inline (ms per frame):",

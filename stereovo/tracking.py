@@ -4,8 +4,9 @@ Shi-Tomasi corners with bucketing, pyramidal Lucas-Kanade (KLT, OpenCV) from the
 to the current left image, a left-right correspondence on the rectified pair (row difference and
 positive disparity), and the circular check prev-left -> cur-left -> cur-right -> prev-right, which
 must land back on the previous right match. Features are replenished every frame in buckets that lost
-theirs. (OpenCV's Python binding takes no prebuilt pyramid in calcOpticalFlowPyrLK, so each call
-builds its own.)
+theirs; by default only those runs of buckets are searched (the corner measure costs as much as the
+area it covers), against the quality threshold of the whole image. (OpenCV's Python binding takes no
+prebuilt pyramid in calcOpticalFlowPyrLK, so each call builds its own.)
 """
 
 from __future__ import annotations

@@ -103,3 +103,26 @@ def test_blank_frame_is_flagged_with_its_file_and_the_next_frame_bridges_the_gap
     m2 = vo.step(StereoFrame(2, 0.2, shifted(base, 1, 0), shifted(base, 21, 0)))
     assert m2.index == 2 and m2.dt == pytest.approx(0.2)
     assert m2.status is not MotionStatus.BAD_FRAME
+
+
+def test_quality_threshold_is_relative_to_the_whole_image_not_to_the_cells_searched():
+    """Shi-Tomasi's quality level is a fraction of the image's strongest corner. A search confined to
+    the cells with room must not lower it to the strongest corner of those cells: a faint region (here
+    at 4 % contrast, 0.2 % of the corner strength) gets no corners while a textured region is seen.
+    (OpenCV's own whole-image search takes the strongest corner outside the existing features' mask,
+    so with ``detect_in_free_cells_only = False`` this faint half does get corners.)"""
+    img = texture(6)[:H, :W].astype(np.float32)
+    faint = np.s_[:, W // 2 :]
+    img[faint] = 128 + 0.04 * (img[faint] - 128)
+    img = img.astype(np.uint8)
+    cfg = TrackingConfig(detect_in_free_cells_only=True, max_features=5000)
+    tr = StereoTracker(cfg)
+    # the textured half is full: existing features fill every one of its cells to the cap
+    xs = np.linspace(4, W // 2 - 4, 6 * 18)
+    ys = np.linspace(4, H - 4, 4 * 8)
+    existing = np.stack(np.meshgrid(xs, ys), -1).reshape(-1, 2).astype(np.float32)
+    new = tr._detect(img, existing)
+    assert (new[:, 0] < W // 2).all()
+    # the faint half has corners of its own, which a per-region threshold would have let in
+    local = cv2.goodFeaturesToTrack(img[:, W // 2 :], 200, cfg.quality_level, cfg.min_distance, blockSize=cfg.block_size)
+    assert local is not None and len(local) > 50
