@@ -252,3 +252,28 @@ def rate_errors(motions: list, v_c_nhc: np.ndarray, omega_nhc: np.ndarray, T_ref
         out["vx_nhc"][k] = v_c_nhc[k, 0] - v_true[0]
         out["wy_nhc"][k] = omega_nhc[k, 1] - w_true[1]
     return out
+
+
+def motion_errors(motions: list, T_ref: np.ndarray) -> dict[str, np.ndarray]:
+    """Each OK epoch's motion error against the reference and its NEES under R_pnp.
+
+    The true parameters of epoch k are those of T_c_p = inv(T_ref[k]) @ T_ref[k-1] in eq. 1's
+    order (alpha, beta, gamma, tx, ty, tz). Returns ``errors`` (m, 6), ``sigmas`` (m, 6) (square
+    roots of R_pnp's diagonal), ``nees`` (m,) = e^T R_pnp^-1 e (chi-square with 6 degrees of
+    freedom, mean 6, if R_pnp is the motion's covariance), and ``index`` (m,) the epochs used.
+    """
+    from stereovo.geometry import R_to_euler
+
+    errors, sigmas, nees, index = [], [], [], []
+    for k in range(1, min(len(motions), len(T_ref))):
+        m = motions[k]
+        if not m.ok or m.R_pnp is None:
+            continue
+        rel = inv_T(T_ref[k]) @ T_ref[k - 1]
+        e = np.concatenate([m.angles, m.T]) - np.concatenate([R_to_euler(rel[:3, :3]), rel[:3, 3]])
+        errors.append(e)
+        sigmas.append(np.sqrt(np.diag(m.R_pnp)))
+        nees.append(float(e @ np.linalg.solve(m.R_pnp, e)))
+        index.append(k)
+    return {"errors": np.reshape(errors, (-1, 6)), "sigmas": np.reshape(sigmas, (-1, 6)), "nees": np.asarray(nees),
+            "index": np.asarray(index, int)}  # fmt: skip

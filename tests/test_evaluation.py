@@ -262,3 +262,29 @@ def test_mutation_absolute_pose_errors_break_the_invariance():
 
     with pytest.raises(AssertionError):
         assert_world_frame_invariant(absolute, REF_TURNING, EST_TURNING, _frame(0.3, 0.0, 5.0, -2.0))
+
+
+def test_motion_errors_are_zero_for_exact_motions_and_chi_square_for_noisy_ones():
+    from stereovo.evaluation import motion_errors
+    from stereovo.geometry import R_to_euler, inv_T
+    from stereovo.types import Motion, MotionStatus
+
+    T_ref = drive(2001, step=0.8, yaw_rate=0.01, climb=0.002)
+    rng = np.random.default_rng(3)
+    A = rng.normal(size=(6, 6)) * np.array([1e-4] * 3 + [1e-2] * 3)
+    R_pnp = A @ A.T + 1e-10 * np.eye(6)  # correlated, as VO's are
+    exact, noisy = [Motion(0, 0.0, 0.0, status=MotionStatus.FIRST)], [Motion(0, 0.0, 0.0, status=MotionStatus.FIRST)]
+    for k in range(1, len(T_ref)):
+        rel = inv_T(T_ref[k]) @ T_ref[k - 1]
+        p = np.concatenate([R_to_euler(rel[:3, :3]), rel[:3, 3]])
+        e = rng.multivariate_normal(np.zeros(6), R_pnp)
+        exact.append(Motion(k, 0.1 * k, 0.1, p[:3].copy(), p[3:].copy(), R_pnp))
+        noisy.append(Motion(k, 0.1 * k, 0.1, p[:3] + e[:3], p[3:] + e[3:], R_pnp))
+    noisy[7].status = MotionStatus.RANSAC_FAILED  # a failed epoch is left out
+    z = motion_errors(exact, T_ref)
+    assert np.abs(z["errors"]).max() < 1e-9 and len(z["index"]) == 2000
+    n = motion_errors(noisy, T_ref)
+    assert 7 not in n["index"] and len(n["nees"]) == 1999
+    # mean of 1999 chi-square(6) draws: 6 +- 0.08 (1 sigma)
+    assert abs(n["nees"].mean() - 6.0) < 0.3
+    np.testing.assert_allclose(n["sigmas"][0], np.sqrt(np.diag(R_pnp)))
