@@ -4,6 +4,17 @@ error in BOTH current images (eq. 2-3), RANSAC with 3-point samples, and the cov
 Unknowns ``p = [alpha, beta, gamma, tx, ty, tz]`` (``PNP_PARAM_ORDER``); the previous frame's
 triangulated points ``C_p`` map to the current frame as ``C_c = R_p_c(alpha, beta, gamma) C_p + T``.
 
+Observation rows (``MotionConfig.stereo_rows``). The paper's eq. 3 stacks (uL, vL, uR, vR) of each
+point, with the prediction vR = vL (rectified pair), and triangulates the previous point from vL
+alone. A real rectification leaves a residual vertical disparity (KITTI: -0.15 to -0.35 px, with a
+slope along the rows on sequence 00); then every current vR residual carries it while the previous
+frame's triangulation does not, and the fit explains half of it as a rotation each epoch: a pitch-rate
+bias of +1.9 / +2.3 mrad/s on raw 0039 / 0005 and a roll-rate bias of -2.9 mrad/s on sequence 00
+(``results/kitti/vo_bias.md``). "mean" (default) uses one row per image row, v = (vL + vR) / 2, in
+the previous frame's triangulation and in the current observation alike, so a vertical offset is
+the same in both frames and cancels; it keeps all the information (v has half the variance).
+"separate" is the paper's four rows.
+
 Written with numpy rather than cv2.solvePnPRansac: OpenCV's PnP fits one camera, has no Euler
 parametrisation and returns no covariance, while eq. 3-4 need the joint left+right design matrix H.
 The 50 RANSAC hypotheses are solved together as one batch of small Gauss-Newton problems.
@@ -48,10 +59,24 @@ def rotation_and_derivatives(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray
     return R, dR
 
 
-def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool = True):
+#: rows of (uL, vL, uR, vR) each observation model keeps (see the module docstring)
+STEREO_ROWS = {"mean": [0, 1, 2], "separate": [0, 1, 2, 3]}
+#: per-row pixel variance in units of one coordinate's: v = (vL + vR) / 2 has half
+ROW_VARIANCE = {"mean": np.array([1.0, 0.5, 1.0]), "separate": np.ones(4)}
+
+
+def stereo_observations(cur_left: np.ndarray, cur_right: np.ndarray, stereo_rows: str) -> np.ndarray:
+    """Observation rows of the current pair: (uL, v, uR) with v = (vL + vR) / 2, or (uL, vL, uR, vR)."""
+    if stereo_rows == "mean":
+        return np.column_stack([cur_left[:, 0], 0.5 * (cur_left[:, 1] + cur_right[:, 1]), cur_right[:, 0]]).astype(float)
+    return np.concatenate([cur_left, cur_right], axis=1).astype(float)
+
+
+def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool = True, rows: list[int] | None = None):
     """Predicted (uL, vL, uR, vR) of points X_p after the motion ``params`` (eq. 1-2), and d/dparams.
 
-    params (..., 6); X_p (..., n, 3). Returns pred (..., n, 4) and H (..., n, 4, 6) (or None).
+    params (..., 6); X_p (..., n, 3). Returns pred (..., n, 4) and H (..., n, 4, 6) (or None);
+    ``rows`` selects rows of (uL, vL, uR, vR) (``STEREO_ROWS``), all four by default.
     """
     R, dR = rotation_and_derivatives(params[..., :3])
     Xc = X_p @ np.swapaxes(R, -1, -2) + params[..., None, 3:]
@@ -61,7 +86,8 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     uL = fx * x * iz + rig.u0
     v = fy * y * iz + rig.v0
     uR = uL - fx * b * iz
-    pred = np.stack([uL, v, uR, v], axis=-1)
+    rows = STEREO_ROWS["separate"] if rows is None else rows
+    pred = np.stack([uL, v, uR, v], axis=-1)[..., rows]
     if not jacobian:
         return pred, None
     # d(pred)/d(Xc): rows uL, v, uR, v (eq. 2, left and right camera)
@@ -75,20 +101,21 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     dXc = np.empty(z.shape + (3, 6))
     dXc[..., :3] = np.moveaxis(X_p[..., None, :, :] @ np.swapaxes(dR, -1, -2), -3, -1)  # d Xc_i / d angle_k
     dXc[..., 3:] = np.eye(3)
-    return pred, dP @ dXc
+    return pred, dP[..., rows, :] @ dXc
 
 
-def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarray | None = None):
+def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarray | None = None,
+                 rows: list[int] | None = None):
     """Eq. 3 iterated: dX = (H^T P H)^-1 H^T P L, batched over leading dims.
 
-    P = I, or P = W^T W per point for whitening matrices W (n, 4, 4). Returns the parameters, the
-    whitened design matrix H (..., n*4, 6) and whitened residuals L (..., n*4), so that
-    H^T H = H^T P H and L^T L = L^T P L.
+    P = I, or P = W^T W per point for whitening matrices W (n, r, r), r observation rows. Returns the
+    parameters, the whitened design matrix H (..., n*r, 6) and whitened residuals L (..., n*r), so
+    that H^T H = H^T P H and L^T L = L^T P L.
     """
     params = params.copy()
 
     def whitened(params):
-        pred, H = predict(params, X_p, rig)
+        pred, H = predict(params, X_p, rig, rows=rows)
         L = obs - pred
         if W is not None:
             L = (W @ L[..., None])[..., 0]
@@ -108,12 +135,15 @@ def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarra
     return params, H, L
 
 
-def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig) -> np.ndarray:
-    """Whitening W (n, 4, 4) for current observations whose 3D points come from noisy stereo.
+def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig,
+                            stereo_rows: str = "separate") -> np.ndarray:
+    """Whitening W (n, r, r) for current observations whose 3D points come from noisy stereo.
 
-    With equal pixel noise on the previous (uL, vL, uR) and current (uL, vL, uR, vR) observations, the
-    predicted current pixels carry the triangulation error too: Sigma = s^2 (I + G G^T), with
-    G = d pred / d prev_obs = (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
+    With equal noise s^2 on every pixel coordinate, the previous (uL, v, uR) and the current rows
+    (``stereo_rows``) have variances D_p, D_c (s^2 times ``ROW_VARIANCE``; the previous v is vL for
+    "separate", the row mean for "mean"), and the predicted current pixels carry the triangulation
+    error too: Sigma = s^2 (D_c + G D_p G^T), with G = d pred / d prev_obs =
+    (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
     """
     uL, vL, uR = prev_obs[:, 0], prev_obs[:, 1], prev_obs[:, 2]
     b, fx, fy = rig.baseline, rig.fx, rig.fy
@@ -137,8 +167,11 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     dP[:, 0, 2] = -fx * x / z**2
     dP[:, 2, 2] = -fx * (x - b) / z**2
     dP[:, 1, 2] = dP[:, 3, 2] = -fy * y / z**2
-    G = dP @ R @ J_tri
-    Sigma = np.eye(4) + G @ np.swapaxes(G, 1, 2)
+    rows = STEREO_ROWS[stereo_rows]
+    D_c = ROW_VARIANCE[stereo_rows]
+    D_p = np.array([1.0, 0.5 if stereo_rows == "mean" else 1.0, 1.0])
+    G = dP[:, rows] @ R @ J_tri
+    Sigma = np.diag(D_c) + (G * D_p) @ np.swapaxes(G, 1, 2)
     # W = L^-1 with Sigma = L L^T gives W^T W = Sigma^-1
     return np.linalg.inv(np.linalg.cholesky(Sigma))
 
@@ -160,21 +193,28 @@ class MotionEstimator:
         self.rng = np.random.default_rng(self.cfg.seed)
 
     def _inlier_mask(self, pred: np.ndarray, obs: np.ndarray, threshold: float | None = None) -> np.ndarray:
+        """Reprojection error within the threshold in the left (uL, v) and the right (uR, v) image."""
         d = obs - pred
         thr2 = (threshold or self.cfg.inlier_threshold) ** 2
-        return ((d[..., 0] ** 2 + d[..., 1] ** 2) < thr2) & ((d[..., 2] ** 2 + d[..., 3] ** 2) < thr2)
+        v_right = 1 if self.cfg.stereo_rows == "mean" else 3
+        return ((d[..., 0] ** 2 + d[..., 1] ** 2) < thr2) & ((d[..., 2] ** 2 + d[..., v_right] ** 2) < thr2)
 
     def estimate(
         self, X_p: np.ndarray, obs: np.ndarray, init: np.ndarray | None = None, prev_obs: np.ndarray | None = None
     ) -> MotionEstimate | str:
         """Motion from previous-frame points X_p (n, 3) and current observations obs (n, 4) = uL, vL, uR, vR.
 
-        ``prev_obs`` (n, 3) = previous uL, vL, uR, from which X_p was triangulated, enables the
-        triangulation weighting (``MotionConfig.weighting``). Returns a MotionEstimate, or a string
-        saying why no motion could be estimated.
+        ``prev_obs`` (n, 3) = previous uL, v, uR, from which X_p was triangulated (v: vL, or the row
+        mean for ``stereo_rows = "mean"``), enables the triangulation weighting
+        (``MotionConfig.weighting``). Returns a MotionEstimate, or a string saying why no motion
+        could be estimated.
         """
         c = self.cfg
         n = len(X_p)
+        rows = STEREO_ROWS[c.stereo_rows]
+        obs = stereo_observations(obs[:, :2], obs[:, 2:4], c.stereo_rows)
+        # every row in units of one pixel coordinate's noise (the mean row has half its variance)
+        W0 = np.broadcast_to(np.diag(1.0 / np.sqrt(ROW_VARIANCE[c.stereo_rows])), (n, len(rows), len(rows)))
         if n < max(c.min_inliers, c.sample_size):
             return f"{n} usable stereo tracks (need {max(c.min_inliers, c.sample_size)})"
         init = np.zeros(6) if init is None else np.asarray(init, dtype=float)
@@ -182,8 +222,8 @@ class MotionEstimator:
         samples = np.argpartition(self.rng.random((c.ransac_iterations, n)), c.sample_size, axis=1)[:, : c.sample_size]
         hyp = np.broadcast_to(init, (c.ransac_iterations, 6))
         with np.errstate(all="ignore"):
-            hyp, _, _ = gauss_newton(hyp, X_p[samples], obs[samples], self.rig, c.gn_sample_iterations)
-            pred_all, _ = predict(hyp, X_p[None], self.rig, jacobian=False)
+            hyp, _, _ = gauss_newton(hyp, X_p[samples], obs[samples], self.rig, c.gn_sample_iterations, W0[samples], rows)
+            pred_all, _ = predict(hyp, X_p[None], self.rig, jacobian=False, rows=rows)
             masks = self._inlier_mask(pred_all, obs[None])
         masks &= np.isfinite(hyp).all(axis=1)[:, None]
         counts = masks.sum(axis=1)
@@ -197,8 +237,8 @@ class MotionEstimator:
         threshold = c.inlier_threshold
         for _ in range(3):
             with np.errstate(all="ignore"):
-                params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations)
-                pred, _ = predict(params, X_p, self.rig, jacobian=False)
+                params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W0[inl], rows)
+                pred, _ = predict(params, X_p, self.rig, jacobian=False, rows=rows)
             if not np.all(np.isfinite(params)):
                 return "Gauss-Newton diverged on the inlier set"
             sigma_robust = 1.4826 * float(np.median(np.abs(L)))
@@ -209,12 +249,12 @@ class MotionEstimator:
             if np.array_equal(new, inl):
                 break
             inl = new
-        W = None
+        W = W0[inl]
         if c.weighting == "triangulation" and prev_obs is not None:
-            W = triangulation_whitening(params, prev_obs[inl], self.rig)
+            W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows)
         elif c.weighting not in ("identity", "triangulation"):
             raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity or triangulation)")
-        params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W)
+        params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows)
         dof = max(L.size - 6, 1)
         sigma2 = float(L @ L) / dof  # residual variance (unit weight) scales eq. 4
         R_pnp = sigma2 * np.linalg.inv(H.T @ H)  # eq. 4: (H^T P H)^-1, P = I or the weighting

@@ -111,9 +111,17 @@ def test_odometry_extract(kitti_odometry_seq):
     assert p[:, 2] == pytest.approx(-gt[:, 1])  # up = -y
 
 
-def test_layout_detection(kitti, kitti_raw_drive, kitti_odometry_seq):
+def test_layout_detection(kitti, kitti_raw_drive, kitti_odometry_seq, tmp_path):
     assert isinstance(open_dataset(kitti_raw_drive), KittiRaw)
-    assert isinstance(open_dataset(kitti_raw_drive.parent), KittiRaw)  # a date folder with one drive
+    date = tmp_path / kitti_raw_drive.parent.name  # a date folder with one drive (links into the extract)
+    date.mkdir()
+    for f in kitti_raw_drive.parent.glob("calib_*.txt"):
+        (date / f.name).symlink_to(f)
+    (date / kitti_raw_drive.name).symlink_to(kitti_raw_drive, target_is_directory=True)
+    assert isinstance(open_dataset(date), KittiRaw)
+    (date / "2011_09_26_drive_9999_sync").symlink_to(kitti_raw_drive, target_is_directory=True)
+    with pytest.raises(DatasetError, match="holds 2 drives, name one"):
+        open_dataset(date)
     assert isinstance(open_dataset(kitti_odometry_seq), KittiOdometry)
     assert isinstance(open_dataset(kitti / "odometry"), KittiOdometry)  # a root with one sequence
     assert isinstance(open_dataset(kitti_raw_drive, kind="kitti_raw"), KittiRaw)

@@ -183,3 +183,51 @@ def test_whitening_doubles_the_pixel_variance_for_a_standing_camera():
     W = triangulation_whitening(np.zeros(6), prev, RIG)
     Sigma = np.linalg.inv(np.swapaxes(W, 1, 2) @ W)
     np.testing.assert_allclose(np.diagonal(Sigma, axis1=1, axis2=2), 2.0, rtol=1e-9)
+
+
+def _tracks_with_vertical_disparity(rng, p, offset, slope=0.0):
+    """Stereo tracks of a street scene whose right image sits ``offset + slope * (u - u0)`` px lower
+    than the left (a rectification's residual vertical disparity), in both frames; no other error."""
+    from stereovo.tracking import StereoTracks
+
+    X_p = scene(rng, 300)
+    X_p, _ = observe(X_p, p)
+    X_c = X_p @ euler_to_R(*p[:3]).T + p[3:]
+
+    def pair(X):
+        left = RIG.project(X)
+        right = RIG.project(X, right=True)
+        right[:, 1] += offset + slope * (right[:, 0] - RIG.u0)
+        return left.astype(np.float32), right.astype(np.float32)
+
+    (pl, pr), (cl, cr) = pair(X_p), pair(X_c)
+    return StereoTracks(np.arange(len(X_p)), pl, pr, cl, cr)
+
+
+@pytest.mark.parametrize("offset, slope", [(-0.35, 0.0), (-0.15, -0.0005)])
+def test_mean_rows_are_immune_to_residual_vertical_disparity(offset, slope):
+    """KITTI's rectified pairs keep a vertical disparity (-0.35 px on raw 0039, a slope along the
+    rows on sequence 00). With the paper's four rows every current vR residual carries it and the
+    fit turns half of it into pitch (offset) or roll (slope) each epoch: the mutant beside the
+    default ("separate") must show that bias, while the default rows recover the rotation."""
+    from stereovo.config import Config
+    from stereovo.odometry import StereoOdometry
+
+    rng = np.random.default_rng(5)
+    p = random_motion(rng)
+    tracks = _tracks_with_vertical_disparity(rng, p, offset, slope)
+    errors = {}
+    for rows in ("mean", "separate"):
+        cfg = Config()
+        cfg.motion.stereo_rows = rows
+        vo = StereoOdometry(RIG, cfg)
+        X_p, obs, prev = vo.observations(tracks)
+        est = vo.estimator.estimate(X_p, obs, None, prev)
+        assert not isinstance(est, str), est
+        errors[rows] = est.params[:3] - p[:3]
+    # half the offset (or half the slope, as a roll) per epoch, within a factor of 2
+    axis, expected = (0, abs(offset) / (2 * RIG.fy)) if slope == 0 else (2, abs(slope) / 2)
+    assert 0.5 * expected < abs(errors["separate"][axis]) < 2 * expected, (errors, expected)
+    # the mean row moves the offset into a principal-point shift common to both frames: what is left
+    # is of second order (a shifted principal point is a rotation only to first order)
+    assert np.abs(errors["mean"]).max() < expected / 20, (errors, expected)
