@@ -66,11 +66,16 @@ class MotionConfig:
     # It makes R_pnp consistent with the real error (tests/test_motion.py) and, on the eight short
     # simulated scenarios, cut VO's relative horizontal error by 13 % (geometric mean).
     weighting: str = "triangulation"
-    # observation rows per point (motion.py's docstring): "mean" (default) one row per image row,
-    # v = (vL + vR) / 2 in both frames, immune to a rectification's residual vertical disparity;
-    # "separate" the paper's (uL, vL, uR, vR), which turns that residual into rotation-rate biases
-    # (+1.9 to +2.3 mrad/s of pitch on the KITTI raw extracts; results/kitti/vo_bias.md)
-    stereo_rows: str = "mean"
+    # observation rows per point (motion.py's docstring): "left" (default) (uL, vL, uR), immune to a
+    # rectification's residual vertical disparity; "separate" the paper's (uL, vL, uR, vR), which
+    # turns that residual into rotation-rate biases (-1.9 to -2.3 mrad/s of pitch on the KITTI raw
+    # extracts; results/kitti/vo_bias.md)
+    stereo_rows: str = "left"
+    # Beyond the paper: per-epoch motion error common to all features, which eq. 4 cannot see
+    # (motion.model_error_covariance), as a standard deviation per rotation angle and per
+    # translation component, added to R_pnp.
+    model_error_rotation: float = 0.0  # rad
+    model_error_translation: float = 0.0  # m
     max_depth: float = 80.0  # m; points farther away carry little translation
     seed: int = 0  # RANSAC random generator seed (runs are reproducible)
 

@@ -9,11 +9,10 @@ point, with the prediction vR = vL (rectified pair), and triangulates the previo
 alone. A real rectification leaves a residual vertical disparity (KITTI: -0.15 to -0.35 px, with a
 slope along the rows on sequence 00); then every current vR residual carries it while the previous
 frame's triangulation does not, and the fit explains half of it as a rotation each epoch: a pitch-rate
-bias of +1.9 / +2.3 mrad/s on raw 0039 / 0005 and a roll-rate bias of -2.9 mrad/s on sequence 00
-(``results/kitti/vo_bias.md``). "mean" (default) uses one row per image row, v = (vL + vR) / 2, in
-the previous frame's triangulation and in the current observation alike, so a vertical offset is
-the same in both frames and cancels; it keeps all the information (v has half the variance).
-"separate" is the paper's four rows.
+bias of -1.9 / -2.3 mrad/s on raw 0039 / 0005 and a roll-rate bias of +2.9 mrad/s on sequence 00
+(``results/kitti/vo_bias.md``). "left" (default) observes (uL, vL, uR), the stereo observation of
+ORB-SLAM: the right match is found from the measured left point, so its row is that row plus the
+stereo match's own error and tells nothing more about the point. "separate" is the paper's four rows.
 
 Written with numpy rather than cv2.solvePnPRansac: OpenCV's PnP fits one camera, has no Euler
 parametrisation and returns no covariance, while eq. 3-4 need the joint left+right design matrix H.
@@ -60,16 +59,7 @@ def rotation_and_derivatives(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 #: rows of (uL, vL, uR, vR) each observation model keeps (see the module docstring)
-STEREO_ROWS = {"mean": [0, 1, 2], "separate": [0, 1, 2, 3]}
-#: per-row pixel variance in units of one coordinate's: v = (vL + vR) / 2 has half
-ROW_VARIANCE = {"mean": np.array([1.0, 0.5, 1.0]), "separate": np.ones(4)}
-
-
-def stereo_observations(cur_left: np.ndarray, cur_right: np.ndarray, stereo_rows: str) -> np.ndarray:
-    """Observation rows of the current pair: (uL, v, uR) with v = (vL + vR) / 2, or (uL, vL, uR, vR)."""
-    if stereo_rows == "mean":
-        return np.column_stack([cur_left[:, 0], 0.5 * (cur_left[:, 1] + cur_right[:, 1]), cur_right[:, 0]]).astype(float)
-    return np.concatenate([cur_left, cur_right], axis=1).astype(float)
+STEREO_ROWS = {"left": [0, 1, 2], "separate": [0, 1, 2, 3]}
 
 
 def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool = True, rows: list[int] | None = None):
@@ -139,11 +129,9 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
                             stereo_rows: str = "separate") -> np.ndarray:
     """Whitening W (n, r, r) for current observations whose 3D points come from noisy stereo.
 
-    With equal noise s^2 on every pixel coordinate, the previous (uL, v, uR) and the current rows
-    (``stereo_rows``) have variances D_p, D_c (s^2 times ``ROW_VARIANCE``; the previous v is vL for
-    "separate", the row mean for "mean"), and the predicted current pixels carry the triangulation
-    error too: Sigma = s^2 (D_c + G D_p G^T), with G = d pred / d prev_obs =
-    (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
+    With equal pixel noise on the previous (uL, vL, uR) and the current rows (``stereo_rows``), the
+    predicted current pixels carry the triangulation error too: Sigma = s^2 (I + G G^T), with
+    G = d pred / d prev_obs = (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
     """
     uL, vL, uR = prev_obs[:, 0], prev_obs[:, 1], prev_obs[:, 2]
     b, fx, fy = rig.baseline, rig.fx, rig.fy
@@ -168,12 +156,24 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     dP[:, 2, 2] = -fx * (x - b) / z**2
     dP[:, 1, 2] = dP[:, 3, 2] = -fy * y / z**2
     rows = STEREO_ROWS[stereo_rows]
-    D_c = ROW_VARIANCE[stereo_rows]
-    D_p = np.array([1.0, 0.5 if stereo_rows == "mean" else 1.0, 1.0])
     G = dP[:, rows] @ R @ J_tri
-    Sigma = np.diag(D_c) + (G * D_p) @ np.swapaxes(G, 1, 2)
+    Sigma = np.eye(len(rows)) + G @ np.swapaxes(G, 1, 2)
     # W = L^-1 with Sigma = L L^T gives W^T W = Sigma^-1
     return np.linalg.inv(np.linalg.cholesky(Sigma))
+
+
+def model_error_covariance(cfg: MotionConfig) -> np.ndarray:
+    """Beyond the paper: the part of an epoch's motion error that eq. 4 cannot see.
+
+    Eq. 4 propagates independent pixel noise; errors common to every feature of a frame pair (the
+    rectification's own error, the exposure of each camera, the tracker's response to a whole image)
+    do not average out over the features and leave no trace in the residuals. On KITTI they are most
+    of the error: on raw 0039 the yaw angle of an epoch errs by 0.19 mrad and the lateral translation
+    by 4.7 mm (std against OXTS), where eq. 4 says 0.04 mrad and 0.76 mm, and the two are measured
+    nearly uncorrelated (+0.19) where eq. 4 claims -0.87 (results/kitti/vo_bias.md). A diagonal
+    floor in the order of PNP_PARAM_ORDER, added to eq. 4, models them.
+    """
+    return np.diag([cfg.model_error_rotation**2] * 3 + [cfg.model_error_translation**2] * 3)
 
 
 @dataclass
@@ -196,7 +196,7 @@ class MotionEstimator:
         """Reprojection error within the threshold in the left (uL, v) and the right (uR, v) image."""
         d = obs - pred
         thr2 = (threshold or self.cfg.inlier_threshold) ** 2
-        v_right = 1 if self.cfg.stereo_rows == "mean" else 3
+        v_right = 3 if self.cfg.stereo_rows == "separate" else 1  # "left": the right image's row is vL
         return ((d[..., 0] ** 2 + d[..., 1] ** 2) < thr2) & ((d[..., 2] ** 2 + d[..., v_right] ** 2) < thr2)
 
     def estimate(
@@ -204,17 +204,16 @@ class MotionEstimator:
     ) -> MotionEstimate | str:
         """Motion from previous-frame points X_p (n, 3) and current observations obs (n, 4) = uL, vL, uR, vR.
 
-        ``prev_obs`` (n, 3) = previous uL, v, uR, from which X_p was triangulated (v: vL, or the row
-        mean for ``stereo_rows = "mean"``), enables the triangulation weighting
-        (``MotionConfig.weighting``). Returns a MotionEstimate, or a string saying why no motion
-        could be estimated.
+        ``prev_obs`` (n, 3) = previous uL, vL, uR, from which X_p was triangulated, enables the
+        triangulation weighting (``MotionConfig.weighting``). Returns a MotionEstimate, or a string
+        saying why no motion could be estimated.
         """
         c = self.cfg
         n = len(X_p)
+        if c.stereo_rows not in STEREO_ROWS:
+            raise ValueError(f"unknown motion.stereo_rows {c.stereo_rows!r} ({' or '.join(STEREO_ROWS)})")
         rows = STEREO_ROWS[c.stereo_rows]
-        obs = stereo_observations(obs[:, :2], obs[:, 2:4], c.stereo_rows)
-        # every row in units of one pixel coordinate's noise (the mean row has half its variance)
-        W0 = np.broadcast_to(np.diag(1.0 / np.sqrt(ROW_VARIANCE[c.stereo_rows])), (n, len(rows), len(rows)))
+        obs = obs[:, rows]
         if n < max(c.min_inliers, c.sample_size):
             return f"{n} usable stereo tracks (need {max(c.min_inliers, c.sample_size)})"
         init = np.zeros(6) if init is None else np.asarray(init, dtype=float)
@@ -222,7 +221,7 @@ class MotionEstimator:
         samples = np.argpartition(self.rng.random((c.ransac_iterations, n)), c.sample_size, axis=1)[:, : c.sample_size]
         hyp = np.broadcast_to(init, (c.ransac_iterations, 6))
         with np.errstate(all="ignore"):
-            hyp, _, _ = gauss_newton(hyp, X_p[samples], obs[samples], self.rig, c.gn_sample_iterations, W0[samples], rows)
+            hyp, _, _ = gauss_newton(hyp, X_p[samples], obs[samples], self.rig, c.gn_sample_iterations, rows=rows)
             pred_all, _ = predict(hyp, X_p[None], self.rig, jacobian=False, rows=rows)
             masks = self._inlier_mask(pred_all, obs[None])
         masks &= np.isfinite(hyp).all(axis=1)[:, None]
@@ -237,7 +236,7 @@ class MotionEstimator:
         threshold = c.inlier_threshold
         for _ in range(3):
             with np.errstate(all="ignore"):
-                params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W0[inl], rows)
+                params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, rows=rows)
                 pred, _ = predict(params, X_p, self.rig, jacobian=False, rows=rows)
             if not np.all(np.isfinite(params)):
                 return "Gauss-Newton diverged on the inlier set"
@@ -249,15 +248,21 @@ class MotionEstimator:
             if np.array_equal(new, inl):
                 break
             inl = new
-        W = W0[inl]
+        W = None
         if c.weighting == "triangulation" and prev_obs is not None:
             W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows)
         elif c.weighting not in ("identity", "triangulation"):
             raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity or triangulation)")
         params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows)
         dof = max(L.size - 6, 1)
-        sigma2 = float(L @ L) / dof  # residual variance (unit weight) scales eq. 4
+        # residual variance (unit weight) scales eq. 4; the inlier test cut the residuals' tails off
+        # at k = threshold / sigma (a radius in each image's 2-D error), so their mean square is
+        # 1 - (k^2/2) e^(-k^2/2) / (1 - e^(-k^2/2)) of sigma^2 (truncated 2-D Gaussian): undone here
+        sigma2 = float(L @ L) / dof
+        h = 0.5 * (threshold / max(sigma_robust, 1e-12)) ** 2
+        sigma2 /= 1.0 - h * np.exp(-h) / max(-np.expm1(-h), 1e-12)
         R_pnp = sigma2 * np.linalg.inv(H.T @ H)  # eq. 4: (H^T P H)^-1, P = I or the weighting
+        R_pnp = R_pnp + model_error_covariance(c)
         return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))))
 
 

@@ -10,7 +10,7 @@ import numpy as np
 from stereovo.camera import StereoRig
 from stereovo.config import Config
 from stereovo.geometry import inv_T
-from stereovo.motion import MotionEstimator, motion_from_estimate, stereo_observations
+from stereovo.motion import MotionEstimator, motion_from_estimate
 from stereovo.tracking import StereoTracker, StereoTracks
 from stereovo.types import Motion, MotionStatus, StereoFrame
 
@@ -36,16 +36,10 @@ class StereoOdometry:
         self.last_tracks: StereoTracks | None = None
 
     def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Previous-frame points (triangulated, eq. 2 inverted), current (uL, vL, uR, vR), previous (uL, v, uR).
-
-        v is the previous left row, or the mean of the left and right rows for
-        ``motion.stereo_rows = "mean"`` (the same row the current observation uses).
-        """
-        prev = stereo_observations(tracks.prev_left, tracks.prev_right, "mean")
-        if self.config.motion.stereo_rows != "mean":
-            prev[:, 1] = tracks.prev_left[:, 1]
-        X_p = self.rig.triangulate(prev[:, :2], prev[:, 2])
+        """Previous-frame points (triangulated, eq. 2 inverted), current (uL, vL, uR, vR), previous (uL, vL, uR)."""
+        X_p = self.rig.triangulate(tracks.prev_left, tracks.prev_right[:, 0])
         obs = np.concatenate([tracks.cur_left, tracks.cur_right], axis=1).astype(float)
+        prev = np.concatenate([tracks.prev_left, tracks.prev_right[:, :1]], axis=1).astype(float)
         keep = (X_p[:, 2] > 0.5) & (X_p[:, 2] < self.config.motion.max_depth)
         return X_p[keep], obs[keep], prev[keep]
 

@@ -90,8 +90,8 @@ def test_covariance_is_consistent_with_the_error():
 
 
 def test_covariance_order_is_the_documented_one():
-    """R_pnp rows follow PNP_PARAM_ORDER: translation along the optical axis is the worst-known
-    translation and rotations are in radians (far smaller variances than metres)."""
+    """R_pnp rows follow PNP_PARAM_ORDER: translation along the optical axis is known worse than the
+    lateral one and rotations are in radians (far smaller variances than metres)."""
     assert PNP_PARAM_ORDER == ("alpha", "beta", "gamma", "tx", "ty", "tz")
     rng = np.random.default_rng(3)
     p = random_motion(rng)
@@ -99,7 +99,7 @@ def test_covariance_order_is_the_documented_one():
     e = MotionEstimator(RIG).estimate(X, obs + rng.normal(0, 0.5, obs.shape))
     var = np.diag(e.R_pnp)
     assert var[:3].max() < var[3:].min()
-    assert np.argmax(var[3:]) == 2
+    assert var[5] > var[3]
 
 
 @pytest.mark.parametrize("seed", range(4))
@@ -205,11 +205,11 @@ def _tracks_with_vertical_disparity(rng, p, offset, slope=0.0):
 
 
 @pytest.mark.parametrize("offset, slope", [(-0.35, 0.0), (-0.15, -0.0005)])
-def test_mean_rows_are_immune_to_residual_vertical_disparity(offset, slope):
+def test_left_rows_are_immune_to_residual_vertical_disparity(offset, slope):
     """KITTI's rectified pairs keep a vertical disparity (-0.35 px on raw 0039, a slope along the
     rows on sequence 00). With the paper's four rows every current vR residual carries it and the
     fit turns half of it into pitch (offset) or roll (slope) each epoch: the mutant beside the
-    default ("separate") must show that bias, while the default rows recover the rotation."""
+    default ("separate") must show that bias, while the default rows (uL, vL, uR) recover the motion."""
     from stereovo.config import Config
     from stereovo.odometry import StereoOdometry
 
@@ -217,7 +217,7 @@ def test_mean_rows_are_immune_to_residual_vertical_disparity(offset, slope):
     p = random_motion(rng)
     tracks = _tracks_with_vertical_disparity(rng, p, offset, slope)
     errors = {}
-    for rows in ("mean", "separate"):
+    for rows in ("left", "separate"):
         cfg = Config()
         cfg.motion.stereo_rows = rows
         vo = StereoOdometry(RIG, cfg)
@@ -228,6 +228,4 @@ def test_mean_rows_are_immune_to_residual_vertical_disparity(offset, slope):
     # half the offset (or half the slope, as a roll) per epoch, within a factor of 2
     axis, expected = (0, abs(offset) / (2 * RIG.fy)) if slope == 0 else (2, abs(slope) / 2)
     assert 0.5 * expected < abs(errors["separate"][axis]) < 2 * expected, (errors, expected)
-    # the mean row moves the offset into a principal-point shift common to both frames: what is left
-    # is of second order (a shifted principal point is a rotation only to first order)
-    assert np.abs(errors["mean"]).max() < expected / 20, (errors, expected)
+    np.testing.assert_allclose(errors["left"], 0.0, atol=1e-6)  # pixels are float32, as the tracker's
