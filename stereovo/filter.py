@@ -14,7 +14,10 @@ they move position and attitude, or NHC does nothing):
 A motion that is not OK (no R_pnp; docs/filter.md): with ``coast_on_failure`` the filter
 mechanises with the last corrected v_c and omega_ec_c, skips both updates and lets Q inflate P;
 otherwise the pose holds (as VO alone does, where such a motion is the identity). A FIRST motion
-(frame 0) changes nothing.
+(frame 0) changes nothing. Every motion spans [t - dt, t] and is applied from the state of the
+epoch at t - dt: a flagged frame is never tracked, so the motion after it bridges the gap
+(dt = t[k+1] - t[k-1]) and starts from the state before the coasted epoch, which was only a
+prediction (otherwise the flagged frame's time would count twice).
 
 Beyond the paper, ``[nhc] estimate_mount_yaw``: the filter carries the camera-to-vehicle mount yaw
 as a 13th error state (:class:`MountYawEKF`), a twin with the configured mount runs beside it, and
@@ -227,6 +230,10 @@ class VONHCFilter:
         if self.config.nhc.gate_window < 1:
             raise StereoVOError(f"[nhc] gate_window must be at least 1, got {self.config.nhc.gate_window}")
         self._recent_yaw_rates: deque[float] = deque(maxlen=self.config.nhc.gate_window)
+        # The state at the end of each epoch since the last OK one, keyed by the epoch's time: a
+        # motion spans [t - dt, t] and starts from the state at t - dt. After a flagged frame (no
+        # tracking, so the next motion bridges it) that is the state BEFORE the coasted epoch(s).
+        self._snapshots: list[tuple[float, tuple]] = []
         # (y^T S^-1 y, ln det S, rows) of this epoch's NHC innovation, kept where models are compared
         self.nhc_innovation_stats: tuple[float, float, int] | None = None
         self._keep_innovation_stats = bool(nhc.estimate_mount_yaw)
@@ -303,16 +310,56 @@ class VONHCFilter:
     def _step(self, motion: Motion) -> FilterEpoch:
         """One epoch of this filter alone."""
         self.nhc_innovation_stats = None
+        if motion.status is MotionStatus.FIRST:
+            self._snapshots = [(float(motion.t), self._snapshot())]
+            return self._epoch(motion, np.zeros(3), np.zeros(3), False, False, None)
+        if not np.isfinite(motion.dt) or motion.dt <= 0:
+            raise StereoVOError(f"frame {motion.index} (t={motion.t}): motion dt={motion.dt} must be a positive number of seconds")
+        dt = float(motion.dt)
+        if not self._snapshots:  # no FIRST epoch given (the pipeline starts at motions[1]): the start state
+            self._snapshots = [(float(motion.t) - dt, self._snapshot())]
+        self._roll_back_to(float(motion.t) - dt)
+        ep = self._step_from_start(motion, dt)
+        if motion.status is MotionStatus.OK:
+            self._snapshots.clear()
+        self._snapshots.append((float(motion.t), self._snapshot()))
+        return ep
+
+    # --- the state at the start of a motion (a motion that bridges flagged frames) ---
+    def _snapshot(self) -> tuple:
+        mount = self.ekf.mount_yaw if isinstance(self.ekf, MountYawEKF) else None
+        return (self.r_e.copy(), self.R_c_e.copy(), self.v_c.copy(), self.omega_ec_c.copy(),
+                self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), mount)  # fmt: skip
+
+    def _roll_back_to(self, t_start: float) -> None:
+        """Restore the state of the epoch at ``t_start`` if a later epoch has moved it since.
+
+        A flagged frame (blank, corrupt) is never tracked, so the next motion carries
+        dt = t[k+1] - t[k-1]; the coasted epoch was a prediction only, and applying the bridging
+        motion from it would count the frame's time twice. Without a matching epoch (a motion
+        stream whose t and dt do not line up) nothing changes.
+        """
+        tol = 1e-6 * max(1.0, abs(t_start))
+        for i in range(len(self._snapshots) - 1, -1, -1):
+            t_i, snap = self._snapshots[i]
+            if abs(t_i - t_start) <= tol:
+                if i < len(self._snapshots) - 1:
+                    r_e, R_c_e, v_c, w, x, P, mount = snap
+                    self.r_e, self.R_c_e, self.v_c, self.omega_ec_c = r_e.copy(), R_c_e.copy(), v_c.copy(), w.copy()
+                    self.ekf.kf.x, self.ekf.kf.P = x.copy(), P.copy()
+                    if mount is not None:
+                        self.ekf.mount_yaw = mount
+                # motions start no earlier than this one: older states are done, later ones superseded
+                self._snapshots = [self._snapshots[i]]
+                return
+
+    def _step_from_start(self, motion: Motion, dt: float) -> FilterEpoch:
+        """The epoch (OK or coasted) from the state at the start of its motion."""
         cfg = self.config
         zeros = np.zeros(3)
         nhc_applied = zupt_applied = False
         innovation = None
         v_vo = w_vo = zeros
-        if motion.status is MotionStatus.FIRST:
-            return self._epoch(motion, v_vo, w_vo, False, False, None)
-        if not np.isfinite(motion.dt) or motion.dt <= 0:
-            raise StereoVOError(f"frame {motion.index} (t={motion.t}): motion dt={motion.dt} must be a positive number of seconds")
-        dt = float(motion.dt)
         if motion.status is MotionStatus.OK:
             _check_motion(motion)
             angles = np.asarray(motion.angles, dtype=float)

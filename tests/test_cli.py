@@ -144,3 +144,26 @@ def test_demo_runs_end_to_end(tmp_path):
     assert "Stereo VO with NHC" in r.output
     data = json.loads((tmp_path / "results" / "metrics.json").read_text())
     assert data["vo"]["frames"] == 25 and data["vo_nhc"]["distance_m"] > 15
+
+
+def _path_length(poses_file: Path) -> float:
+    p = np.loadtxt(poses_file)[:, [3, 7, 11]]
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+@pytest.mark.kitti
+def test_blank_frames_do_not_lengthen_the_vo_nhc_path(kitti_odometry_seq, tmp_path):
+    """Blank frames are flagged and coasted over; the motion after each bridges the gap and must not
+    count the coasted 0.1 s again. Old code, 100 frames with 5 blanked: VO+NHC path 87.1 m against
+    82.6 m clean (here 30 frames with 3 blanked: 26.9 m against 24.4 m)."""
+    clean = _copy_odometry(kitti_odometry_seq, tmp_path / "clean", frames=30)
+    blank = _copy_odometry(kitti_odometry_seq, tmp_path / "blank", frames=30)
+    for k in (8, 15, 22):
+        cv2.imwrite(str(blank / "image_0" / f"{k:06d}.png"), np.zeros((376, 1241), np.uint8))
+    for seq in (clean, blank):
+        r = invoke("run", seq, "--out", seq.parent / "out", "--no-progress")
+        assert r.exit_code == 0, r.output
+    flagged = json.loads((blank.parent / "out" / "metrics.json").read_text())["meta"]["flagged_epochs"]
+    assert [e["index"] for e in flagged] == [8, 15, 22]
+    L_clean, L_blank = (_path_length(s.parent / "out" / "poses_vo_nhc.txt") for s in (clean, blank))
+    assert L_blank == pytest.approx(L_clean, abs=0.1), (L_blank, L_clean)

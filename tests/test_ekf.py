@@ -180,6 +180,44 @@ def test_failed_epoch_holds_without_coasting():
     assert eps[k].T_ecef_cam0 == pytest.approx(eps[k - 1].T_ecef_cam0, abs=1e-9)
 
 
+def _bridge(motions: list[Motion], k: int) -> list[Motion]:
+    """The stream as the front end gives it when frame k is flagged (blank, corrupt): frame k is
+    never tracked, so motion k+1 is the composed motion from frame k-1 over dt = t[k+1] - t[k-1]."""
+    from stereovo.geometry import R_to_euler
+
+    a, b = motions[k], motions[k + 1]
+    T_c_p = b.T_c_p @ a.T_c_p
+    bridged = replace(b, dt=b.t - motions[k - 1].t, angles=R_to_euler(T_c_p[:3, :3]), T=T_c_p[:3, 3].copy())
+    out = list(motions)
+    out[k] = Motion(index=k, t=a.t, dt=a.t - motions[k - 1].t, status=MotionStatus.BAD_FRAME, message="blank")
+    out[k + 1] = bridged
+    return out
+
+
+@pytest.mark.parametrize("coast", [True, False])
+def test_a_flagged_frame_s_time_is_not_counted_twice(coast):
+    """The motion after a flagged frame spans the gap; it is applied from the state before the coasted
+    epoch. The old filter applied it in full from the coasted state: each flagged frame added one
+    frame's travel (the end position 5 m off after 5 flagged frames at 10 m/s here; on KITTI 00 with
+    5 blank frames the VO+NHC path was 87.1 m against 82.6 m clean)."""
+    d = make_drive([straight(40, 10)], VONoise(seed=3))
+    motions = d.true_motions
+    gapped = motions
+    for k in (5, 9, 13, 17, 21):
+        gapped = _bridge(gapped, k)
+    cfg = Config()
+    cfg.filter.coast_on_failure = coast
+    clean = run_filter(d.T_ecef_cam0[0], motions, cfg)
+    run = run_filter(d.T_ecef_cam0[0], gapped, cfg)
+    gap = np.linalg.norm(run.T_ecef_cam0_vo_nhc[-1, :3, 3] - clean.T_ecef_cam0_vo_nhc[-1, :3, 3])
+    assert gap < 1e-3, gap  # old: 5.0 m with coasting
+    step = np.linalg.norm(run.T_ecef_cam0_vo_nhc[6, :3, 3] - run.T_ecef_cam0_vo_nhc[4, :3, 3])
+    assert step == pytest.approx(2.0, abs=1e-3)  # frames 4 -> 6 at 10 m/s, whatever epoch 5 predicted
+    # the coasted epoch itself is still the constant-velocity prediction
+    if coast:
+        assert np.linalg.norm(run.T_ecef_cam0_vo_nhc[5, :3, 3] - clean.T_ecef_cam0_vo_nhc[5, :3, 3]) < 1e-3
+
+
 def test_first_motion_changes_nothing():
     d = make_drive([straight(5, 10)], VONoise(seed=1))
     f = VONHCFilter(d.T_ecef_cam0[0], Config())
