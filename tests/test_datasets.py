@@ -322,6 +322,55 @@ def test_empty_odometry_pose_file(odo):
         KittiOdometry(odo)
 
 
+def test_odometry_poses_are_matched_to_the_images_by_name(odo):
+    """A frame missing from both cameras (and its times.txt row): the reference must skip its pose.
+    Old code matched by position, shifting the reference by one frame from the gap on (on the
+    100 frames of 00 with frame 50 gone: VO horizontal RMS 1.12 m instead of 1.47 m)."""
+    for cam in ("image_0", "image_1"):
+        (odo / cam / "000003.png").unlink()
+    times = (odo / "times.txt").read_text().splitlines()
+    (odo / "times.txt").write_text("\n".join(times[:3] + times[4:]) + "\n")
+    ds = KittiOdometry(odo)
+    gt = np.loadtxt(odo.parent.parent / "poses" / "00.txt")[:, [3, 7, 11]]
+    p = ds.reference.T_enu_cam0[:, :3, 3]
+    assert len(ds) == len(ds.reference) == 4
+    assert p[:, 0] == pytest.approx(gt[[0, 1, 2, 4], 0]) and p[:, 1] == pytest.approx(gt[[0, 1, 2, 4], 2])
+    assert ds.limit(2).reference.T_enu_cam0.shape == (2, 4, 4)
+
+
+def test_odometry_pose_file_without_the_last_frame_names_it(odo):
+    """Frames named past the pose file's end are refused, naming the frame (not a shifted reference)."""
+    for cam in ("image_0", "image_1"):
+        shutil.move(odo / cam / "000004.png", odo / cam / "000007.png")
+    with pytest.raises(DatasetError, match=r"has 5 rows for 5 frames \(the last image, .*000007.png, is frame 7\)"):
+        KittiOdometry(odo)
+
+
+def test_odometry_image_name_that_is_no_frame_number(odo):
+    for cam in ("image_0", "image_1"):
+        shutil.move(odo / cam / "000004.png", odo / cam / "frame_x.png")
+    with pytest.raises(DatasetError, match=r"frame_x.png: the name is not a frame number"):
+        KittiOdometry(odo)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf"])
+def test_non_finite_odometry_pose_names_the_row(odo, value):
+    """NaN in poses/00.txt: old code read it and ended in a LinAlgError (or NaN metrics)."""
+    poses = odo.parent.parent / "poses" / "00.txt"
+    rows = poses.read_text().splitlines()
+    rows[2] = " ".join([value] + rows[2].split()[1:])
+    poses.write_text("\n".join(rows) + "\n")
+    with pytest.raises(DatasetError, match=rf"pose file {re.escape(str(poses))}: row 2 holds a non-finite number"):
+        KittiOdometry(odo)
+
+
+def test_non_finite_odometry_time_names_the_row(odo):
+    """NaN in times.txt passes "diff <= 0" (old code accepted it and ended with NaN dt downstream)."""
+    (odo / "times.txt").write_text("0.0\n0.1\nnan\n0.3\n0.4\n")
+    with pytest.raises(DatasetError, match=r"times.txt: row 2 \('nan'\) is not a finite time"):
+        KittiOdometry(odo)
+
+
 # --- bad input: layout ------------------------------------------------------------------------------
 
 

@@ -70,6 +70,9 @@ def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray
         sec = (t - t[0]).astype(np.int64) * 1e-9
     else:
         sec = np.array(values) - values[0]
+    if not np.all(np.isfinite(sec)):  # NaN passes the "increases" test below
+        k = int(np.argmax(~np.isfinite(sec)))
+        raise DatasetError(f"{kind} file {path}: row {k} ({lines[k][:40]!r}) is not a finite time")
     if len(sec) != count:
         raise DatasetError(f"{kind} file {path} has {len(sec)} rows for {count} frames")
     if np.any(np.diff(sec) <= 0):

@@ -28,9 +28,26 @@ def read_kitti_poses(path: Path) -> np.ndarray:
         raise DatasetError(f"pose file {path} does not parse: {exc}") from exc
     if rows.shape[1] != 12:
         raise DatasetError(f"pose file {path} has {rows.shape[1]} columns, expected 12")
+    bad = ~np.isfinite(rows).all(axis=1)
+    if bad.any():
+        raise DatasetError(f"pose file {path}: row {int(np.argmax(bad))} holds a non-finite number (nan or inf)")
     T = np.tile(np.eye(4), (len(rows), 1, 1))
     T[:, :3, :4] = rows.reshape(-1, 3, 4)
     return T
+
+
+def frame_numbers(images: list[Path]) -> np.ndarray:
+    """The frame number of each image from its name (``000050.png`` is frame 50), checked to increase."""
+    numbers = []
+    for p in images:
+        if not p.stem.isdigit():
+            raise DatasetError(f"image {p}: the name is not a frame number (KITTI odometry: 000000.png, 000001.png, ...)")
+        numbers.append(int(p.stem))
+    numbers = np.array(numbers, dtype=int)
+    if np.any(np.diff(numbers) <= 0):
+        k = int(np.argmax(np.diff(numbers) <= 0)) + 1
+        raise DatasetError(f"image {images[k]} is frame {numbers[k]} but follows frame {numbers[k - 1]}: names of unequal width?")
+    return numbers
 
 
 class KittiOdometry(StereoDataset):
@@ -51,7 +68,11 @@ class KittiOdometry(StereoDataset):
         self.sequence = seq_dir.name
         pose_file = seq_dir.parent.parent / "poses" / f"{seq_dir.name}.txt"
         if pose_file.is_file():
+            # row N of the pose file is frame N: matched by the images' names, so that a frame missing
+            # from the image folders does not shift the reference from the gap on
             poses = read_kitti_poses(pose_file)
-            if len(poses) < len(left):
-                raise DatasetError(f"pose file {pose_file} has {len(poses)} rows for {len(left)} frames")
-            self.reference = Reference.from_camera_poses(poses[: len(left)], source=str(pose_file))
+            frames = frame_numbers(left)
+            if len(poses) <= frames[-1]:
+                raise DatasetError(f"pose file {pose_file} has {len(poses)} rows for {len(left)} frames "
+                                   f"(the last image, {left[-1]}, is frame {frames[-1]})")  # fmt: skip
+            self.reference = Reference.from_camera_poses(poses[frames], source=str(pose_file))
