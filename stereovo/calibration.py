@@ -52,6 +52,8 @@ def require(calib: dict[str, np.ndarray], path: Path | str, key: str, size: int)
     value = calib[key]
     if value.size != size:
         raise CalibrationError(path, f"key {key!r} has {value.size} numbers, expected {size}")
+    if not np.all(np.isfinite(value)):  # nan/inf parse as floats and pass every later comparison
+        raise CalibrationError(path, f"key {key!r} holds a non-finite number (nan or inf): {' '.join(str(v) for v in value)}")
     return value
 
 

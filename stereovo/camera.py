@@ -32,13 +32,15 @@ class StereoRig:
         """From the rectified 3x4 projections of the left and right cameras (KITTI P0/P1, P_rect_00/01)."""
         P0 = np.asarray(P0, dtype=float).reshape(3, 4)
         P1 = np.asarray(P1, dtype=float).reshape(3, 4)
+        if not (np.all(np.isfinite(P0)) and np.all(np.isfinite(P1))):  # NaN passes the checks below
+            raise CalibrationError(source, "the rectified projections hold a non-finite number (nan or inf)")
         fx, fy, u0, v0 = P0[0, 0], P0[1, 1], P0[0, 2], P0[1, 2]
         if fx <= 0 or fy <= 0:
             raise CalibrationError(source, f"non-positive focal length fx={fx}, fy={fy}")
         if not np.allclose(P0[:, :3], P1[:, :3], rtol=1e-6, atol=1e-6):
             raise CalibrationError(source, "left and right rectified intrinsics differ: not a rectified pair")
         baseline = -(P1[0, 3] - P0[0, 3]) / P1[0, 0]  # KITTI: b = -P1[0,3] / P1[0,0]
-        if baseline <= 0:
+        if not np.isfinite(baseline) or baseline <= 0:
             raise CalibrationError(source, f"baseline {baseline:.4f} m is not positive (right camera not at +X)")
         return cls(float(fx), float(fy), float(u0), float(v0), float(baseline), int(size[0]), int(size[1]))
 

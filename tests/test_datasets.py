@@ -227,6 +227,46 @@ def test_calibration_file_missing_is_named(raw):
         open_dataset(raw)
 
 
+def _nan_at(path: Path, key: str, position: int) -> None:
+    """Put nan in place of the number at ``position`` of ``key:`` in a calibration file."""
+    line = next(ln for ln in path.read_text().splitlines() if ln.startswith(key + ":"))
+    values = line.split(":", 1)[1].split()
+    values[position] = "nan"
+    edit_line(path, key, f"{key}: " + " ".join(values))
+
+
+@pytest.mark.parametrize(
+    "file, key, position",
+    [("calib_cam_to_cam.txt", "R_rect_00", 4), ("calib_imu_to_velo.txt", "R", 0), ("calib_imu_to_velo.txt", "T", 1),
+     ("calib_cam_to_cam.txt", "P_rect_01", 3)],
+)  # fmt: skip
+def test_non_finite_raw_calibration_is_named_when_read(raw, file, key, position):
+    """NaN in R_rect_00 or calib_imu_to_velo.txt: old code passed the det check (abs(nan - 1) > 1e-3 is
+    False) and ended in LinAlgError "SVD did not converge"; NaN in P_rect_01 gave "baseline nan m"."""
+    path = raw.parent / file
+    _nan_at(path, key, position)
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(path))}: key '{key}' holds a non-finite number"):
+        KittiRaw(raw)
+
+
+def test_nan_baseline_in_odometry_calibration_is_named_when_read(odo):
+    """NaN in P1's fourth number (the baseline): old code opened the sequence with "baseline nan m",
+    tracked nothing (99 of 99 epochs flagged) and reported VO 61.8 %, VO+NHC 5.9 % as results."""
+    _nan_at(odo / "calib.txt", "P1", 3)
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(odo / 'calib.txt'))}: key 'P1' holds a non-finite number"):
+        KittiOdometry(odo)
+
+
+def test_stereo_rig_refuses_non_finite_projections():
+    from stereovo.camera import StereoRig
+
+    P = np.array([[718.856, 0, 607.19, 0], [0, 718.856, 185.2, 0], [0, 0, 1, 0]])
+    P1 = P.copy()
+    P1[0, 3] = np.nan
+    with pytest.raises(CalibrationError, match="non-finite"):
+        StereoRig.from_projections(P, P1, (1241, 376), "calib.txt")
+
+
 def test_odometry_calibration_that_does_not_parse(odo):
     edit_line(odo / "calib.txt", "P1", "P1: 7.188560000000e+02 0.0 six 0 0 0 0 0 0 0 1 0")
     with pytest.raises(CalibrationError, match=rf"{re.escape(str(odo / 'calib.txt'))}: line 2, key 'P1'"):

@@ -33,7 +33,7 @@ def read_T_cam0_imu(calib_dir: Path) -> np.ndarray:
     R_rect[:3, :3] = require(read_calib_file(cam_path), cam_path, "R_rect_00", 9).reshape(3, 3)
     T = R_rect @ read_rigid(calib_dir / "calib_velo_to_cam.txt") @ read_rigid(calib_dir / "calib_imu_to_velo.txt")
     det = np.linalg.det(T[:3, :3])
-    if abs(det - 1.0) > 1e-3:
+    if not np.isfinite(det) or abs(det - 1.0) > 1e-3:
         raise CalibrationError(calib_dir, f"R_rect_00 * R_cam0_velo * R_velo_imu is not a rotation (det {det:.4f})")
     T[:3, :3] = Rotation.from_matrix(T[:3, :3]).as_matrix()
     return T
