@@ -12,6 +12,7 @@ Every field has a default; a TOML file overrides any subset, e.g.::
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -145,6 +146,55 @@ class NHCConfig:
     mount_yaw_min_log_evidence: float = 0.0  # nats
 
 
+#: Smallest allowed value of a numeric key, and whether the bound itself is allowed; checked when a
+#: configuration is read (:meth:`Config.from_dict`), so that a bad value stops the run before the
+#: first frame with the key named. Every float must also be finite (TOML allows nan and inf).
+LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
+    ("tracking", "grid_cols"): (1, True), ("tracking", "grid_rows"): (1, True),
+    ("tracking", "max_per_cell"): (1, True), ("tracking", "max_features"): (1, True),
+    ("tracking", "quality_level"): (0.0, False), ("tracking", "min_distance"): (0, True),
+    ("tracking", "block_size"): (1, True), ("tracking", "klt_window"): (3, True),
+    ("tracking", "klt_levels"): (0, True), ("tracking", "klt_levels_guided"): (0, True),
+    ("tracking", "klt_iterations"): (1, True), ("tracking", "klt_epsilon"): (0.0, False),
+    ("tracking", "max_row_difference"): (0.0, True), ("tracking", "min_disparity"): (0.0, True),
+    ("tracking", "circular_threshold"): (0.0, False), ("tracking", "quality_refresh_every"): (1, True),
+    ("tracking", "min_texture_std"): (0.0, True),
+    ("motion", "ransac_iterations"): (1, True), ("motion", "sample_size"): (2, True),
+    ("motion", "inlier_threshold"): (0.0, False), ("motion", "gn_iterations"): (1, True),
+    ("motion", "gn_sample_iterations"): (1, True), ("motion", "min_inliers"): (1, True),
+    ("motion", "max_depth"): (0.0, False), ("motion", "seed"): (0, True),
+    ("filter", "q_velocity"): (0.0, True), ("filter", "q_angular_rate"): (0.0, True),
+    ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
+    ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),
+    ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
+    ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),
+    ("nhc", "zupt_speed"): (0.0, True), ("nhc", "zupt_chi2"): (0.0, False), ("nhc", "zupt_sigma"): (0.0, False),
+    ("nhc", "mount_yaw_sigma"): (0.0, True), ("nhc", "mount_yaw_q"): (0.0, True),
+    ("nhc", "mount_yaw_min_speed"): (0.0, True),
+}  # fmt: skip
+#: The allowed values of the text keys.
+CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
+    ("motion", "weighting"): ("triangulation", "identity"),
+    ("filter", "order"): ("update_first", "mechanise_first"),
+}
+
+
+def _check_value(source: str, section: str, key: str, value: Any) -> None:
+    """Refuse a value the modules cannot use, naming the file, the section and the key."""
+    where = f"{source}: [{section}] {key}"
+    if isinstance(value, float) and not math.isfinite(value):
+        raise StereoVOError(f"{where} must be a finite number, got {value}")
+    if isinstance(value, tuple) and not all(math.isfinite(v) for v in value):
+        raise StereoVOError(f"{where} must hold finite numbers, got {list(value)}")
+    if (section, key) in LIMITS:
+        lo, inclusive = LIMITS[(section, key)]
+        if value < lo or (value == lo and not inclusive):
+            raise StereoVOError(f"{where} must be {'at least' if inclusive else 'greater than'} {lo}, got {value}")
+    if (section, key) in CHOICES and value not in CHOICES[(section, key)]:
+        have = " or ".join(repr(c) for c in CHOICES[(section, key)])
+        raise StereoVOError(f"{where} must be {have}, got {value!r}")
+
+
 @dataclass
 class Config:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
@@ -171,12 +221,17 @@ class Config:
                 if isinstance(default, (int, float)) and not isinstance(default, bool):
                     if not isinstance(value, (int, float)) or isinstance(value, bool):
                         raise StereoVOError(f"{source}: [{section}] {key} must be a number")
-                    value = type(default)(value) if isinstance(default, float) or float(value).is_integer() else value
+                    if isinstance(default, int) and not (math.isfinite(value) and float(value).is_integer()):
+                        raise StereoVOError(f"{source}: [{section}] {key} must be a whole number, got {value}")
+                    value = type(default)(value)
+                if isinstance(default, str) and not isinstance(value, str):
+                    raise StereoVOError(f"{source}: [{section}] {key} must be a string")
                 if isinstance(default, tuple):  # fixed-length vectors, e.g. [nhc] lever_arm
                     ok = isinstance(value, (list, tuple)) and len(value) == len(default)
                     if not ok or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
                         raise StereoVOError(f"{source}: [{section}] {key} must be a list of {len(default)} numbers")
                     value = tuple(float(v) for v in value)
+                _check_value(source, section, key, value)
                 setattr(target, key, value)
         return cfg
 

@@ -262,6 +262,44 @@ def test_config_reads_filter_and_nhc_sections_from_toml(tmp_path):
         Config.from_toml(p)
 
 
+@pytest.mark.parametrize(
+    "toml, words",
+    [
+        ("[tracking]\nmax_features = -1", r"\[tracking\] max_features must be at least 1, got -1"),
+        ("[motion]\nransac_iterations = -5", r"\[motion\] ransac_iterations must be at least 1, got -5"),
+        ("[motion]\nransac_iterations = 0", r"\[motion\] ransac_iterations must be at least 1, got 0"),
+        ("[motion]\nransac_iterations = 50.7", r"\[motion\] ransac_iterations must be a whole number, got 50.7"),
+        ('[motion]\nweighting = "identiy"', r"\[motion\] weighting must be 'triangulation' or 'identity', got 'identiy'"),
+        ("[motion]\nweighting = 1", r"\[motion\] weighting must be a string"),
+        ('[filter]\norder = "sideways"', r"\[filter\] order must be 'update_first' or 'mechanise_first'"),
+        ("[filter]\nq_velocity = nan", r"\[filter\] q_velocity must be a finite number, got nan"),
+        ("[nhc]\nlateral_sigma = 0", r"\[nhc\] lateral_sigma must be greater than 0.0, got 0.0"),
+        ("[nhc]\nlever_arm = [0, inf, 1]", r"\[nhc\] lever_arm must hold finite numbers"),
+        ("[tracking]\nquality_level = -0.01", r"\[tracking\] quality_level must be greater than 0.0"),
+    ],
+)
+def test_config_values_the_modules_cannot_use_are_refused_when_read(tmp_path, toml, words):
+    """Old code accepted these: max_features = -1 tracked nothing (99 of 99 epochs flagged, yet a
+    normal report), ransac_iterations = -5 / 0 / 50.7 and weighting = "identiy" ended at the first
+    motion in a traceback (ValueError "negative dimensions are not allowed", "cannot reshape array
+    of size 0", TypeError "'float' object cannot be interpreted as an integer", ValueError "unknown
+    motion.weighting")."""
+    p = tmp_path / "c.toml"
+    p.write_text(toml + "\n")
+    with pytest.raises(StereoVOError, match=rf"c.toml: {words}"):
+        Config.from_toml(p)
+
+
+def test_every_default_passes_the_config_checks():
+    from stereovo.config import CHOICES, LIMITS
+
+    cfg = Config.from_dict(Config().to_dict())  # each key read back through the checks
+    assert cfg == Config()
+    for section, key in list(LIMITS) + list(CHOICES):
+        assert hasattr(getattr(cfg, section), key), (section, key)  # no stale names in the tables
+    assert Config.from_dict({"motion": {"ransac_iterations": 50.0}}).motion.ransac_iterations == 50
+
+
 # ------------------------------------------------------------------ note 6: the order decides
 def _ensemble_ratio(cfg: Config, rho: float, seeds: range, length=600.0, speed=10.0, metric=horizontal_errors):
     vo, nhc = [], []
