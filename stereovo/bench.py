@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from rich.console import Console
+from rich.markup import escape
 
 from stereovo.errors import StereoVOError
 
@@ -191,7 +192,7 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
             else:
                 drive = sim_simulate(scenario, drives_dir / name, progress=True, kitti_root=kitti_root)
         except (FileNotFoundError, StereoVOError, ValueError) as exc:
-            console.print(f"[yellow]skipped {name}:[/] {exc}")
+            console.print(f"[yellow]skipped {name}:[/] {escape(str(exc))}")
             missing.append(f"{name} ({exc})")
             continue
         metrics = run_drive(drive, scratch / name, config, title=name, reuse_motions=reuse_motions)

@@ -9,6 +9,8 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
+from rich.text import Text
 
 from stereovo.errors import StereoVOError
 
@@ -24,7 +26,9 @@ REPO = Path(__file__).resolve().parents[1]
 
 
 def _fail(exc: Exception) -> None:
-    err_console.print(f"[bold red]error:[/] {exc}", markup=True, highlight=False)
+    """One line on stderr, exit code 2. The message is plain text, never rich markup: "[tracking]",
+    "[speed]" or a path with brackets must print as written (markup would delete or choke on them)."""
+    err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)), highlight=False)
     raise typer.Exit(2)
 
 
@@ -56,7 +60,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     if ds.reference is None:
         raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
     if not quiet:
-        console.print(f"[bold]{ds.name}[/] {drive}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
+        console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
@@ -83,8 +87,8 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     if not quiet:
         print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console)
         if result.flagged:
-            console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {result.flagged[0].message}")
-        console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {out}")
+            console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {escape(result.flagged[0].message)}")
+        console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
     return metrics
 
 
@@ -130,7 +134,7 @@ def simulate(
         drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root)
     except (StereoVOError, ValueError, FileNotFoundError) as exc:
         _fail(exc)
-    console.print(f"drive written to {drive}")
+    console.print(f"drive written to {escape(str(drive))}")
 
 
 @app.command()
@@ -144,7 +148,7 @@ def demo(
         from sim import simulate as sim_simulate
     except ImportError as exc:
         _fail(StereoVOError(f"the demo needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
-    console.print(f"[bold]1/2 simulating[/] {scenario.name} (cached in {out / 'drive'})")
+    console.print(f"[bold]1/2 simulating[/] {escape(scenario.name)} (cached in {escape(str(out / 'drive'))})")
     try:
         drive = sim_simulate(scenario, out / "drive", frames=frames, progress=True)
         console.print("[bold]2/2 estimating[/] VO and VO+NHC")
@@ -176,7 +180,7 @@ def bench(
             paths = bench_kitti(kitti_root, out or REPO / "results" / "kitti", config, console=console, reuse_motions=reuse_motions)
     except StereoVOError as exc:
         _fail(exc)
-    console.print(f"wrote {paths['markdown']}")
+    console.print(f"wrote {escape(str(paths['markdown']))}")
 
 
 @app.command()

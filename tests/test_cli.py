@@ -117,6 +117,20 @@ def test_bad_config_is_a_clear_error(tmp_path):
     assert r.exit_code == 2 and "yaw_rate_treshold" in r.output and "c.toml" in r.output
 
 
+def test_error_messages_print_square_brackets_as_written(tmp_path):
+    """The error printer used rich markup: "unknown key 'x' in [tracking]" printed as "... in ", and a
+    path holding "[/x]" ended in a rich MarkupError traceback instead of the message."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[tracking]\nx = 1\n")
+    r = invoke("run", tmp_path, "--config", cfg, "--out", tmp_path / "out")
+    assert r.exit_code == 2 and "unknown key 'x' in [tracking]" in r.output
+    odd = tmp_path / "[/x]" / "[speed]"
+    odd.mkdir(parents=True)
+    r = invoke("run", odd, "--out", tmp_path / "out")
+    assert r.exit_code == 2 and f"{odd} is neither a KITTI raw drive" in r.output
+    assert "Traceback" not in r.output and "MarkupError" not in r.output
+
+
 @pytest.mark.render
 def test_simulate_writes_a_drive_the_reader_opens(tmp_path):
     pytest.importorskip("sim.gl", reason="the simulator needs MuJoCo")  # picks the GL backend first
@@ -167,3 +181,4 @@ def test_blank_frames_do_not_lengthen_the_vo_nhc_path(kitti_odometry_seq, tmp_pa
     assert [e["index"] for e in flagged] == [8, 15, 22]
     L_clean, L_blank = (_path_length(s.parent / "out" / "poses_vo_nhc.txt") for s in (clean, blank))
     assert L_blank == pytest.approx(L_clean, abs=0.1), (L_blank, L_clean)
+
