@@ -79,8 +79,37 @@ def start_state(dataset: StereoDataset) -> tuple[Reference, np.ndarray, np.ndarr
     return ref, *start_velocity(ref, np.asarray(dataset.timestamps))
 
 
+#: A run in which fewer than this fraction of the epochs after the first produced a motion is refused
+#: (:func:`check_tracked`): VO alone would be the start pose held, VO+NHC pure coasting on the initial
+#: speed, and their metrics would look like results. Half: a drive that loses more than every other
+#: frame is broken input (cameras, calibration, images or settings), not a hard stretch of road.
+MIN_TRACKED_FRACTION = 0.5
+#: With no motion at all in this many epochs after the first, the front end stops at once.
+ABORT_UNTRACKED_AFTER = 50
+
+
+def check_tracked(dataset: StereoDataset, motions: list[Motion], final: bool = True) -> None:
+    """Refuse a run in which (almost) nothing could be tracked, saying why and the likely causes."""
+    epochs = [m for m in motions if m.status is not MotionStatus.FIRST]
+    ok = sum(m.ok for m in epochs)
+    if not epochs or (ok >= MIN_TRACKED_FRACTION * len(epochs) if final else ok > 0):
+        return
+    from collections import Counter
+
+    counts = ", ".join(f"{n} {status.value}" for status, n in Counter(m.status for m in epochs if not m.ok).most_common())
+    first = next(m.message for m in epochs if not m.ok)
+    limit = f"under {MIN_TRACKED_FRACTION:.0%}" if final else "stopped early"
+    raise StereoVOError(
+        f"{dataset.root}: only {ok} of {len(epochs)} epochs produced a motion ({limit}; {counts}), so there is nothing "
+        f"to report. Likely causes: left and right cameras swapped (image_0/image_1 or image_00/image_01), a wrong "
+        f"calibration (baseline {dataset.rig.baseline:.3f} m, fx {dataset.rig.fx:.1f} px), or [tracking]/[motion] "
+        f"settings. First flagged: {first}"
+    )
+
+
 def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: str = "VO") -> tuple[list[Motion], float]:
-    """The front end over the whole dataset: one Motion per frame (bad frames flagged, never fatal)."""
+    """The front end over the whole dataset: one Motion per frame (bad frames flagged, never fatal
+    unless no epoch in the first ``ABORT_UNTRACKED_AFTER`` after the first produced a motion)."""
     vo = StereoOdometry(dataset.rig, config)
     motions: list[Motion] = []
     t0 = time.perf_counter()
@@ -93,6 +122,9 @@ def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: 
             m = vo.step(item)
         motions.append(m)
         bad += m.status not in (MotionStatus.OK, MotionStatus.FIRST)
+        if bad == ABORT_UNTRACKED_AFTER and len(motions) <= ABORT_UNTRACKED_AFTER + 1:
+            bar.close()
+            check_tracked(dataset, motions, final=False)
         bar.update(1)
         if bad:
             bar.set_postfix(flagged=bad, inliers=m.inliers)
@@ -134,6 +166,7 @@ def run(dataset: StereoDataset, config: Config | None = None, progress: bool = T
         motions, vo_seconds = run_vo(dataset, config, progress)
     if len(motions) != len(dataset):
         raise StereoVOError(f"{len(motions)} motions for {len(dataset)} frames")
+    check_tracked(dataset, motions)
     T_vo = accumulate(ref.T_enu_cam0[0], motions[1:])
     t0 = time.perf_counter()
     T_nhc, applied, v_nhc, w_nhc = run_filter_enu(motions, ref, v0, w0, config)

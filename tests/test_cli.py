@@ -182,3 +182,58 @@ def test_blank_frames_do_not_lengthen_the_vo_nhc_path(kitti_odometry_seq, tmp_pa
     L_clean, L_blank = (_path_length(s.parent / "out" / "poses_vo_nhc.txt") for s in (clean, blank))
     assert L_blank == pytest.approx(L_clean, abs=0.1), (L_blank, L_clean)
 
+
+def _swap_cameras(seq: Path) -> None:
+    (seq / "image_0").rename(seq / "tmp")
+    (seq / "image_1").rename(seq / "image_0")
+    (seq / "tmp").rename(seq / "image_1")
+
+
+@pytest.mark.kitti
+def test_run_where_nothing_is_tracked_fails_and_says_why(kitti_odometry_seq, tmp_path):
+    """image_0 and image_1 swapped: no positive disparity, no stereo track. Old code flagged 99 of 99
+    epochs, exited 0 and wrote metrics.json with VO 61.8 % and VO+NHC 5.9 % (pure coasting)."""
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=12)
+    _swap_cameras(seq)
+    r = runner.invoke(app, ["run", str(seq), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert r.exit_code == 2, r.output
+    assert "only 0 of 11 epochs produced a motion" in r.output and "cameras swapped" in r.output
+    assert "calibration" in r.output and "[tracking]/[motion]" in r.output  # markup kept as text
+    assert "Traceback" not in r.output
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+@pytest.mark.kitti
+def test_untracked_front_end_stops_early(kitti_odometry_seq, tmp_path, monkeypatch):
+    """With no motion in the first ABORT_UNTRACKED_AFTER epochs the VO pass stops there, not at the end."""
+    import stereovo.pipeline as pipeline
+    from stereovo.config import Config
+    from stereovo.errors import StereoVOError
+
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=12)
+    _swap_cameras(seq)
+    monkeypatch.setattr(pipeline, "ABORT_UNTRACKED_AFTER", 4)
+    with pytest.raises(StereoVOError, match=r"only 0 of 4 epochs produced a motion \(stopped early; 4 few_features\)"):
+        pipeline.run_vo(open_dataset(seq), Config(), progress=False)
+
+
+def test_check_tracked_refuses_under_half():
+    """The threshold: fewer than half of the epochs after the first with a motion is refused."""
+    import types as _types
+
+    from stereovo.errors import StereoVOError
+    from stereovo.pipeline import MIN_TRACKED_FRACTION, check_tracked
+    from stereovo.types import Motion, MotionStatus
+
+    ds = _types.SimpleNamespace(root=Path("drive"), rig=_types.SimpleNamespace(baseline=0.54, fx=718.9))
+
+    def stream(ok: int, bad: int):
+        first = [Motion(0, 0.0, 0.0, status=MotionStatus.FIRST)]
+        return first + [Motion(i, 0.1 * i, 0.1) for i in range(1, ok + 1)] + [
+            Motion(ok + i, 0.1, 0.1, status=MotionStatus.RANSAC_FAILED, message=f"frame {ok + i}: no fit") for i in range(1, bad + 1)]
+
+    assert MIN_TRACKED_FRACTION == 0.5
+    check_tracked(ds, stream(5, 5))  # half: accepted
+    with pytest.raises(StereoVOError, match=r"only 4 of 10 epochs produced a motion \(under 50%; 6 ransac_failed\)"):
+        check_tracked(ds, stream(4, 6))
+    check_tracked(ds, stream(1, 60), final=False)  # early check: one motion is enough to go on
