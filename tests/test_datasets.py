@@ -195,6 +195,26 @@ def test_image_of_the_wrong_size_is_named(raw):
         KittiRaw(raw)[4]
 
 
+def test_16_bit_png_is_refused_naming_file_and_bit_depth(raw):
+    """12-bit data in a 16-bit PNG: OpenCV kept its top 8 bits, so the old loader gave a near-black
+    frame (grey levels 0-15, mean 5 instead of 89 on KITTI 00 frame 0) that only showed as
+    "0 usable stereo tracks"."""
+    bad = raw / "image_00" / "data" / "0000000002.png"
+    img = cv2.imread(str(bad), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(bad), img.astype(np.uint16) * 16)  # 12-bit values, largest 4080
+    ds = KittiRaw(raw)
+    with pytest.raises(ImageError, match=rf"frame 2: image {re.escape(str(bad))}: is a 16-bit image \(largest value \d+, i.e. 12-bit data\)"):
+        ds[2]
+    ds[3]  # 8-bit images are read as before
+
+
+def test_16_bit_first_image_stops_the_odometry_reader(odo):
+    bad = odo / "image_0" / "000000.png"
+    cv2.imwrite(str(bad), np.full((376, 1241), 1000, np.uint16))
+    with pytest.raises(ImageError, match=r"000000.png: is a 16-bit image \(largest value 1000, i.e. 10-bit data\)"):
+        KittiOdometry(odo)
+
+
 # --- bad input: calibration ----------------------------------------------------------------------------
 
 

@@ -15,12 +15,24 @@ from stereovo.types import StereoFrame
 
 
 def load_grey(path: Path, frame: int | None = None, size: tuple[int, int] | None = None) -> np.ndarray:
-    """Read an 8-bit grey image, or raise an ImageError naming the file and the frame."""
+    """Read an 8-bit grey image, or raise an ImageError naming the file and the frame.
+
+    Images of more than 8 bits (16-bit PNG, 32-bit TIFF) are refused, naming the bit depth and the
+    largest value: OpenCV would keep their top 8 bits, which turns 12-bit data in a 16-bit PNG into
+    a near-black image, and guessing a scale per frame would make left and right (and successive
+    frames) disagree in brightness. Convert such a drive to 8 bits first.
+    """
     if not path.is_file():
         raise ImageError(path, frame, "file not found")
-    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE)
+    img = cv2.imread(str(path), cv2.IMREAD_GRAYSCALE | cv2.IMREAD_ANYDEPTH)
     if img is None:
         raise ImageError(path, frame, "cannot be decoded (corrupt or not an image)")
+    if img.dtype != np.uint8:
+        bits = 8 * img.dtype.itemsize
+        top = float(img.max())
+        used = f", i.e. {int(top).bit_length()}-bit data" if img.dtype.kind == "u" else ""
+        raise ImageError(path, frame, f"is a {bits}-bit image (largest value {top:g}{used}); stereovo reads 8-bit grey "
+                                      f"images: convert the drive to 8 bits (scaled by 255 / the sensor's maximum)")  # fmt: skip
     if size is not None and size[0] and (img.shape[1], img.shape[0]) != tuple(size):
         raise ImageError(path, frame, f"size {img.shape[1]}x{img.shape[0]} differs from the calibration's {size[0]}x{size[1]}")
     return img
