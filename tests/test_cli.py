@@ -237,3 +237,85 @@ def test_check_tracked_refuses_under_half():
     with pytest.raises(StereoVOError, match=r"only 4 of 10 epochs produced a motion \(under 50%; 6 ransac_failed\)"):
         check_tracked(ds, stream(4, 6))
     check_tracked(ds, stream(1, 60), final=False)  # early check: one motion is enough to go on
+
+
+def _copy_raw(src: Path, dst: Path, frames: int = 3) -> Path:
+    """``dst/<date>/<drive>`` with the calibration and the first frames of the raw extract."""
+    date = dst / src.parent.name
+    drive = date / src.name
+    date.mkdir(parents=True)
+    for f in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"):
+        shutil.copy(src.parent / f, date / f)
+    for sub in ("image_00", "image_01", "oxts"):
+        (drive / sub / "data").mkdir(parents=True)
+        ext = "txt" if sub == "oxts" else "png"
+        for i in range(frames):
+            shutil.copy(src / sub / "data" / f"{i:010d}.{ext}", drive / sub / "data")
+        lines = (src / sub / "timestamps.txt").read_text().splitlines()[:frames]
+        (drive / sub / "timestamps.txt").write_text("\n".join(lines) + "\n")
+    return drive
+
+
+def _nan_in(path: Path, key: str | None, position: int, row: int = 0) -> None:
+    """nan in place of the number at ``position`` of the line ``key:`` (or of row ``row`` if key is None)."""
+    lines = path.read_text().splitlines()
+    i = row if key is None else next(j for j, ln in enumerate(lines) if ln.startswith(key + ":"))
+    head, values = (key + ":", lines[i].split(":", 1)[1].split()) if key else ("", lines[i].split())
+    values[position] = "nan"
+    lines[i] = (head + " " if head else "") + " ".join(values)
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _config(toml: str):
+    def make(drive: Path) -> list[str]:
+        cfg = drive.parent / "c.toml"
+        cfg.write_text(toml + "\n")
+        return ["--config", str(cfg)]
+
+    return make
+
+
+# (name, layout, how to break the copy -> extra CLI args, words the one-line error must hold)
+BROKEN = [
+    ("weighting typo", "odometry", _config('[motion]\nweighting = "identiy"'), ["c.toml", "[motion] weighting", "identiy"]),
+    ("ransac -5", "odometry", _config("[motion]\nransac_iterations = -5"), ["c.toml", "[motion] ransac_iterations"]),
+    ("ransac 0", "odometry", _config("[motion]\nransac_iterations = 0"), ["c.toml", "[motion] ransac_iterations"]),
+    ("ransac 50.7", "odometry", _config("[motion]\nransac_iterations = 50.7"), ["c.toml", "ransac_iterations", "50.7"]),
+    ("max_features -1", "odometry", _config("[tracking]\nmax_features = -1"), ["c.toml", "[tracking] max_features"]),
+    ("nan P1", "odometry", lambda d: _nan_in(d / "calib.txt", "P1", 3), ["calib.txt", "'P1'", "non-finite"]),
+    ("nan pose", "odometry", lambda d: _nan_in(d.parents[1] / "poses" / "00.txt", None, 3, row=2), ["00.txt", "row 2", "non-finite"]),
+    ("nan time", "odometry", lambda d: _nan_in(d / "times.txt", None, 0, row=2), ["times.txt", "row 2", "not a finite time"]),
+    ("16-bit image", "odometry", lambda d: cv2.imwrite(str(d / "image_0" / "000000.png"), np.full((376, 1241), 4000, np.uint16)),
+     ["000000.png", "16-bit", "12-bit"]),
+    ("nan R_rect_00", "raw", lambda d: _nan_in(d.parent / "calib_cam_to_cam.txt", "R_rect_00", 4),
+     ["calib_cam_to_cam.txt", "'R_rect_00'", "non-finite"]),
+    ("nan imu_to_velo", "raw", lambda d: _nan_in(d.parent / "calib_imu_to_velo.txt", "R", 0),
+     ["calib_imu_to_velo.txt", "'R'", "non-finite"]),
+    ("nan P_rect_01", "raw", lambda d: _nan_in(d.parent / "calib_cam_to_cam.txt", "P_rect_01", 3),
+     ["calib_cam_to_cam.txt", "'P_rect_01'", "non-finite"]),
+]  # fmt: skip
+
+
+@pytest.mark.kitti
+@pytest.mark.parametrize("name, layout, damage, words", BROKEN, ids=[b[0] for b in BROKEN])
+def test_broken_input_is_one_line_naming_the_culprit_with_exit_code_2(name, layout, damage, words, kitti_raw_drive,
+                                                                      kitti_odometry_seq, tmp_path):  # fmt: skip
+    """Each of these used to end in a traceback (LinAlgError, ValueError, TypeError) or in a normal
+    report of nonsense (NaN baseline, max_features = -1, 16-bit images read as near-black)."""
+    if layout == "raw":
+        drive = _copy_raw(kitti_raw_drive, tmp_path / "kitti")
+    else:
+        drive = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
+    extra = damage(drive)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["run", str(drive), "--out", str(out), "--no-progress", *(extra if isinstance(extra, list) else [])])
+    assert r.exit_code == 2, (r.output, r.exception)
+    assert "Traceback" not in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists()  # stopped before anything was written
+    if extra:  # the configuration is checked before the drive is even opened
+        assert "frames," not in r.stdout
