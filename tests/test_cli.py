@@ -117,6 +117,20 @@ def test_bad_config_is_a_clear_error(tmp_path):
     assert r.exit_code == 2 and "yaw_rate_treshold" in r.output and "c.toml" in r.output
 
 
+def test_error_messages_print_square_brackets_as_written(tmp_path):
+    """The error printer used rich markup: "unknown key 'x' in [tracking]" printed as "... in ", and a
+    path holding "[/x]" ended in a rich MarkupError traceback instead of the message."""
+    cfg = tmp_path / "c.toml"
+    cfg.write_text("[tracking]\nx = 1\n")
+    r = invoke("run", tmp_path, "--config", cfg, "--out", tmp_path / "out")
+    assert r.exit_code == 2 and "unknown key 'x' in [tracking]" in r.output
+    odd = tmp_path / "[/x]" / "[speed]"
+    odd.mkdir(parents=True)
+    r = invoke("run", odd, "--out", tmp_path / "out")
+    assert r.exit_code == 2 and f"{odd} is neither a KITTI raw drive" in r.output
+    assert "Traceback" not in r.output and "MarkupError" not in r.output
+
+
 @pytest.mark.render
 def test_simulate_writes_a_drive_the_reader_opens(tmp_path):
     pytest.importorskip("sim.gl", reason="the simulator needs MuJoCo")  # picks the GL backend first
@@ -144,3 +158,164 @@ def test_demo_runs_end_to_end(tmp_path):
     assert "Stereo VO with NHC" in r.output
     data = json.loads((tmp_path / "results" / "metrics.json").read_text())
     assert data["vo"]["frames"] == 25 and data["vo_nhc"]["distance_m"] > 15
+
+
+def _path_length(poses_file: Path) -> float:
+    p = np.loadtxt(poses_file)[:, [3, 7, 11]]
+    return float(np.linalg.norm(np.diff(p, axis=0), axis=1).sum())
+
+
+@pytest.mark.kitti
+def test_blank_frames_do_not_lengthen_the_vo_nhc_path(kitti_odometry_seq, tmp_path):
+    """Blank frames are flagged and coasted over; the motion after each bridges the gap and must not
+    count the coasted 0.1 s again. Old code, 100 frames with 5 blanked: VO+NHC path 87.1 m against
+    82.6 m clean (here 30 frames with 3 blanked: 26.9 m against 24.4 m)."""
+    clean = _copy_odometry(kitti_odometry_seq, tmp_path / "clean", frames=30)
+    blank = _copy_odometry(kitti_odometry_seq, tmp_path / "blank", frames=30)
+    for k in (8, 15, 22):
+        cv2.imwrite(str(blank / "image_0" / f"{k:06d}.png"), np.zeros((376, 1241), np.uint8))
+    for seq in (clean, blank):
+        r = invoke("run", seq, "--out", seq.parent / "out", "--no-progress")
+        assert r.exit_code == 0, r.output
+    flagged = json.loads((blank.parent / "out" / "metrics.json").read_text())["meta"]["flagged_epochs"]
+    assert [e["index"] for e in flagged] == [8, 15, 22]
+    L_clean, L_blank = (_path_length(s.parent / "out" / "poses_vo_nhc.txt") for s in (clean, blank))
+    assert L_blank == pytest.approx(L_clean, abs=0.1), (L_blank, L_clean)
+
+
+def _swap_cameras(seq: Path) -> None:
+    (seq / "image_0").rename(seq / "tmp")
+    (seq / "image_1").rename(seq / "image_0")
+    (seq / "tmp").rename(seq / "image_1")
+
+
+@pytest.mark.kitti
+def test_run_where_nothing_is_tracked_fails_and_says_why(kitti_odometry_seq, tmp_path):
+    """image_0 and image_1 swapped: no positive disparity, no stereo track. Old code flagged 99 of 99
+    epochs, exited 0 and wrote metrics.json with VO 61.8 % and VO+NHC 5.9 % (pure coasting)."""
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=12)
+    _swap_cameras(seq)
+    r = runner.invoke(app, ["run", str(seq), "--out", str(tmp_path / "out"), "--no-progress"])
+    assert r.exit_code == 2, r.output
+    assert "only 0 of 11 epochs produced a motion" in r.output and "cameras swapped" in r.output
+    assert "calibration" in r.output and "[tracking]/[motion]" in r.output  # markup kept as text
+    assert "Traceback" not in r.output
+    assert not (tmp_path / "out").exists()  # nothing written
+
+
+@pytest.mark.kitti
+def test_untracked_front_end_stops_early(kitti_odometry_seq, tmp_path, monkeypatch):
+    """With no motion in the first ABORT_UNTRACKED_AFTER epochs the VO pass stops there, not at the end."""
+    import stereovo.pipeline as pipeline
+    from stereovo.config import Config
+    from stereovo.errors import StereoVOError
+
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=12)
+    _swap_cameras(seq)
+    monkeypatch.setattr(pipeline, "ABORT_UNTRACKED_AFTER", 4)
+    with pytest.raises(StereoVOError, match=r"only 0 of 4 epochs produced a motion \(stopped early; 4 few_features\)"):
+        pipeline.run_vo(open_dataset(seq), Config(), progress=False)
+
+
+def test_check_tracked_refuses_under_half():
+    """The threshold: fewer than half of the epochs after the first with a motion is refused."""
+    import types as _types
+
+    from stereovo.errors import StereoVOError
+    from stereovo.pipeline import MIN_TRACKED_FRACTION, check_tracked
+    from stereovo.types import Motion, MotionStatus
+
+    ds = _types.SimpleNamespace(root=Path("drive"), rig=_types.SimpleNamespace(baseline=0.54, fx=718.9))
+
+    def stream(ok: int, bad: int):
+        first = [Motion(0, 0.0, 0.0, status=MotionStatus.FIRST)]
+        return first + [Motion(i, 0.1 * i, 0.1) for i in range(1, ok + 1)] + [
+            Motion(ok + i, 0.1, 0.1, status=MotionStatus.RANSAC_FAILED, message=f"frame {ok + i}: no fit") for i in range(1, bad + 1)]
+
+    assert MIN_TRACKED_FRACTION == 0.5
+    check_tracked(ds, stream(5, 5))  # half: accepted
+    with pytest.raises(StereoVOError, match=r"only 4 of 10 epochs produced a motion \(under 50%; 6 ransac_failed\)"):
+        check_tracked(ds, stream(4, 6))
+    check_tracked(ds, stream(1, 60), final=False)  # early check: one motion is enough to go on
+
+
+def _copy_raw(src: Path, dst: Path, frames: int = 3) -> Path:
+    """``dst/<date>/<drive>`` with the calibration and the first frames of the raw extract."""
+    date = dst / src.parent.name
+    drive = date / src.name
+    date.mkdir(parents=True)
+    for f in ("calib_cam_to_cam.txt", "calib_velo_to_cam.txt", "calib_imu_to_velo.txt"):
+        shutil.copy(src.parent / f, date / f)
+    for sub in ("image_00", "image_01", "oxts"):
+        (drive / sub / "data").mkdir(parents=True)
+        ext = "txt" if sub == "oxts" else "png"
+        for i in range(frames):
+            shutil.copy(src / sub / "data" / f"{i:010d}.{ext}", drive / sub / "data")
+        lines = (src / sub / "timestamps.txt").read_text().splitlines()[:frames]
+        (drive / sub / "timestamps.txt").write_text("\n".join(lines) + "\n")
+    return drive
+
+
+def _nan_in(path: Path, key: str | None, position: int, row: int = 0) -> None:
+    """nan in place of the number at ``position`` of the line ``key:`` (or of row ``row`` if key is None)."""
+    lines = path.read_text().splitlines()
+    i = row if key is None else next(j for j, ln in enumerate(lines) if ln.startswith(key + ":"))
+    head, values = (key + ":", lines[i].split(":", 1)[1].split()) if key else ("", lines[i].split())
+    values[position] = "nan"
+    lines[i] = (head + " " if head else "") + " ".join(values)
+    path.write_text("\n".join(lines) + "\n")
+
+
+def _config(toml: str):
+    def make(drive: Path) -> list[str]:
+        cfg = drive.parent / "c.toml"
+        cfg.write_text(toml + "\n")
+        return ["--config", str(cfg)]
+
+    return make
+
+
+# (name, layout, how to break the copy -> extra CLI args, words the one-line error must hold)
+BROKEN = [
+    ("weighting typo", "odometry", _config('[motion]\nweighting = "identiy"'), ["c.toml", "[motion] weighting", "identiy"]),
+    ("ransac -5", "odometry", _config("[motion]\nransac_iterations = -5"), ["c.toml", "[motion] ransac_iterations"]),
+    ("ransac 0", "odometry", _config("[motion]\nransac_iterations = 0"), ["c.toml", "[motion] ransac_iterations"]),
+    ("ransac 50.7", "odometry", _config("[motion]\nransac_iterations = 50.7"), ["c.toml", "ransac_iterations", "50.7"]),
+    ("max_features -1", "odometry", _config("[tracking]\nmax_features = -1"), ["c.toml", "[tracking] max_features"]),
+    ("nan P1", "odometry", lambda d: _nan_in(d / "calib.txt", "P1", 3), ["calib.txt", "'P1'", "non-finite"]),
+    ("nan pose", "odometry", lambda d: _nan_in(d.parents[1] / "poses" / "00.txt", None, 3, row=2), ["00.txt", "row 2", "non-finite"]),
+    ("nan time", "odometry", lambda d: _nan_in(d / "times.txt", None, 0, row=2), ["times.txt", "row 2", "not a finite time"]),
+    ("16-bit image", "odometry", lambda d: cv2.imwrite(str(d / "image_0" / "000000.png"), np.full((376, 1241), 4000, np.uint16)),
+     ["000000.png", "16-bit", "12-bit"]),
+    ("nan R_rect_00", "raw", lambda d: _nan_in(d.parent / "calib_cam_to_cam.txt", "R_rect_00", 4),
+     ["calib_cam_to_cam.txt", "'R_rect_00'", "non-finite"]),
+    ("nan imu_to_velo", "raw", lambda d: _nan_in(d.parent / "calib_imu_to_velo.txt", "R", 0),
+     ["calib_imu_to_velo.txt", "'R'", "non-finite"]),
+    ("nan P_rect_01", "raw", lambda d: _nan_in(d.parent / "calib_cam_to_cam.txt", "P_rect_01", 3),
+     ["calib_cam_to_cam.txt", "'P_rect_01'", "non-finite"]),
+]  # fmt: skip
+
+
+@pytest.mark.kitti
+@pytest.mark.parametrize("name, layout, damage, words", BROKEN, ids=[b[0] for b in BROKEN])
+def test_broken_input_is_one_line_naming_the_culprit_with_exit_code_2(name, layout, damage, words, kitti_raw_drive,
+                                                                      kitti_odometry_seq, tmp_path):  # fmt: skip
+    """Each of these used to end in a traceback (LinAlgError, ValueError, TypeError) or in a normal
+    report of nonsense (NaN baseline, max_features = -1, 16-bit images read as near-black)."""
+    if layout == "raw":
+        drive = _copy_raw(kitti_raw_drive, tmp_path / "kitti")
+    else:
+        drive = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
+    extra = damage(drive)
+    out = tmp_path / "out"
+    r = runner.invoke(app, ["run", str(drive), "--out", str(out), "--no-progress", *(extra if isinstance(extra, list) else [])])
+    assert r.exit_code == 2, (r.output, r.exception)
+    assert "Traceback" not in r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit), repr(r.exception)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    for w in words:
+        assert w in lines[0], (w, lines[0])
+    assert not out.exists()  # stopped before anything was written
+    if extra:  # the configuration is checked before the drive is even opened
+        assert "frames," not in r.stdout

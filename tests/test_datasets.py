@@ -203,6 +203,26 @@ def test_image_of_the_wrong_size_is_named(raw):
         KittiRaw(raw)[4]
 
 
+def test_16_bit_png_is_refused_naming_file_and_bit_depth(raw):
+    """12-bit data in a 16-bit PNG: OpenCV kept its top 8 bits, so the old loader gave a near-black
+    frame (grey levels 0-15, mean 5 instead of 89 on KITTI 00 frame 0) that only showed as
+    "0 usable stereo tracks"."""
+    bad = raw / "image_00" / "data" / "0000000002.png"
+    img = cv2.imread(str(bad), cv2.IMREAD_GRAYSCALE)
+    cv2.imwrite(str(bad), img.astype(np.uint16) * 16)  # 12-bit values, largest 4080
+    ds = KittiRaw(raw)
+    with pytest.raises(ImageError, match=rf"frame 2: image {re.escape(str(bad))}: is a 16-bit image \(largest value \d+, i.e. 12-bit data\)"):
+        ds[2]
+    ds[3]  # 8-bit images are read as before
+
+
+def test_16_bit_first_image_stops_the_odometry_reader(odo):
+    bad = odo / "image_0" / "000000.png"
+    cv2.imwrite(str(bad), np.full((376, 1241), 1000, np.uint16))
+    with pytest.raises(ImageError, match=r"000000.png: is a 16-bit image \(largest value 1000, i.e. 10-bit data\)"):
+        KittiOdometry(odo)
+
+
 # --- bad input: calibration ----------------------------------------------------------------------------
 
 
@@ -233,6 +253,46 @@ def test_calibration_file_missing_is_named(raw):
     (raw.parent / "calib_cam_to_cam.txt").unlink()
     with pytest.raises(CalibrationError, match=rf"{re.escape(str(raw.parent / 'calib_cam_to_cam.txt'))}: file not found"):
         open_dataset(raw)
+
+
+def _nan_at(path: Path, key: str, position: int) -> None:
+    """Put nan in place of the number at ``position`` of ``key:`` in a calibration file."""
+    line = next(ln for ln in path.read_text().splitlines() if ln.startswith(key + ":"))
+    values = line.split(":", 1)[1].split()
+    values[position] = "nan"
+    edit_line(path, key, f"{key}: " + " ".join(values))
+
+
+@pytest.mark.parametrize(
+    "file, key, position",
+    [("calib_cam_to_cam.txt", "R_rect_00", 4), ("calib_imu_to_velo.txt", "R", 0), ("calib_imu_to_velo.txt", "T", 1),
+     ("calib_cam_to_cam.txt", "P_rect_01", 3)],
+)  # fmt: skip
+def test_non_finite_raw_calibration_is_named_when_read(raw, file, key, position):
+    """NaN in R_rect_00 or calib_imu_to_velo.txt: old code passed the det check (abs(nan - 1) > 1e-3 is
+    False) and ended in LinAlgError "SVD did not converge"; NaN in P_rect_01 gave "baseline nan m"."""
+    path = raw.parent / file
+    _nan_at(path, key, position)
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(path))}: key '{key}' holds a non-finite number"):
+        KittiRaw(raw)
+
+
+def test_nan_baseline_in_odometry_calibration_is_named_when_read(odo):
+    """NaN in P1's fourth number (the baseline): old code opened the sequence with "baseline nan m",
+    tracked nothing (99 of 99 epochs flagged) and reported VO 61.8 %, VO+NHC 5.9 % as results."""
+    _nan_at(odo / "calib.txt", "P1", 3)
+    with pytest.raises(CalibrationError, match=rf"{re.escape(str(odo / 'calib.txt'))}: key 'P1' holds a non-finite number"):
+        KittiOdometry(odo)
+
+
+def test_stereo_rig_refuses_non_finite_projections():
+    from stereovo.camera import StereoRig
+
+    P = np.array([[718.856, 0, 607.19, 0], [0, 718.856, 185.2, 0], [0, 0, 1, 0]])
+    P1 = P.copy()
+    P1[0, 3] = np.nan
+    with pytest.raises(CalibrationError, match="non-finite"):
+        StereoRig.from_projections(P, P1, (1241, 376), "calib.txt")
 
 
 def test_odometry_calibration_that_does_not_parse(odo):
@@ -327,6 +387,55 @@ def test_empty_odometry_pose_file(odo):
     poses = odo.parent.parent / "poses" / "00.txt"
     poses.write_text("\n")
     with pytest.raises(DatasetError, match=rf"pose file {re.escape(str(poses))} is empty"):
+        KittiOdometry(odo)
+
+
+def test_odometry_poses_are_matched_to_the_images_by_name(odo):
+    """A frame missing from both cameras (and its times.txt row): the reference must skip its pose.
+    Old code matched by position, shifting the reference by one frame from the gap on (on the
+    100 frames of 00 with frame 50 gone: VO horizontal RMS 1.12 m instead of 1.47 m)."""
+    for cam in ("image_0", "image_1"):
+        (odo / cam / "000003.png").unlink()
+    times = (odo / "times.txt").read_text().splitlines()
+    (odo / "times.txt").write_text("\n".join(times[:3] + times[4:]) + "\n")
+    ds = KittiOdometry(odo)
+    gt = np.loadtxt(odo.parent.parent / "poses" / "00.txt")[:, [3, 7, 11]]
+    p = ds.reference.T_enu_cam0[:, :3, 3]
+    assert len(ds) == len(ds.reference) == 4
+    assert p[:, 0] == pytest.approx(gt[[0, 1, 2, 4], 0]) and p[:, 1] == pytest.approx(gt[[0, 1, 2, 4], 2])
+    assert ds.limit(2).reference.T_enu_cam0.shape == (2, 4, 4)
+
+
+def test_odometry_pose_file_without_the_last_frame_names_it(odo):
+    """Frames named past the pose file's end are refused, naming the frame (not a shifted reference)."""
+    for cam in ("image_0", "image_1"):
+        shutil.move(odo / cam / "000004.png", odo / cam / "000007.png")
+    with pytest.raises(DatasetError, match=r"has 5 rows for 5 frames \(the last image, .*000007.png, is frame 7\)"):
+        KittiOdometry(odo)
+
+
+def test_odometry_image_name_that_is_no_frame_number(odo):
+    for cam in ("image_0", "image_1"):
+        shutil.move(odo / cam / "000004.png", odo / cam / "frame_x.png")
+    with pytest.raises(DatasetError, match=r"frame_x.png: the name is not a frame number"):
+        KittiOdometry(odo)
+
+
+@pytest.mark.parametrize("value", ["nan", "inf"])
+def test_non_finite_odometry_pose_names_the_row(odo, value):
+    """NaN in poses/00.txt: old code read it and ended in a LinAlgError (or NaN metrics)."""
+    poses = odo.parent.parent / "poses" / "00.txt"
+    rows = poses.read_text().splitlines()
+    rows[2] = " ".join([value] + rows[2].split()[1:])
+    poses.write_text("\n".join(rows) + "\n")
+    with pytest.raises(DatasetError, match=rf"pose file {re.escape(str(poses))}: row 2 holds a non-finite number"):
+        KittiOdometry(odo)
+
+
+def test_non_finite_odometry_time_names_the_row(odo):
+    """NaN in times.txt passes "diff <= 0" (old code accepted it and ended with NaN dt downstream)."""
+    (odo / "times.txt").write_text("0.0\n0.1\nnan\n0.3\n0.4\n")
+    with pytest.raises(DatasetError, match=r"times.txt: row 2 \('nan'\) is not a finite time"):
         KittiOdometry(odo)
 
 
