@@ -9,7 +9,8 @@ Two families of metrics:
 
 - the paper's: per-epoch east/north/horizontal position error (estimate minus reference), RMS and
   MAX of each (Tables 1-3), horizontal distance travelled along the reference and the relative
-  horizontal error = horizontal RMS / distance (Table 4);
+  horizontal error = horizontal RMS / distance (Table 4); and the horizontal error at the last
+  epoch, also over the distance (the figure libviso2's anchor poses are quoted with);
 - the KITTI odometry benchmark's t_err / r_err, computed as the devkit's ``evaluate_odometry.cpp``
   does (segments of 100..800 m starting every 10 frames, lengths from the ground truth).
 """
@@ -75,6 +76,8 @@ class DriveMetrics:
     horizontal_max_m: float
     distance_m: float
     relative_horizontal_error_pct: float | None  # None where the reference does not move
+    final_horizontal_error_m: float | None  # at the last epoch (None only in files written before it existed)
+    final_horizontal_error_pct: float | None  # final horizontal error / distance; None where the reference does not move
     kitti_t_err_pct: float | None  # None where the drive is too short for a 100 m segment
     kitti_r_err_deg_per_100m: float | None
     frames: int
@@ -86,7 +89,8 @@ class DriveMetrics:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> DriveMetrics:
         names = [f.name for f in dataclasses.fields(cls)]
-        missing = [n for n in names if n not in data and n != "frames_per_second"]
+        optional = ("frames_per_second", "final_horizontal_error_m", "final_horizontal_error_pct")
+        missing = [n for n in names if n not in data and n not in optional]
         if missing:
             raise ValueError(f"metrics lack {', '.join(missing)}")
         return cls(**{n: data.get(n) for n in names})
@@ -204,7 +208,7 @@ def drive_metrics(
     T_enu_ref: np.ndarray,
     frames_per_second: float | None = None,
 ) -> DriveMetrics:
-    """All metrics.json numbers of one estimator on one drive."""
+    """All metrics.json numbers of one estimator on one drive (``stereovo run`` and ``stereovo eval``)."""
     err = epoch_errors(T_enu_est, T_enu_ref)
     h = err.horizontal
     distance = horizontal_distance(T_enu_ref)
@@ -219,6 +223,8 @@ def drive_metrics(
         horizontal_max_m=max_abs(h),
         distance_m=distance,
         relative_horizontal_error_pct=100.0 * h_rms / distance if distance > 0 else None,
+        final_horizontal_error_m=float(h[-1]),
+        final_horizontal_error_pct=100.0 * float(h[-1]) / distance if distance > 0 else None,
         kitti_t_err_pct=None if kitti is None else kitti.t_err_pct,
         kitti_r_err_deg_per_100m=None if kitti is None else kitti.r_err_deg_per_100m,
         frames=len(err),

@@ -110,6 +110,8 @@ TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
     ("horizontal_max_m", "Horizontal MAX (m)", "{:.2f}"),
     ("distance_m", "Horizontal distance (m)", "{:.1f}"),
     ("relative_horizontal_error_pct", "Relative horizontal error (%)", "{:.3f}"),
+    ("final_horizontal_error_m", "Final horizontal error (m)", "{:.2f}"),
+    ("final_horizontal_error_pct", "Final error / distance (%)", "{:.3f}"),
     ("kitti_t_err_pct", "KITTI t_err (%)", "{:.3f}"),
     ("kitti_r_err_deg_per_100m", "KITTI r_err (deg/100 m)", "{:.3f}"),
     ("frames", "Frames", "{:d}"),

@@ -19,7 +19,8 @@ runner = CliRunner()
 SCENARIOS = Path(__file__).resolve().parents[1] / "scenarios"
 METRIC_KEYS = {
     "east_rms_m", "north_rms_m", "horizontal_rms_m", "east_max_m", "north_max_m", "horizontal_max_m",
-    "distance_m", "relative_horizontal_error_pct", "kitti_t_err_pct", "kitti_r_err_deg_per_100m",
+    "distance_m", "relative_horizontal_error_pct", "final_horizontal_error_m", "final_horizontal_error_pct",
+    "kitti_t_err_pct", "kitti_r_err_deg_per_100m",
     "frames", "frames_per_second",
 }  # fmt: skip
 FILES = ("metrics.json", "poses_vo.txt", "poses_vo_nhc.txt", "poses_reference.txt", "poses_vo.tum", "poses_vo_nhc.tum",

@@ -28,7 +28,8 @@ R_ENU_CAM_NORTH = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 
 METRICS_JSON_KEYS = {
     "east_rms_m", "north_rms_m", "horizontal_rms_m", "east_max_m", "north_max_m", "horizontal_max_m",
-    "distance_m", "relative_horizontal_error_pct", "kitti_t_err_pct", "kitti_r_err_deg_per_100m",
+    "distance_m", "relative_horizontal_error_pct", "final_horizontal_error_m", "final_horizontal_error_pct",
+    "kitti_t_err_pct", "kitti_r_err_deg_per_100m",
     "frames", "frames_per_second",
 }  # fmt: skip
 
@@ -105,6 +106,8 @@ def test_linear_drift_has_closed_form_rms_and_max():
     assert m.east_max_m == pytest.approx(abs(a) * (n - 1))
     assert m.north_max_m == pytest.approx(abs(b) * (n - 1))
     assert m.horizontal_max_m == pytest.approx(math.hypot(a, b) * (n - 1))
+    assert m.final_horizontal_error_m == pytest.approx(math.hypot(a, b) * (n - 1))
+    assert m.final_horizontal_error_pct == pytest.approx(100 * math.hypot(a, b) * (n - 1) / (n - 1))
     # north drift along a northbound drive is a scale error, east drift a lateral one: over each
     # 101-frame segment (the first frame farther than 100 m) the error is 101*(a, b) in (x, z)
     assert m.kitti_t_err_pct == pytest.approx(100 * math.hypot(a, b) * 101 / 100)
@@ -139,12 +142,16 @@ def test_drive_metrics_keys_are_exactly_metrics_json():
     assert d["kitti_t_err_pct"] is None and d["kitti_r_err_deg_per_100m"] is None  # 49 m: too short
     assert all(isinstance(v, (int, float)) for k, v in d.items() if not k.startswith("kitti"))
     assert DriveMetrics.from_dict(d) == DriveMetrics(**d)
+    # metrics.json files written before the final error existed still read
+    old = {k: v for k, v in d.items() if not k.startswith("final_")}
+    assert DriveMetrics.from_dict(old).final_horizontal_error_m is None
 
 
 def test_standing_still_has_no_relative_error():
     ref = np.repeat(drive(1), 30, axis=0)
     m = drive_metrics(shifted(ref, np.array([0.2, 0.0, 0.0])), ref)
     assert m.distance_m == 0.0 and m.relative_horizontal_error_pct is None
+    assert m.final_horizontal_error_m == pytest.approx(0.2) and m.final_horizontal_error_pct is None
 
 
 def test_mismatched_or_broken_trajectories_are_refused():

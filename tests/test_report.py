@@ -27,7 +27,8 @@ from stereovo.report import (
 
 METRICS_JSON_KEYS = {
     "east_rms_m", "north_rms_m", "horizontal_rms_m", "east_max_m", "north_max_m", "horizontal_max_m",
-    "distance_m", "relative_horizontal_error_pct", "kitti_t_err_pct", "kitti_r_err_deg_per_100m",
+    "distance_m", "relative_horizontal_error_pct", "final_horizontal_error_m", "final_horizontal_error_pct",
+    "kitti_t_err_pct", "kitti_r_err_deg_per_100m",
     "frames", "frames_per_second",
 }  # fmt: skip
 RUN_FILES = {
@@ -93,6 +94,8 @@ def test_metrics_json(run):
         assert m["horizontal_rms_m"] == pytest.approx(math.hypot(m["east_rms_m"], m["north_rms_m"]))
         assert m["relative_horizontal_error_pct"] == pytest.approx(100 * m["horizontal_rms_m"] / m["distance_m"])
         assert m["horizontal_max_m"] >= max(m["east_max_m"], m["north_max_m"])
+        assert m["final_horizontal_error_pct"] == pytest.approx(100 * m["final_horizontal_error_m"] / m["distance_m"])
+        assert m["final_horizontal_error_m"] <= m["horizontal_max_m"]
         assert m["kitti_t_err_pct"] > 0 and m["kitti_r_err_deg_per_100m"] > 0
     assert data["vo"]["frames_per_second"] == 25.0
     # the estimate turning four times faster is four times worse (to first order)
