@@ -1,4 +1,4 @@
-"""The ``stereovo`` command line (typer): simulate, run, demo, bench."""
+"""The ``stereovo`` command line (typer): simulate, run, eval, demo, bench."""
 
 from __future__ import annotations
 
@@ -102,6 +102,29 @@ def run_cmd(
         run_drive(drive, out or _default_out(drive.name), config, first, frames, progress)
     except StereoVOError as exc:
         _fail(exc)
+
+
+@app.command("eval")
+def eval_cmd(
+    poses: Path = typer.Argument(..., help="camera-0 poses, one line a frame (KITTI: 3x4 row-major; TUM: t x y z qx qy qz qw)"),
+    reference: Path = typer.Option(..., "--reference", "-r", help="the drive whose reference scores them (raw drive or odometry sequence)"),
+    fmt: str = typer.Option("kitti", "--format", "-f", help="kitti or tum"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder (default: runs/eval-<poses>-<time>)"),
+    first: int = typer.Option(0, help="first frame of the drive the poses start at (as run --first)"),
+    frames: Optional[int] = typer.Option(None, help="number of frames (as run --frames; default: all)"),
+    name: str = typer.Option("estimate", help="the estimator's name in metrics.json and the figures"),
+) -> None:
+    """Score any camera-0 pose file (ours, libviso2's, ORB-SLAM's) against a drive's reference, with run's metrics and figures."""
+    from stereovo.report import print_results_table
+    from stereovo.scoring import eval_pose_file
+
+    out = out or _default_out(f"eval-{poses.stem}")
+    try:
+        metrics = eval_pose_file(poses, reference, out, fmt.lower(), first, frames, name)
+    except StereoVOError as exc:
+        _fail(exc)
+    print_results_table(metrics, title=f"{poses.name} against {reference.name}", console=console)
+    console.print(f"files in {out}")
 
 
 @app.command()
