@@ -15,19 +15,34 @@ from stereovo.types import MotionStatus
 pytestmark = pytest.mark.kitti
 
 
+RAW = ("raw", "2011_09_26", "2011_09_26_drive_0005_sync")
+EXTRACTS = {  # name -> (drive under the KITTI root, libviso2's poses on the same frames)
+    "raw": (RAW, "2011_09_26_drive_0005.txt"),
+    "raw_0039": (("raw", "2011_09_26", "2011_09_26_drive_0039_sync"), "2011_09_26_drive_0039.txt"),
+    "odometry": (("odometry", "sequences", "00"), "odometry_00.txt"),
+}
+_RUNS: dict = {}
+
+
 def run_vo(path):
-    ds = open_dataset(path)
-    vo = StereoOdometry(ds.rig, Config())
-    motions = [vo.step(f) for f in stream(ds)]
-    return ds, motions
+    """The front end over a whole extract (once per extract and session)."""
+    if path not in _RUNS:
+        ds = open_dataset(path)
+        vo = StereoOdometry(ds.rig, Config())
+        _RUNS[path] = ds, [vo.step(f) for f in stream(ds)]
+    return _RUNS[path]
+
+
+def extract(kitti, name):
+    path = kitti.joinpath(*EXTRACTS[name][0])
+    if not path.is_dir():
+        pytest.skip(f"{path} not found")
+    return path
 
 
 @pytest.fixture(scope="module", params=["raw", "odometry"])
 def vo_run(request, kitti):
-    path = {"raw": kitti / "raw" / "2011_09_26" / "2011_09_26_drive_0005_sync", "odometry": kitti / "odometry" / "sequences" / "00"}[request.param]
-    if not path.is_dir():
-        pytest.skip(f"{path} not found")
-    return request.param, *run_vo(path)
+    return request.param, *run_vo(extract(kitti, request.param))
 
 
 def test_no_epoch_fails(vo_run):
@@ -38,24 +53,51 @@ def test_no_epoch_fails(vo_run):
     assert min(m.inliers for m in motions[1:]) >= 100
 
 
-def test_final_horizontal_error_below_two_percent_of_distance(vo_run, request):
-    name, ds, motions = vo_run
-    request.applymarker(pytest.mark.xfail(strict=True, reason=f"reference limit: {KNOWN_REFERENCE_LIMITS[name]}"))
-    ref = ds.reference.T_enu_cam0
-    T = accumulate(ref[0], motions[1:])
-    dist = horizontal_distance(ref)
-    err = float(np.linalg.norm(T[-1, :2, 3] - ref[-1, :2, 3]))
-    assert err / dist < 0.02, f"{name}: {err:.2f} m after {dist:.1f} m = {100 * err / dist:.2f}%"
-
-
-# -- where the 2% check meets the references' own limits ---------------------------------------
-# On both extracts the VO-only check above fails against the given reference, and the tests below
-# show why: in each, the reference itself is inconsistent at that level, while the VO agrees with
-# the independent measurements (OXTS velocities and gyros; the consistent part of the pose file).
-KNOWN_REFERENCE_LIMITS = {
-    "raw": "OXTS positions (no RTK fix) run 2.7% shorter than OXTS's own velocity integral",
-    "odometry": "the pose file's first frames imply a 0.3-0.45 m/s lateral velocity and half the yaw rate both cameras see",
+# -- our VO against libviso2 on the same frames, by the same evaluator ---------------------------
+# The issue's first bar was 2 % final error on each extract; neither extract's reference can judge
+# that (tests below: the raw drive's OXTS positions disagree with OXTS's own velocities by 2.7 %, the
+# odometry pose file's first frames move sideways as no car does). So the bar is the classic
+# baseline on exactly these frames instead: libviso2's poses (../shared/kitti/anchors/libviso2),
+# scored by `stereovo eval`'s code against the same reference, where their errors share whatever
+# the reference gets wrong.
+#
+# MARGIN: ours may end at most 2 % (relative) above libviso2's final error. Both sides are
+# deterministic: libviso2's poses are a file, and our VO's RANSAC is seeded (MotionConfig.seed), so
+# two runs on one machine give the same figure to 1e-6 (checked when this test was written). The
+# margin covers only what can still move it without a change of method: floating-point differences
+# between machines and OpenCV / numpy builds, which can flip a corner or an inlier. It is NOT a
+# tolerance for being behind: a final error is one draw of a drift on a 70-160 m extract, and a
+# margin the size of that spread (10-20 %) would call a VO a quarter behind libviso2 "tied".
+MARGIN = 1.02
+#: where ours is above libviso2 * MARGIN now, with the figures measured (strict: flip when fixed)
+BEHIND_LIBVISO2: dict[str, str] = {
+    "raw": "raw 0005: ours 4.92 % of the distance at the end (RMS 2.73 %), libviso2 4.58 % (RMS 2.54 %): 1.07x",
+    "raw_0039": "raw 0039: ours 1.28 % of the distance at the end (RMS 0.63 %), libviso2 1.02 % (RMS 0.53 %): 1.25x",
 }
+
+
+@pytest.mark.parametrize("name", list(EXTRACTS))
+def test_final_error_at_most_libviso2s_on_the_same_frames(name, kitti, request):
+    from stereovo.evaluation import drive_metrics
+    from stereovo.scoring import eval_pose_file
+
+    if name in BEHIND_LIBVISO2:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=BEHIND_LIBVISO2[name]))
+    path = extract(kitti, name)
+    anchor = kitti / "anchors" / "libviso2" / EXTRACTS[name][1]
+    if not anchor.is_file():
+        pytest.skip(f"{anchor} not found")
+    ds, motions = run_vo(path)
+    ref = ds.reference.T_enu_cam0
+    ours = drive_metrics(accumulate(ref[0], motions[1:]), ref).final_horizontal_error_pct
+    theirs = eval_pose_file(anchor, path)["estimate"].final_horizontal_error_pct
+    assert ours <= MARGIN * theirs, f"{name}: ours {ours:.2f} % of distance at the end, libviso2 {theirs:.2f} % (x {MARGIN})"
+
+
+# -- where the 2% bar met the references' own limits ---------------------------------------------
+# On both extracts the VO-only 2 % final-error bar fails against the given reference, and the tests
+# below show why: in each, the reference itself is inconsistent at that level, while the VO agrees
+# with the independent measurements (OXTS velocities and gyros; the consistent part of the pose file).
 
 
 def test_raw_reference_positions_disagree_with_their_own_velocities(kitti_raw_drive):
