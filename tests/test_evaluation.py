@@ -295,3 +295,57 @@ def test_motion_errors_are_zero_for_exact_motions_and_chi_square_for_noisy_ones(
     # mean of 1999 chi-square(6) draws: 6 +- 0.08 (1 sigma)
     assert abs(n["nees"].mean() - 6.0) < 0.3
     np.testing.assert_allclose(n["sigmas"][0], np.sqrt(np.diag(R_pnp)))
+
+
+def test_motion_error_statistics_recover_a_known_bias_and_correlation():
+    """Synthetic VO motions along a turning drive: a known bias in the lateral translation and the yaw
+    angle per epoch, Gaussian noise drawn from R_pnp with a lateral/yaw correlation of -0.8. The
+    statistics must recover the biases (as rates), the noise, the correlation both ways and a NEES
+    band fraction near 0.95."""
+    from stereovo.evaluation import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
+    from stereovo.geometry import R_to_euler, inv_T
+    from stereovo.types import Motion, MotionStatus
+
+    n, dt = 4001, 0.1
+    T_ref = drive(n, step=0.8, yaw_rate=0.005, climb=0.001)
+    t = dt * np.arange(n)
+    sig = np.array([2e-4, 3e-4, 1e-4, 4e-3, 2e-3, 6e-3])  # (alpha, beta, gamma, tx, ty, tz)
+    corr = np.eye(6)
+    corr[1, 3] = corr[3, 1] = -0.8  # beta (yaw) with tx (lateral), as VO's are
+    R_pnp = corr * np.outer(sig, sig)
+    bias = np.array([0.0, 1e-4, 0.0, 2e-3, 0.0, 0.0])  # +0.1 mrad of yaw and +2 mm of tx per epoch
+    rng = np.random.default_rng(11)
+    motions = [Motion(0, 0.0, 0.0, status=MotionStatus.FIRST)]
+    unbiased = [Motion(0, 0.0, 0.0, status=MotionStatus.FIRST)]
+    for k in range(1, n):
+        rel = inv_T(T_ref[k]) @ T_ref[k - 1]
+        p = np.concatenate([R_to_euler(rel[:3, :3]), rel[:3, 3]]) + rng.multivariate_normal(np.zeros(6), R_pnp)
+        unbiased.append(Motion(k, t[k], dt, p[:3], p[3:], R_pnp))
+        motions.append(Motion(k, t[k], dt, p[:3] + bias[:3], p[3:] + bias[3:], R_pnp))
+    motions[9].status = MotionStatus.RANSAC_FAILED
+    rates, cov = motion_rates(motions)
+    s = motion_error_statistics(rates, pose_increment_rates(T_ref, t), cov)
+    assert s["n"] == n - 2 and 9 not in s["index"] and 0 not in s["index"]
+    # v_c = -T/dt, omega_y = -beta/dt for small angles (eq. 6 and 9): the expected biases and sigmas
+    want_mean = {"lateral_velocity": -2e-3 / dt, "yaw_rate": -1e-4 / dt}
+    want_std = {"lateral_velocity": 4e-3 / dt, "vertical_velocity": 2e-3 / dt, "forward_speed": 6e-3 / dt,
+                "pitch_rate": 2e-4 / dt, "yaw_rate": 3e-4 / dt, "roll_rate": 1e-4 / dt}  # fmt: skip
+    for name in MOTION_QUANTITIES:
+        q = s[name]
+        assert q["sem"] == pytest.approx(q["std"] / math.sqrt(s["n"]))
+        assert q["std"] == pytest.approx(want_std[name], rel=0.05), name
+        assert abs(q["mean"] - want_mean.get(name, 0.0)) < 4 * q["sem"], name
+    assert abs(s["yaw_rate"]["mean"] - want_mean["yaw_rate"]) < 0.25 * abs(want_mean["yaw_rate"])  # recovered, not just bounded
+    # omega_y = -beta/dt and v_x = -tx/dt: both signs flip, so the correlation of the rates is the angles' -0.8
+    assert s["corr_lateral_yaw"] == pytest.approx(-0.8, abs=0.03)
+    assert s["claimed_corr_lateral_yaw"] == pytest.approx(-0.8, abs=0.01)
+    # a bias b adds b^T R_pnp^-1 b to the mean NEES (1.74 here: the same-sign biases go against the
+    # negative correlation) and pushes epochs out of the band
+    assert s["nees_mean"] == pytest.approx(6.0 + bias @ np.linalg.solve(R_pnp, bias), abs=0.35)
+    assert s["nees_in_band"] < 0.93
+    # the same noise without the bias: NEES mean 6, 95 % of the epochs in the chi-square band
+    rates_u, cov_u = motion_rates(unbiased)
+    u = motion_error_statistics(rates_u, pose_increment_rates(T_ref, t), cov_u)
+    assert u["nees_mean"] == pytest.approx(6.0, abs=0.3) and u["nees_in_band"] == pytest.approx(0.95, abs=0.015)
+    assert abs(u["lateral_velocity"]["mean"]) < 4 * u["lateral_velocity"]["sem"]
+    assert NEES_BAND_6DOF == pytest.approx((1.2373, 14.4494), abs=1e-4)  # chi2.ppf(0.025 / 0.975, 6)
