@@ -338,7 +338,8 @@ def motion_error_statistics(rates: np.ndarray, ref_rates: np.ndarray, cov: np.nd
     """Per-epoch errors ``rates - ref_rates`` (N, 6) and their statistics, over the epochs where both are finite.
 
     Per quantity of MOTION_QUANTITIES: ``mean`` (the bias), ``std`` (ddof 1), ``sem`` = std / sqrt(n)
-    (the standard error of the mean if the epochs' errors are independent), ``rms``. Then
+    (the standard error of the mean if the epochs' errors are independent), ``rms``, and with
+    ``cov`` ``claimed_sigma``, the mean over epochs of the quantity's sigma in ``cov``. Then
     ``corr_lateral_yaw``, the correlation coefficient of the lateral-velocity and yaw-rate errors
     over the epochs; and with ``cov`` (N, 6, 6, the claimed covariance of each epoch's rates):
     ``claimed_corr_lateral_yaw``, the mean over epochs of the same coefficient in ``cov``, and the
@@ -360,6 +361,8 @@ def motion_error_statistics(rates: np.ndarray, ref_rates: np.ndarray, cov: np.nd
     out["corr_lateral_yaw"] = float(np.corrcoef(e[:, lat], e[:, yaw])[0, 1]) if n > 2 else float("nan")
     if cov is not None:
         C = np.asarray(cov, float)[ok]
+        for name, i in MOTION_QUANTITIES.items():
+            out[name]["claimed_sigma"] = float(np.mean(np.sqrt(C[:, i, i]))) if n else float("nan")
         out["claimed_corr_lateral_yaw"] = float(np.mean(C[:, lat, yaw] / np.sqrt(C[:, lat, lat] * C[:, yaw, yaw]))) if n else float("nan")
         nees = np.einsum("ni,ni->n", e, np.linalg.solve(C, e[:, :, None])[:, :, 0])
         lo, hi = NEES_BAND_6DOF

@@ -334,6 +334,7 @@ def test_motion_error_statistics_recover_a_known_bias_and_correlation():
         q = s[name]
         assert q["sem"] == pytest.approx(q["std"] / math.sqrt(s["n"]))
         assert q["std"] == pytest.approx(want_std[name], rel=0.05), name
+        assert q["claimed_sigma"] == pytest.approx(want_std[name], rel=0.01), name
         assert abs(q["mean"] - want_mean.get(name, 0.0)) < 4 * q["sem"], name
     assert abs(s["yaw_rate"]["mean"] - want_mean["yaw_rate"]) < 0.25 * abs(want_mean["yaw_rate"])  # recovered, not just bounded
     # omega_y = -beta/dt and v_x = -tx/dt: both signs flip, so the correlation of the rates is the angles' -0.8

@@ -1,0 +1,228 @@
+"""VO's per-epoch motions on the real KITTI extracts, against the references' motions, and libviso2's.
+
+For each shared extract (raw 0005, raw 0039, odometry 00): our VO's motion of each epoch
+(stereovo.pipeline.run_vo, default configuration) as the six rates of eq. 6 and 9 in camera 0
+(forward speed, yaw, pitch and roll rates, lateral and vertical velocity), against
+
+- the reference's relative pose increments of camera 0 between consecutive frames (OXTS poses on
+  raw drives, poses/00.txt on the odometry sequence), converted by the same equations;
+- on raw drives, also OXTS's own velocities (vf, vl, vu) and gyros (wx, wy, wz) carried into
+  camera 0 with the calibration (lever arm included), averaged over the interval and turned by half
+  of it (the interval's mean velocity is expressed in the current camera frame, as VO's is);
+
+and the same for libviso2's poses on the same frames (../shared/kitti/anchors/libviso2; relative
+motions from its pose file, no covariance). Reported per quantity: mean error (the bias), standard
+deviation, standard error of the mean; the correlation of the lateral-velocity and yaw-rate errors,
+measured and as R_pnp claims it (mean over epochs, after A of eq. 15); the NEES of the 6-dof error
+under A R_pnp A^T and the fraction of epochs inside the chi-square 95 % band.
+
+Writes results/kitti/vo_motion.md, vo_motion.json and vo_motion.png (each atomically).
+
+    python -m bench.vo_real [--kitti-root ../shared/kitti] [--out results/kitti]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from stereovo.config import Config
+from stereovo.datasets import open_dataset
+from stereovo.evaluation import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.geometry import inv_T
+from stereovo.pipeline import run_vo
+from stereovo.reference import OXTS_FIELDS
+from stereovo.scoring import read_pose_file
+
+REPO = Path(__file__).resolve().parents[1]
+EXTRACTS = {  # label -> (drive under the KITTI root, libviso2's poses)
+    "raw 2011_09_26_drive_0005": ("raw/2011_09_26/2011_09_26_drive_0005_sync", "2011_09_26_drive_0005.txt"),
+    "raw 2011_09_26_drive_0039": ("raw/2011_09_26/2011_09_26_drive_0039_sync", "2011_09_26_drive_0039.txt"),
+    "odometry 00 (frames 0-99)": ("odometry/sequences/00", "odometry_00.txt"),
+}
+#: display: quantity -> (label, unit, scale from SI)
+UNITS = {
+    "forward_speed": ("forward speed", "mm/s", 1e3), "lateral_velocity": ("lateral velocity v_x", "mm/s", 1e3),
+    "vertical_velocity": ("vertical velocity v_y (down)", "mm/s", 1e3), "yaw_rate": ("yaw rate omega_y", "mrad/s", 1e3),
+    "pitch_rate": ("pitch rate omega_x", "mrad/s", 1e3), "roll_rate": ("roll rate omega_z", "mrad/s", 1e3),
+}  # fmt: skip
+
+
+def oxts_rates(ds) -> np.ndarray:
+    """(N, 6) (v_c, omega) of each interval k-1 -> k from OXTS's velocities and gyros, in camera 0; NaN at 0.
+
+    Per packet: v_imu = (Ry(pitch) Rx(roll))^T (vf, vl, vu) (OXTS's velocities are in the level
+    frame turned by yaw), omega_imu = (wx, wy, wz) (body); camera 0 moves at v_imu + omega x r
+    (r: camera 0's origin in IMU coordinates), both rotated by R_cam0_imu. Over the interval: the
+    mean of the two packets, and the velocity turned by half the interval's rotation (v - omega x v
+    dt / 2), as the mean velocity expressed in the current camera frame is. Earth rotation (up to
+    0.07 mrad/s) is not removed from the gyros.
+    """
+    from scipy.spatial.transform import Rotation
+
+    o, t = ds.oxts, np.asarray(ds.timestamps, float)
+    f = {name: o[:, i] for i, name in enumerate(OXTS_FIELDS)}
+    R_level_imu = Rotation.from_euler("YX", np.stack([f["pitch"], f["roll"]], 1)).as_matrix()
+    v_imu = np.einsum("nji,nj->ni", R_level_imu, np.stack([f["vf"], f["vl"], f["vu"]], 1))
+    w_imu = np.stack([f["wx"], f["wy"], f["wz"]], 1)
+    R_cam_imu, r = ds.T_cam0_imu[:3, :3], inv_T(ds.T_cam0_imu)[:3, 3]
+    v_cam = (v_imu + np.cross(w_imu, r)) @ R_cam_imu.T
+    w_cam = w_imu @ R_cam_imu.T
+    out = np.full((len(o), 6), np.nan)
+    v, w, dt = 0.5 * (v_cam[1:] + v_cam[:-1]), 0.5 * (w_cam[1:] + w_cam[:-1]), np.diff(t)[:, None]
+    out[1:, :3] = v - np.cross(w, v) * dt / 2
+    out[1:, 3:] = w
+    return out
+
+
+def extract_statistics(ds, motions, libviso2_poses: np.ndarray) -> dict[str, dict]:
+    """The comparisons of one extract: (estimator, reference) -> motion_error_statistics."""
+    t = np.asarray(ds.timestamps, float)
+    ref = pose_increment_rates(ds.reference.T_enu_cam0, t)
+    ours, cov = motion_rates(motions)
+    lib = pose_increment_rates(libviso2_poses, t)
+    out = {
+        "ours vs pose increments": motion_error_statistics(ours, ref, cov),
+        "libviso2 vs pose increments": motion_error_statistics(lib, ref),
+        "ours vs libviso2": motion_error_statistics(ours, lib),
+    }
+    if getattr(ds, "oxts", None) is not None:
+        rates = oxts_rates(ds)
+        out["ours vs OXTS rates"] = motion_error_statistics(ours, rates, cov)
+        out["libviso2 vs OXTS rates"] = motion_error_statistics(lib, rates)
+        out["pose increments vs OXTS rates"] = motion_error_statistics(ref, rates)
+    return out
+
+
+def _plain(stats: dict) -> dict:
+    return {k: v for k, v in stats.items() if not isinstance(v, np.ndarray)}
+
+
+def _write_atomic(path: Path, write) -> None:
+    """``write(tmp_path)`` into a temporary file beside ``path``, then rename it over ``path``."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
+    os.close(fd)
+    try:
+        write(Path(tmp))
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would survive the rename
+        os.replace(tmp, path)
+    except BaseException:
+        Path(tmp).unlink(missing_ok=True)
+        raise
+
+
+def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
+    lo, hi = NEES_BAND_6DOF
+    lines = [
+        "# VO's per-epoch motions on the real KITTI extracts",
+        "",
+        "Written by `python -m bench.vo_real`. Our VO (default configuration) and libviso2 (its poses in "
+        "`../shared/kitti/anchors/libviso2/`, relative motions from the pose file) on the same frames. Each epoch's "
+        "motion as the rates of eq. 6 and 9 in camera 0 (x right, y down, z forward: lateral v_x, vertical v_y "
+        "positive down, forward v_z; pitch omega_x, yaw omega_y about the down axis, roll omega_z), minus the "
+        "reference's: the reference's relative pose increments of camera 0 (OXTS poses on the raw drives, "
+        "poses/00.txt on the odometry sequence) and, on the raw drives, OXTS's velocities (vf, vl, vu) and gyros "
+        "(wx, wy, wz) carried into camera 0 with the calibration (lever arm included, the two packets of each "
+        "interval averaged).",
+        "",
+        "Cells: mean error (the bias) +- its standard error, then the standard deviation in brackets. The standard "
+        "error assumes independent epochs; the references' own errors are correlated from epoch to epoch, so it is "
+        "a lower bound. `pose increments vs OXTS rates` compares the two references with each other: what the "
+        "reference cannot resolve; `ours vs libviso2` compares the two VOs, with no reference in between: its "
+        "standard deviation bounds the noise of both from above, whatever the references' errors. The last column is the sigma R_pnp claims for our VO (mean over epochs of the "
+        "square root of the diagonal of A R_pnp A^T): the NEES below weighs the errors, the reference's own "
+        "included, by these sigmas.",
+        "",
+    ]
+    for label, comps in results.items():
+        names = list(comps)
+        lines += [f"## {label} ({frames[label]} frames)", "", "| quantity | " + " | ".join(names) + " | ours: R_pnp's sigma |",
+                  "| --- | " + " | ".join("---:" for _ in names) + " | ---: |"]  # fmt: skip
+        for q in MOTION_QUANTITIES:
+            name, unit, k = UNITS[q]
+            cells = [f"{k * s[q]['mean']:+.2f} +- {k * s[q]['sem']:.2f} ({k * s[q]['std']:.2f})" for s in comps.values()]
+            cells.append(f"{k * comps['ours vs pose increments'][q]['claimed_sigma']:.2f}")
+            lines.append(f"| {name} ({unit}) | " + " | ".join(cells) + " |")
+        lines.append("| epochs | " + " | ".join(str(s["n"]) for s in comps.values()) + " | |")
+        lines.append("| corr(lateral error, yaw-rate error), measured | "
+                     + " | ".join(f"{s['corr_lateral_yaw']:+.2f}" for s in comps.values()) + " | |")  # fmt: skip
+        lines.append("| the same as R_pnp claims it (mean over epochs, A R_pnp A^T) | "
+                     + " | ".join(f"{s['claimed_corr_lateral_yaw']:+.2f}" if "claimed_corr_lateral_yaw" in s else "n/a" for s in comps.values()) + " | |")  # fmt: skip
+        lines.append("| NEES of the 6-dof error under A R_pnp A^T, mean (6 if consistent) | "
+                     + " | ".join(f"{s['nees_mean']:.1f}" if "nees_mean" in s else "n/a" for s in comps.values()) + " | |")  # fmt: skip
+        lines.append(f"| fraction of epochs with NEES in [{lo:.2f}, {hi:.2f}] (0.95 if consistent) | "
+                     + " | ".join(f"{s['nees_in_band']:.2f}" if "nees_in_band" in s else "n/a" for s in comps.values()) + " | |")  # fmt: skip
+        lines.append("")
+    return "\n".join(lines)
+
+
+def figure(path: Path, results: dict[str, dict]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 3.6 * len(results)), layout="constrained")
+    axes = fig.subplots(len(results), 2, squeeze=False)
+    lat, yaw = MOTION_QUANTITIES["lateral_velocity"], MOTION_QUANTITIES["yaw_rate"]
+    for row, (label, comps) in zip(axes, results.items()):
+        for name, colour in (("ours vs pose increments", "tab:green"), ("libviso2 vs pose increments", "tab:orange")):
+            s = comps[name]
+            who = name.split(" vs ")[0]
+            row[0].plot(s["index"], 1e3 * s["errors"][:, yaw], color=colour, lw=1.0, label=who)
+            row[1].scatter(1e3 * s["errors"][:, yaw], 1e3 * s["errors"][:, lat], s=8, color=colour, alpha=0.6,
+                           label=f"{who}: r = {s['corr_lateral_yaw']:+.2f}")  # fmt: skip
+        row[0].axhline(0.0, color="black", lw=0.6)
+        row[0].set(title=f"{label}: yaw-rate error (vs pose increments)", xlabel="epoch", ylabel="mrad/s")
+        row[1].set(title=f"{label}: lateral vs yaw-rate error", xlabel="yaw-rate error (mrad/s)",
+                   ylabel="lateral-velocity error (mm/s)")  # fmt: skip
+        for ax in row:
+            ax.grid(True, alpha=0.3)
+            ax.legend(loc="best", fontsize="small")
+    FigureCanvasAgg(fig)
+    _write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    env = os.environ.get("STEREOVO_KITTI")
+    ap.add_argument("--kitti-root", type=Path, default=Path(env) if env else REPO.parent / "shared" / "kitti")
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
+    args = ap.parse_args()
+
+    results, frames = {}, {}
+    for label, (drive, anchor) in EXTRACTS.items():
+        path, poses = args.kitti_root / drive, args.kitti_root / "anchors" / "libviso2" / anchor
+        if not (path.is_dir() and poses.is_file()):
+            print(f"{label}: {path} or {poses} not found; skipped")
+            continue
+        ds = open_dataset(path)
+        motions, seconds = run_vo(ds, Config(), progress=False)
+        lib, _, _ = read_pose_file(poses)
+        if len(lib) != len(ds):
+            raise SystemExit(f"{poses}: {len(lib)} poses for {len(ds)} frames")
+        results[label], frames[label] = extract_statistics(ds, motions, lib), len(ds)
+        s = results[label]["ours vs pose increments"]
+        print(f"{label}: {len(ds)} frames in {seconds:.1f} s; ours: yaw-rate bias {1e3 * s['yaw_rate']['mean']:+.2f} "
+              f"+- {1e3 * s['yaw_rate']['sem']:.2f} mrad/s, NEES {s['nees_mean']:.1f}")  # fmt: skip
+    if not results:
+        raise SystemExit(f"no extract under {args.kitti_root}")
+    md, js, png = args.out / "vo_motion.md", args.out / "vo_motion.json", args.out / "vo_motion.png"
+    text = markdown(results, frames) + f"\n![per-epoch errors]({png.name})\n"
+    payload = {"written_by": "python -m bench.vo_real", "units": "SI: m/s and rad/s", "quantities": {q: UNITS[q][:2] for q in MOTION_QUANTITIES},
+               "nees_band_6dof": NEES_BAND_6DOF, "frames": frames,
+               "extracts": {label: {name: _plain(s) for name, s in comps.items()} for label, comps in results.items()}}  # fmt: skip
+    _write_atomic(md, lambda tmp: tmp.write_text(text))
+    _write_atomic(js, lambda tmp: tmp.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n"))
+    figure(png, results)
+    print(f"wrote {md}, {js.name}, {png.name}")
+
+
+if __name__ == "__main__":
+    main()
