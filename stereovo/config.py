@@ -72,11 +72,6 @@ class MotionConfig:
     # turns that residual into rotation-rate biases (-1.9 to -2.3 mrad/s of pitch on the KITTI raw
     # extracts; results/kitti/vo_bias.md)
     stereo_rows: str = "left"
-    # Beyond the paper: per-epoch motion error common to all features, which eq. 4 cannot see
-    # (motion.model_error_covariance), as a standard deviation per rotation angle and per
-    # translation component, added to R_pnp.
-    model_error_rotation: float = 0.0  # rad
-    model_error_translation: float = 0.0  # m
     max_depth: float = 80.0  # m; points farther away carry little translation
     seed: int = 0  # RANSAC random generator seed (runs are reproducible)
 
@@ -105,6 +100,13 @@ class FilterConfig:
     # the raw VO, then predict and update), with which NHC cannot reach the pose (PAPER-NOTES
     # note 6); kept for the ablation that shows it.
     order: str = "update_first"
+    # Beyond the paper (stereovo/model_error.py): VO's per-epoch error beyond R_pnp, estimated from
+    # the NHC innovations of the last model_error_window NHC epochs (none before
+    # model_error_min_epochs) and added to R_pnp's translation block as a floor. It is zero where
+    # VO errs no more than R_pnp says (the clean simulated drives); False: the paper's filter.
+    adaptive_model_error: bool = True
+    model_error_window: int = 100  # NHC epochs
+    model_error_min_epochs: int = 10
 
 
 @dataclass
@@ -176,6 +178,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("filter", "q_velocity"): (0.0, True), ("filter", "q_angular_rate"): (0.0, True),
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),
+    ("filter", "model_error_window"): (1, True), ("filter", "model_error_min_epochs"): (1, True),
     ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
     ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),
     ("nhc", "zupt_speed"): (0.0, True), ("nhc", "zupt_chi2"): (0.0, False), ("nhc", "zupt_sigma"): (0.0, False),
@@ -185,6 +188,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
 #: The allowed values of the text keys.
 CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("motion", "weighting"): ("triangulation", "identity"),
+    ("motion", "stereo_rows"): ("left", "separate"),
     ("filter", "order"): ("update_first", "mechanise_first"),
 }
 

@@ -35,7 +35,9 @@ import numpy as np
 from filterpy.kalman import KalmanFilter
 
 from stereovo.config import Config, FilterConfig, NHCConfig
-from stereovo.ekf import DIM_X, ErrorStateEKF, Measurement, NominalState, initial_covariance, process_noise, transition_matrix, vo_measurement
+from stereovo.ekf import (
+    DIM_X, H_VO, ErrorStateEKF, Measurement, NominalState, initial_covariance, process_noise, transition_matrix, vo_measurement,
+)  # fmt: skip
 from stereovo.errors import StereoVOError
 from stereovo.mechanisation import (
     attitude_increment,
@@ -45,6 +47,7 @@ from stereovo.mechanisation import (
     so3_exp,
     velocity_from_translation,
 )
+from stereovo.model_error import ModelErrorEstimate
 from stereovo.nhc import MOUNT, mount_yaw_nhc_measurement, nhc_gate, nhc_measurement, zupt_gate, zupt_measurement
 from stereovo.types import Motion, MotionStatus
 
@@ -230,6 +233,9 @@ class VONHCFilter:
         if self.config.nhc.gate_window < 1:
             raise StereoVOError(f"[nhc] gate_window must be at least 1, got {self.config.nhc.gate_window}")
         self._recent_yaw_rates: deque[float] = deque(maxlen=self.config.nhc.gate_window)
+        fc = self.config.filter
+        self.model_error = ModelErrorEstimate(fc.model_error_window, fc.model_error_min_epochs) if fc.adaptive_model_error else None
+        self._feeds_model_error = True
         # The state at the end of each epoch since the last OK one, keyed by the epoch's time: a
         # motion spans [t - dt, t] and starts from the state at t - dt. After a flagged frame (no
         # tracking, so the next motion bridges it) that is the state BEFORE the coasted epoch(s).
@@ -248,6 +254,10 @@ class VONHCFilter:
             self._fixed_mount = type(self)(T0, fixed, v_c0, omega0)
             self._fixed_mount._keep_innovation_stats = True
             self._selected = False
+            # both models weigh VO alike: the fixed-mount twin's model-error estimate (its NHC
+            # innovations are the paper's) serves both, so the evidence compares the mounts alone
+            self.model_error = self._fixed_mount.model_error
+            self._feeds_model_error = False
 
     @property
     def T_ecef_cam0(self) -> np.ndarray:
@@ -387,7 +397,8 @@ class VONHCFilter:
         cfg = self.config
         nhc_applied = zupt_applied = False
         innovation = None
-        vo = vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation)
+        R_pnp = motion.R_pnp if self.model_error is None else motion.R_pnp + self.model_error.floor(dt)
+        vo = vo_measurement(angles, dt, R_pnp, cfg.filter.use_pnp_correlation)
         self.ekf.update(vo)
         if not cfg.nhc.gate_previous:
             self._recent_yaw_rates.append(float(w_vo[1]))
@@ -398,7 +409,12 @@ class VONHCFilter:
             self.ekf.update(zupt_measurement(v_vo, w_vo, cfg.nhc))
             zupt_applied = True
         elif nhc_gate(w_vo, cfg.nhc, gate_rates):
-            innovation = self.ekf.update(self._nhc_measurement(v_vo, w_vo, dt))
+            nhc = self._nhc_measurement(v_vo, w_vo, dt)
+            innovation = self.ekf.update(nhc)
+            if self.model_error is not None and self._feeds_model_error:  # what R_pnp alone and sigma_nhc predict for y
+                R0 = vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation).R
+                H0 = nhc.H[:1, :DIM_X] @ H_VO.T  # the innovation's dependence on (v_c, omega_ec_c)
+                self.model_error.add(float(np.ravel(innovation)[0]), float((H0 @ R0 @ H0.T)[0, 0] + nhc.R[0, 0]))
             if self._keep_innovation_stats:
                 self.nhc_innovation_stats = _innovation_stats(innovation, self.ekf.kf.S)
             nhc_applied = True

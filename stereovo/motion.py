@@ -162,20 +162,6 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     return np.linalg.inv(np.linalg.cholesky(Sigma))
 
 
-def model_error_covariance(cfg: MotionConfig) -> np.ndarray:
-    """Beyond the paper: the part of an epoch's motion error that eq. 4 cannot see.
-
-    Eq. 4 propagates independent pixel noise; errors common to every feature of a frame pair (the
-    rectification's own error, the exposure of each camera, the tracker's response to a whole image)
-    do not average out over the features and leave no trace in the residuals. On KITTI they are most
-    of the error: on raw 0039 the yaw angle of an epoch errs by 0.19 mrad and the lateral translation
-    by 4.7 mm (std against OXTS), where eq. 4 says 0.04 mrad and 0.76 mm, and the two are measured
-    nearly uncorrelated (+0.19) where eq. 4 claims -0.87 (results/kitti/vo_bias.md). A diagonal
-    floor in the order of PNP_PARAM_ORDER, added to eq. 4, models them.
-    """
-    return np.diag([cfg.model_error_rotation**2] * 3 + [cfg.model_error_translation**2] * 3)
-
-
 @dataclass
 class MotionEstimate:
     params: np.ndarray
@@ -262,7 +248,6 @@ class MotionEstimator:
         h = 0.5 * (threshold / max(sigma_robust, 1e-12)) ** 2
         sigma2 /= 1.0 - h * np.exp(-h) / max(-np.expm1(-h), 1e-12)
         R_pnp = sigma2 * np.linalg.inv(H.T @ H)  # eq. 4: (H^T P H)^-1, P = I or the weighting
-        R_pnp = R_pnp + model_error_covariance(c)
         return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))))
 
 

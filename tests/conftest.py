@@ -43,6 +43,11 @@ def kitti_odometry_seq(kitti) -> Path:
     return d
 
 
+def pytest_addoption(parser):
+    parser.addoption("--suite-summary", default=None, metavar="FILE",
+                     help="write the scenario suite's table as JSON to FILE (e.g. results/suite/summary.json)")
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """The scenario suite's table (scenario x estimator x metric), and results/suite/summary.json."""
     import sys
@@ -64,8 +69,14 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
             f"{r['vo_relative_horizontal_error_pct']:7.3f} {r['vo_nhc_relative_horizontal_error_pct']:7.3f} {r['nhc_gain']:5.2f} "
             f"{100 * r['nhc_applied_fraction']:5.0f}%"
         )
-    out = REPO / "results" / "suite"
-    out.mkdir(parents=True, exist_ok=True)
+    target = config.getoption("--suite-summary")
+    if target is None:  # a default pytest writes nothing into the tracked tree
+        tr.write_line("(pytest --suite-summary results/suite/summary.json writes this table)")
+        return
+    out = Path(target)
+    out.parent.mkdir(parents=True, exist_ok=True)
     payload = {"written": datetime.datetime.now().isoformat(timespec="seconds"), "exit_status": int(exitstatus), "scenarios": rows}
-    (out / "summary.json").write_text(json.dumps(payload, indent=2, default=float) + "\n")
-    tr.write_line(f"written to {out / 'summary.json'}")
+    tmp = out.with_name(f".{out.name}.tmp")
+    tmp.write_text(json.dumps(payload, indent=2, default=float) + "\n")
+    tmp.replace(out)
+    tr.write_line(f"written to {out}")

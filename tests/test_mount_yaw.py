@@ -289,8 +289,12 @@ def test_overconfident_r_pnp_does_not_make_vo_bias_a_mount(mutant):
     """R_pnp's sigmas 3x too small (as the front end's are on the simulated drives) and a VO lateral
     bias along R_pnp's structure of 0.1 sigma per epoch (1.7 sigma of the 300-epoch mean: not
     significant): the estimated mount is selected on none of 6 drives; the mutant that takes the
-    innovations at R_pnp's word selects it on at least half of them."""
+    innovations at R_pnp's word selects it on at least half of them. The evidence's rescaling is the
+    mechanism under test, so the filter's model-error estimate, which answers an overconfident
+    R_pnp in its own way (stereovo/model_error.py; with it on, seed 5 selects the mount at +0.72
+    nats), is off here."""
     cfg = config(estimate=True, lateral_sigma=0.002)  # R_pnp, not the pseudo-noise, dominates S
+    cfg.filter.adaptive_model_error = False
     selected = []
     for seed in range(6):
         d = mounted_drive(STRAIGHT, sy.VONoise(seed=seed, lateral_bias_sigmas=0.1), 0.0)

@@ -71,8 +71,7 @@ def test_no_epoch_fails(vo_run):
 MARGIN = 1.02
 #: where ours is above libviso2 * MARGIN now, with the figures measured (strict: flip when fixed)
 BEHIND_LIBVISO2: dict[str, str] = {
-    "raw": "raw 0005: ours 4.92 % of the distance at the end (RMS 2.73 %), libviso2 4.58 % (RMS 2.54 %): 1.07x",
-    "raw_0039": "raw 0039: ours 1.28 % of the distance at the end (RMS 0.63 %), libviso2 1.02 % (RMS 0.53 %): 1.25x",
+    "raw": "raw 0005: ours 4.88 % of the distance at the end (RMS 2.73 %), libviso2 4.58 % (RMS 2.54 %): 1.07x",
 }
 
 
@@ -149,3 +148,37 @@ def test_odometry_vo_within_two_percent_where_the_reference_is_consistent(kitti_
     T = accumulate(ref[0], motions[1:])
     err = float(np.linalg.norm(T[-1, :2, 3] - ref[-1, :2, 3]))
     assert err / horizontal_distance(ref) < 0.02
+
+
+# -- NHC on real drives (the NHC issue): the filter's own model-error estimate ------------------------
+#: VO+NHC horizontal RMS over VO's at most: 0.8 on the straight residential drive 0039, where NHC's
+#: gate is open on 89 % of the epochs (the paper's filter made it 1.24x worse); no worse than VO where
+#: the gate hardly opens (0005: 2 % of the epochs; sequence 00), to the 0.5 % a changed inlier moves it
+NHC_BOUND = {"raw_0039": 0.8, "raw": 1.005, "odometry": 1.005}
+
+
+@pytest.mark.parametrize("name", list(NHC_BOUND))
+def test_nhc_helps_or_keeps_on_real_drives(name, kitti):
+    from stereovo.evaluation import drive_metrics
+    from stereovo.pipeline import run
+
+    ds, motions = run_vo(extract(kitti, name))
+    r = run(ds, Config(), progress=False, motions=motions)
+    ref = ds.reference.T_enu_cam0
+    vo = drive_metrics(r.T_enu_vo, ref).horizontal_rms_m
+    nhc = drive_metrics(r.T_enu_vo_nhc, ref).horizontal_rms_m
+    assert nhc <= NHC_BOUND[name] * vo, f"{name}: VO+NHC {nhc:.3f} m RMS, VO {vo:.3f} m ({nhc / vo:.2f}x)"
+
+
+def test_papers_filter_is_the_mutant_on_0039(kitti):
+    """Without the model-error estimate (the paper's filter) NHC makes 0039 worse than VO alone: the
+    test above must be able to fail."""
+    from stereovo.evaluation import drive_metrics
+    from stereovo.pipeline import run
+
+    ds, motions = run_vo(extract(kitti, "raw_0039"))
+    cfg = Config()
+    cfg.filter.adaptive_model_error = False
+    r = run(ds, cfg, progress=False, motions=motions)
+    ref = ds.reference.T_enu_cam0
+    assert drive_metrics(r.T_enu_vo_nhc, ref).horizontal_rms_m > drive_metrics(r.T_enu_vo, ref).horizontal_rms_m

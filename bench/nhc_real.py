@@ -1,0 +1,116 @@
+"""NHC on the real KITTI extracts and on the simulated scenario drives: the paper's filter against ours.
+
+The front end runs once per drive; the filter then runs with each configuration on the same motions:
+
+- ``paper``: the paper's filter (``[filter] adaptive_model_error = false``): R_pnp as eq. 4 gives it;
+- ``default``: with the model-error estimate from NHC's innovations (stereovo/model_error.py);
+- ``no correlation``: R_pnp's translation-rotation block dropped (NHC then fixes only the lateral
+  velocity; the ablation of the paper's mechanism);
+- ``mount yaw``: the default with the camera mount yaw estimated (``[nhc] estimate_mount_yaw``).
+
+Per drive: VO's horizontal RMS / distance and each configuration's VO+NHC horizontal RMS over VO's
+(below 1: NHC helps), the share of epochs NHC applied at, and the model-error estimate sigma_v at
+the end (VO's lateral-velocity error beyond R_pnp). Real drives first (the result that counts), the
+clean simulated scenario drives beside them (``$STEREOVO_CACHE`` or ~/.cache/stereovo, rendered by
+the scenario suite; skipped where absent).
+
+Writes results/kitti/nhc_real.md and nhc_real.json.
+
+    python -m bench.nhc_real [--kitti-root ../shared/kitti]
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import os
+from pathlib import Path
+
+from bench.vo_bias import EXTRACTS, REPO, write_atomic
+from stereovo.config import Config
+from stereovo.datasets import open_dataset
+from stereovo.evaluation import drive_metrics
+from stereovo.filter import VONHCFilter
+from stereovo.geodesy import T_ecef_enu
+from stereovo.pipeline import run, run_vo, start_state
+
+SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
+
+
+def configurations() -> dict[str, Config]:
+    out = {"paper": Config(), "default": Config(), "no correlation": Config(), "mount yaw": Config()}
+    out["paper"].filter.adaptive_model_error = False
+    out["no correlation"].filter.use_pnp_correlation = False
+    out["mount yaw"].nhc.estimate_mount_yaw = True
+    return out
+
+
+def final_sigma_v(motions, ds, config: Config) -> float:
+    """The model-error estimate sigma_v (m/s) after the last epoch of a default filter run."""
+    ref, v0, w0 = start_state(ds)
+    flt = VONHCFilter(T_ecef_enu(ref.lla0) @ ref.T_enu_cam0[0], copy.deepcopy(config), v_c0=v0, omega0=w0)
+    for m in motions[1:]:
+        flt.step(m)
+    return flt.model_error.lateral_velocity_sigma if flt.model_error is not None else float("nan")
+
+
+def drive_row(path: Path) -> dict:
+    ds = open_dataset(path)
+    motions, _ = run_vo(ds, Config(), progress=False)
+    ref = ds.reference.T_enu_cam0
+    row = {}
+    for name, cfg in configurations().items():
+        r = run(ds, cfg, progress=False, motions=motions)
+        vo, nhc = drive_metrics(r.T_enu_vo, ref), drive_metrics(r.T_enu_vo_nhc, ref)
+        row["vo_pct"] = vo.relative_horizontal_error_pct
+        row[name] = nhc.horizontal_rms_m / vo.horizontal_rms_m
+        if name == "default":
+            row["nhc_applied"] = float(r.nhc_applied[1:].mean())
+    row["sigma_v"] = final_sigma_v(motions, ds, Config())
+    return row
+
+
+def markdown(rows: dict[str, dict]) -> str:
+    names = list(configurations())
+    out = ["# NHC on real and simulated drives: VO+NHC horizontal RMS over VO's", "",
+           "Written by `python -m bench.nhc_real` (module docstring: method). Below 1: NHC helps.", "",
+           "| drive | VO RMS / distance (%) | NHC on | " + " | ".join(names) + " | sigma_v at the end (m/s) |",
+           "| --- | ---: | ---: | " + " | ".join("---:" for _ in names) + " | ---: |"]
+    for drive, r in rows.items():
+        out.append(f"| {drive} | {r['vo_pct']:.3f} | {100 * r['nhc_applied']:.0f} % | "
+                   + " | ".join(f"{r[n]:.2f}" for n in names) + f" | {r['sigma_v']:.4f} |")
+    return "\n".join(out) + "\n"
+
+
+def scenario_drives() -> dict[str, Path]:
+    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "drives"
+    found = {}
+    for name in SCENARIOS:
+        hit = sorted(cache.glob(f"{name}-*/*/*_sync"))
+        if hit:
+            found[f"sim {name}"] = hit[-1]
+    return found
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
+    args = ap.parse_args(argv)
+    drives = {name: args.kitti_root / rel for name, rel in EXTRACTS.items() if (args.kitti_root / rel).is_dir()}
+    if not drives:
+        raise SystemExit(f"no KITTI extract under {args.kitti_root}")
+    drives.update(scenario_drives())
+    rows = {}
+    for name, path in drives.items():
+        print(f"{name}: {path}")
+        rows[name] = drive_row(path)
+    write_atomic(args.out / "nhc_real.json", json.dumps(rows, indent=2))
+    text = markdown(rows)
+    write_atomic(args.out / "nhc_real.md", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

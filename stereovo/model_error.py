@@ -1,0 +1,69 @@
+"""Beyond the paper: VO's per-epoch motion error that eq. 4 cannot see, estimated from NHC's innovations.
+
+Eq. 4 propagates independent pixel noise. Errors common to every feature of a frame pair (the
+rectification's own error, each camera's exposure, the tracker's response to a whole image) do not
+average out over the features and leave no trace in the residuals. On the clean simulated drives
+they are absent and R_pnp is close to the real error; on KITTI they are most of it. On raw 0039 an
+epoch's yaw angle errs by 0.19 mrad and its lateral translation by 4.7 mm (std against OXTS), where
+eq. 4 says 0.04 mrad and 0.76 mm; and the two errors are measured nearly uncorrelated (+0.19) where
+R_pnp claims -0.87 (results/kitti/vo_bias.md). Through that claimed correlation every NHC update
+then turns a lateral-velocity error into a yaw-rate correction it does not deserve, and NHC makes the
+drive worse (issue: NHC on real drives).
+
+The filter itself can see the excess: on the epochs where NHC applies, the car's lateral velocity is
+zero to within sigma_nhc, so the NHC innovation y spreads by about what R_pnp predicts for the
+lateral velocity plus sigma_nhc^2 (S_0), unless VO errs more than R_pnp says. Innovation-based
+covariance matching (Mehra 1970, "On the identification of variances and adaptive Kalman filtering"):
+
+    sigma_v^2 = max(0, (1.4826 MAD(y))^2 - median(S_0))      over the last ``window`` NHC epochs
+
+with MAD the median absolute deviation from the median, so that a few bad epochs do not decide. The
+spread is taken about the innovations' own centre: a steady lateral bias is not counted. A bias
+along VO's own error structure (the lateral-translation / yaw ambiguity that R_pnp's correlation
+describes) is exactly what the paper's NHC removes through that correlation, and must keep it.
+The model error added to R_pnp is a floor sigma_t^2 on each translation component (PNP_PARAM_ORDER),
+sigma_t = sigma_v dt. NHC observes no rotation error; a rotation floor in the ratio measured on raw
+0039 (0.19 mrad / 4.7 mm = 0.04 rad/m; 0.02 and 0.08 tried too) changed no figure on any real or
+simulated drive to two digits, so there is none. The estimate uses past epochs only, and is zero
+until ``min_epochs`` NHC epochs have been seen, so a drive whose VO is as good as R_pnp says (the
+clean world) keeps the paper's filter.
+"""
+
+from __future__ import annotations
+
+from collections import deque
+
+import numpy as np
+
+#: sigma of a Gaussian over its median absolute deviation
+MAD_TO_SIGMA = 1.4826
+
+
+class ModelErrorEstimate:
+    """Running estimate of VO's lateral-velocity error beyond R_pnp, as a floor added to R_pnp."""
+
+    def __init__(self, window: int, min_epochs: int):
+        self.min_epochs = int(min_epochs)
+        self._y: deque[float] = deque(maxlen=int(window))
+        self._S0: deque[float] = deque(maxlen=int(window))
+
+    @property
+    def lateral_velocity_sigma(self) -> float:
+        """sigma_v (m/s): VO's lateral-velocity error beyond what R_pnp says; 0 until min_epochs."""
+        if len(self._y) < self.min_epochs:
+            return 0.0
+        y = np.asarray(self._y)
+        spread = MAD_TO_SIGMA * float(np.median(np.abs(y - np.median(y))))
+        excess = spread**2 - float(np.median(self._S0))
+        return float(np.sqrt(max(excess, 0.0)))
+
+    def floor(self, dt: float) -> np.ndarray:
+        """The 6x6 model-error covariance for an epoch of ``dt`` seconds, in PNP_PARAM_ORDER."""
+        sigma_t = self.lateral_velocity_sigma * dt
+        return np.diag([0.0] * 3 + [sigma_t**2] * 3)
+
+    def add(self, innovation: float, S0: float) -> None:
+        """One NHC epoch: its innovation y (m/s) and the variance S_0 R_pnp and sigma_nhc predict for it."""
+        if np.isfinite(innovation) and np.isfinite(S0):
+            self._y.append(float(innovation))
+            self._S0.append(float(S0))
