@@ -43,11 +43,6 @@ def kitti_odometry_seq(kitti) -> Path:
     return d
 
 
-def pytest_addoption(parser):
-    parser.addoption("--suite-summary", default=None, metavar="FILE",
-                     help="write the scenario suite's table as JSON to FILE (e.g. results/suite/summary.json)")
-
-
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """The scenario suite's table (scenario x estimator x metric), and results/suite/summary.json."""
     import sys
@@ -69,9 +64,9 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
             f"{r['vo_relative_horizontal_error_pct']:7.3f} {r['vo_nhc_relative_horizontal_error_pct']:7.3f} {r['nhc_gain']:5.2f} "
             f"{100 * r['nhc_applied_fraction']:5.0f}%"
         )
-    target = config.getoption("--suite-summary")
-    if target is None:  # a default pytest writes nothing into the tracked tree
-        tr.write_line("(pytest --suite-summary results/suite/summary.json writes this table)")
+    target = os.environ.get("STEREOVO_SUITE_SUMMARY")
+    if not target:  # a default pytest writes nothing into the tracked tree
+        tr.write_line("(STEREOVO_SUITE_SUMMARY=results/suite/summary.json pytest writes this table as JSON)")
         return
     out = Path(target)
     out.parent.mkdir(parents=True, exist_ok=True)
