@@ -6,7 +6,9 @@ The front end runs once per drive; the filter then runs with each configuration 
 - ``default``: with the model-error estimate from NHC's innovations (stereovo/model_error.py);
 - ``no correlation``: R_pnp's translation-rotation block dropped (NHC then fixes only the lateral
   velocity; the ablation of the paper's mechanism);
-- ``mount yaw``: the default with the camera mount yaw estimated (``[nhc] estimate_mount_yaw``).
+- ``mount yaw``: the default with the camera mount yaw estimated (``[nhc] estimate_mount_yaw``);
+- the gate at 0.05 rad/s instead of 0.02, NHC's sigma at 0.05 m/s instead of 0.01, and (KITTI only)
+  NHC expressed at the car's OXTS unit through its lever arm, at mid-interval.
 
 Per drive: VO's horizontal RMS / distance and each configuration's VO+NHC horizontal RMS over VO's
 (below 1: NHC helps), the share of epochs NHC applied at, and the model-error estimate sigma_v at
@@ -27,7 +29,7 @@ import json
 import os
 from pathlib import Path
 
-from bench.vo_bias import EXTRACTS, REPO, write_atomic
+from bench.vo_bias import EXTRACTS, REPO, scenario_drives, write_atomic
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -35,14 +37,24 @@ from stereovo.filter import VONHCFilter
 from stereovo.geodesy import T_ecef_enu
 from stereovo.pipeline import run, run_vo, start_state
 
-SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
+#: camera 0 -> the OXTS unit of the KITTI car (calib_imu_to_velo, calib_velo_to_cam, R_rect_00 of
+#: 2011_09_26, in camera 0's frame, m): where OXTS's own lateral velocity vl is ~0 on the straights
+KITTI_IMU_LEVER_ARM = (-0.314, 0.720, -1.089)
 
 
-def configurations() -> dict[str, Config]:
-    out = {"paper": Config(), "default": Config(), "no correlation": Config(), "mount yaw": Config()}
+def configurations(kitti: bool = True) -> dict[str, Config]:
+    names = ["paper", "default", "no correlation", "mount yaw", "gate 0.05 rad/s", "NHC sigma 0.05 m/s", "lever arm to the IMU"]
+    out = {n: Config() for n in names}
     out["paper"].filter.adaptive_model_error = False
     out["no correlation"].filter.use_pnp_correlation = False
     out["mount yaw"].nhc.estimate_mount_yaw = True
+    out["gate 0.05 rad/s"].nhc.yaw_rate_threshold = 0.05
+    out["NHC sigma 0.05 m/s"].nhc.lateral_sigma = 0.05
+    if kitti:  # the lever arm is the KITTI car's; the testbench car has its own (configs/sim_rear_axle.toml)
+        out["lever arm to the IMU"].nhc.lever_arm = KITTI_IMU_LEVER_ARM
+        out["lever arm to the IMU"].nhc.mid_interval = True
+    else:
+        del out["lever arm to the IMU"]
     return out
 
 
@@ -55,12 +67,12 @@ def final_sigma_v(motions, ds, config: Config) -> float:
     return flt.model_error.lateral_velocity_sigma if flt.model_error is not None else float("nan")
 
 
-def drive_row(path: Path) -> dict:
+def drive_row(path: Path, kitti: bool) -> dict:
     ds = open_dataset(path)
     motions, _ = run_vo(ds, Config(), progress=False)
     ref = ds.reference.T_enu_cam0
     row = {}
-    for name, cfg in configurations().items():
+    for name, cfg in configurations(kitti).items():
         r = run(ds, cfg, progress=False, motions=motions)
         vo, nhc = drive_metrics(r.T_enu_vo, ref), drive_metrics(r.T_enu_vo_nhc, ref)
         row["vo_pct"] = vo.relative_horizontal_error_pct
@@ -79,18 +91,8 @@ def markdown(rows: dict[str, dict]) -> str:
            "| --- | ---: | ---: | " + " | ".join("---:" for _ in names) + " | ---: |"]
     for drive, r in rows.items():
         out.append(f"| {drive} | {r['vo_pct']:.3f} | {100 * r['nhc_applied']:.0f} % | "
-                   + " | ".join(f"{r[n]:.2f}" for n in names) + f" | {r['sigma_v']:.4f} |")
+                   + " | ".join(f"{r[n]:.2f}" if n in r else "n/a" for n in names) + f" | {r['sigma_v']:.4f} |")
     return "\n".join(out) + "\n"
-
-
-def scenario_drives() -> dict[str, Path]:
-    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "drives"
-    found = {}
-    for name in SCENARIOS:
-        hit = sorted(cache.glob(f"{name}-*/*/*_sync"))
-        if hit:
-            found[f"sim {name}"] = hit[-1]
-    return found
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -105,7 +107,7 @@ def main(argv: list[str] | None = None) -> None:
     rows = {}
     for name, path in drives.items():
         print(f"{name}: {path}")
-        rows[name] = drive_row(path)
+        rows[name] = drive_row(path, kitti=not name.startswith("sim "))
     write_atomic(args.out / "nhc_real.json", json.dumps(rows, indent=2))
     text = markdown(rows)
     write_atomic(args.out / "nhc_real.md", text)

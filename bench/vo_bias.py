@@ -14,9 +14,12 @@ velocities, whose frame-to-frame noise is far below that of differenced OXTS pos
    claims, and the measured correlation of the two against the one R_pnp claims (NHC reaches the
    heading only through it, PAPER-NOTES note 6).
 
+The clean simulated scenario drives the suite rendered (``$STEREOVO_CACHE`` or ~/.cache/stereovo)
+are measured beside them where present, against their exact OXTS truth.
+
 Writes results/kitti/vo_bias.md and vo_bias.json.
 
-    python -m bench.vo_bias [--kitti-root ../shared/kitti]
+    python -m bench.vo_bias [--kitti-root ../shared/kitti] [--no-sim]
 """
 
 from __future__ import annotations
@@ -44,6 +47,20 @@ EXTRACTS = {
     "raw 0005": "raw/2011_09_26/2011_09_26_drive_0005_sync",
     "odometry 00": "odometry/sequences/00",
 }
+
+
+SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
+
+
+def scenario_drives() -> dict[str, Path]:
+    """The clean scenario drives the suite rendered and cached, by name ("sim <scenario>")."""
+    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "drives"
+    found = {}
+    for name in SCENARIOS:
+        hit = sorted(cache.glob(f"{name}-*/*/*_sync"))
+        if hit:
+            found[f"sim {name}"] = hit[-1]
+    return found
 
 
 def oxts_camera_velocity(drive: Path) -> np.ndarray:
@@ -128,7 +145,7 @@ def reestimate(data: dict, stereo_rows: str) -> dict:
 
 
 def markdown(results: dict) -> str:
-    out = ["# VO's rotation-rate biases and real per-epoch error on the KITTI extracts", "",
+    out = ["# VO's rotation-rate biases and real per-epoch error on the KITTI extracts (clean simulated drives beside them)", "",
            "Written by `python -m bench.vo_bias` (module docstring: method). The front end runs once per",
            "extract; each row re-estimates the motions from the same tracks with one observation model.", "",
            "## Residual vertical disparity of the rectified pairs (right row - left row)", "",
@@ -170,10 +187,13 @@ def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
     ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
+    ap.add_argument("--no-sim", action="store_true", help="leave out the cached clean scenario drives")
     args = ap.parse_args(argv)
     results = {}
-    for name, rel in EXTRACTS.items():
-        path = args.kitti_root / rel
+    drives = {name: args.kitti_root / rel for name, rel in EXTRACTS.items()}
+    if not args.no_sim:
+        drives.update(scenario_drives())
+    for name, path in drives.items():
         if not path.is_dir():
             print(f"{name}: {path} not found; skipped")
             continue
