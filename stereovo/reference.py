@@ -51,6 +51,10 @@ def read_oxts_folder(oxts_dir: Path) -> np.ndarray:
             raise DatasetError(f"OXTS packet {f} (frame {i}) does not parse: {exc}") from exc
         if len(values) != len(OXTS_FIELDS):
             raise DatasetError(f"OXTS packet {f} (frame {i}) has {len(values)} fields, expected {len(OXTS_FIELDS)}")
+        # the pose fields feed the reference; NaN would pass every later comparison unnoticed
+        bad = [name for name, v in zip(OXTS_FIELDS[:6], values[:6]) if not np.isfinite(v)]
+        if bad:
+            raise DatasetError(f"OXTS packet {f} (frame {i}): {', '.join(bad)} not a finite number")
         rows[i] = values
     return rows
 

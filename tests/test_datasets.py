@@ -447,3 +447,42 @@ def test_not_a_dataset(tmp_path):
         open_dataset(tmp_path)
     with pytest.raises(DatasetError, match="does not exist"):
         open_dataset(tmp_path / "nowhere")
+
+
+def test_incomplete_simulated_drive_warns_and_stays_readable(kitti_raw_drive, tmp_path):
+    """A stopped `stereovo simulate` leaves sim_meta.json with complete = false: a run on it is told."""
+    import json
+
+    from stereovo.datasets.kitti_raw import IncompleteDriveWarning
+
+    date = tmp_path / kitti_raw_drive.parent.name
+    date.mkdir()
+    for f in kitti_raw_drive.parent.glob("calib_*.txt"):
+        (date / f.name).symlink_to(f)
+    drive = date / kitti_raw_drive.name
+    drive.mkdir()
+    for sub in ("image_00", "image_01", "oxts"):
+        (drive / sub).symlink_to(kitti_raw_drive / sub, target_is_directory=True)
+    (drive / "sim_meta.json").write_text(json.dumps({"complete": False, "frames": 154}))
+    with pytest.warns(IncompleteDriveWarning, match="incomplete simulated drive"):
+        assert len(KittiRaw(drive)) == 154
+    (drive / "sim_meta.json").write_text(json.dumps({"complete": True, "frames": 154}))
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", IncompleteDriveWarning)
+        KittiRaw(drive)
+
+
+def test_nan_in_an_oxts_pose_field_names_the_packet(kitti_raw_drive, tmp_path):
+    from stereovo.errors import DatasetError
+    from stereovo.reference import read_oxts_folder
+
+    oxts = tmp_path / "oxts"
+    shutil.copytree(kitti_raw_drive / "oxts", oxts)
+    f = sorted((oxts / "data").glob("*.txt"))[3]
+    fields = f.read_text().split()
+    fields[0] = "nan"  # latitude
+    f.write_text(" ".join(fields))
+    with pytest.raises(DatasetError, match=rf"{f.name}.*frame 3.*lat not a finite number"):
+        read_oxts_folder(oxts)

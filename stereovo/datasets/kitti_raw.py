@@ -5,6 +5,8 @@ Simulated drives from ``sim/`` are written in this layout, so this one reader se
 
 from __future__ import annotations
 
+import json
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +60,29 @@ def check_oxts_names(packet_files: list[Path], left: list[Path]) -> None:
             raise DatasetError(f"OXTS rows do not match the frames: frame {i} is image {img} but OXTS packet {f}")
 
 
+class IncompleteDriveWarning(UserWarning):
+    """A simulated drive whose ``stereovo simulate`` was stopped before its last frame."""
+
+
+def check_simulated_drive_complete(drive_dir: Path) -> None:
+    """Warn where a simulated drive (``sim_meta.json`` beside its images) was not written to its end:
+    a stopped ``stereovo simulate`` leaves a consistent but shorter drive, which a run may still use."""
+    meta_path = drive_dir / "sim_meta.json"
+    if not meta_path.is_file():
+        return
+    try:
+        meta = json.loads(meta_path.read_text())
+    except (OSError, ValueError) as exc:
+        raise DatasetError(f"{meta_path} does not parse: {exc}") from exc
+    if isinstance(meta, dict) and meta.get("complete") is False:
+        warnings.warn(
+            f"{drive_dir} is an incomplete simulated drive ({meta_path}: complete = false, "
+            f"{meta.get('frames', '?')} frames written); the same `stereovo simulate` command finishes it "
+            "(it resumes where it stopped)",
+            IncompleteDriveWarning, stacklevel=3,
+        )
+
+
 class KittiRaw(StereoDataset):
     name = "kitti_raw"
 
@@ -67,6 +92,7 @@ class KittiRaw(StereoDataset):
             raise DatasetError(
                 f"{drive_dir} is not a KITTI raw drive (needs image_00/ and ../calib_cam_to_cam.txt)"
             )
+        check_simulated_drive_complete(drive_dir)
         calib_dir = drive_dir.parent
         rig = read_rig(calib_dir)
         left, right = list_pair(drive_dir / "image_00" / "data", drive_dir / "image_01" / "data")
