@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Iterable
 
 import numpy as np
 
@@ -198,6 +198,19 @@ def kitti_odometry_error(
 ) -> KittiOdometryError | None:
     """The devkit's t_err and r_err averaged over all segments (``getStats``); None where none fits."""
     seg = kitti_segment_errors(T_ref, T_est, lengths, step)
+    if len(seg) == 0:
+        return None
+    return KittiOdometryError(float(seg[:, 2].mean()), float(seg[:, 3].mean()), seg)
+
+
+def kitti_overall_error(segments: Iterable[np.ndarray]) -> KittiOdometryError | None:
+    """The devkit's overall t_err / r_err of several sequences: the mean over all their segments.
+
+    ``evaluate_odometry.cpp`` appends every sequence's segment errors to one list and averages that
+    (``getStats(total_err)``), so a long sequence weighs by its segment count, not as one sequence.
+    ``segments`` are the (M, 4) arrays of :func:`kitti_segment_errors`; None where none holds a segment.
+    """
+    seg = np.concatenate([np.asarray(s, float).reshape(-1, 4) for s in segments] or [np.empty((0, 4))])
     if len(seg) == 0:
         return None
     return KittiOdometryError(float(seg[:, 2].mean()), float(seg[:, 3].mean()), seg)

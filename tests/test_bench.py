@@ -1,6 +1,10 @@
-"""The long-route targets table and its reading (stereovo.bench.targets_markdown) on made-up numbers."""
+"""Bench reports on made-up numbers: the long-route targets table and its reading (stereovo.bench.targets_markdown), the KITTI odometry overall figure."""
 
 from types import SimpleNamespace as NS
+
+import numpy as np
+import pytest
+from scipy.spatial.transform import Rotation
 
 from stereovo.bench import targets_markdown
 
@@ -36,3 +40,37 @@ def test_reading_names_no_route_when_every_ratio_is_met():
     runs = {"residential_1": _run(0.4, 0.16)}
     md = targets_markdown(runs, {"residential_1": _diag(0.6)})
     assert "above half of VO's error" not in md
+
+
+# -- the KITTI odometry benchmark's overall figure --------------------------------------------------
+
+
+def _segments(t_errs, r_errs):
+    return np.array([(10 * i, 100.0, t, r) for i, (t, r) in enumerate(zip(t_errs, r_errs))])
+
+
+def test_overall_kitti_error_is_the_mean_over_all_segments_not_over_sequences():
+    from stereovo.evaluation import kitti_overall_error
+
+    a = _segments([0.01, 0.01, 0.01], [1e-4, 1e-4, 1e-4])  # three segments at 1 %
+    b = _segments([0.05], [5e-4])  # one segment at 5 %
+    overall = kitti_overall_error([a, b])
+    assert overall.t_err == pytest.approx(0.02)  # (3 * 1 % + 5 %) / 4, the devkit's getStats(total_err)
+    assert overall.t_err != pytest.approx((0.01 + 0.05) / 2)  # not the mean of the sequences' figures
+    assert overall.r_err == pytest.approx(2e-4)
+    assert overall.t_err_pct == pytest.approx(2.0) and len(overall.segments) == 4
+    # a sequence without segments (shorter than 100 m) adds nothing; none at all is None
+    assert kitti_overall_error([a, np.empty((0, 4)), b]).t_err == pytest.approx(0.02)
+    assert kitti_overall_error([np.empty((0, 4))]) is None and kitti_overall_error([]) is None
+
+
+def test_overall_kitti_error_of_one_sequence_is_its_own():
+    from stereovo.evaluation import kitti_odometry_error, kitti_overall_error, kitti_segment_errors
+    from stereovo.geometry import make_T
+
+    # 300 m straight at 1 m a frame, the estimate 1 % long and turning 0.1 mrad a frame
+    ref = np.stack([make_T(np.eye(3), np.array([0.0, 0.0, float(k)])) for k in range(300)])
+    est = np.stack([make_T(Rotation.from_rotvec([0.0, 1e-4 * k, 0.0]).as_matrix(), np.array([0.0, 0.0, 1.01 * k])) for k in range(300)])
+    one = kitti_odometry_error(ref, est)
+    overall = kitti_overall_error([kitti_segment_errors(ref, est)])
+    assert overall.t_err == pytest.approx(one.t_err) and overall.r_err == pytest.approx(one.r_err)
