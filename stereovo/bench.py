@@ -1,7 +1,9 @@
-"""``stereovo bench``: the paper's tables on its KITTI drives, or on the simulated routes.
+"""``stereovo bench``: the paper's tables on its KITTI drives, on the simulated routes, or on the
+KITTI odometry benchmark's sequences (the devkit's t_err / r_err, ``--kitti-odometry``).
 
 Each drive is run into a scratch folder (poses, CSV, motions: large) and only its metrics.json and
-figures are copied into the results folder, which stays small enough for git.
+figures (odometry: the estimators' KITTI pose files) are copied into the results folder, which stays
+small enough for git.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from rich.console import Console
 from rich.markup import escape
 
 from stereovo.errors import StereoVOError
+from stereovo.evaluation import KITTI_SEGMENT_LENGTHS, KITTI_STEP_FRAMES
 
 PAPER_DRIVES = ("2011_09_30_drive_0018", "2011_09_30_drive_0028", "2011_10_03_drive_0034")
 REPO = Path(__file__).resolve().parents[1]
@@ -208,3 +211,167 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     with paths["markdown"].open("a") as f:
         f.write("\n" + targets_markdown(runs, diagnostics))
     return paths
+
+
+# --- the KITTI odometry benchmark: sequences with ground truth, the devkit's t_err / r_err --------
+
+#: The two estimators of every run, as they are named in metrics.json and in the tables.
+ODOMETRY_ESTIMATORS = {"vo": "VO", "vo_nhc": "VO+NHC"}
+#: Where no segment fits (the devkit's shortest is 100 m), t_err and r_err are undefined, not zero.
+SHORT_SEQUENCE = f"n/a: shorter than {min(KITTI_SEGMENT_LENGTHS):.0f} m"
+
+
+def _write_atomic(path: Path, text: str) -> Path:
+    """Write ``text`` to a temporary file beside ``path`` and rename it over ``path`` (never half written)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(text)
+    tmp.replace(path)
+    return path
+
+
+def _copy_atomic(src: Path, dest: Path) -> Path:
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    shutil.copyfile(src, tmp)
+    tmp.replace(dest)
+    return dest
+
+
+def find_odometry_sequences(root: Path) -> tuple[dict[str, Path], dict[str, str]]:
+    """The sequences ROOT/sequences/XX that have ROOT/poses/XX.txt, and the others with why they are skipped.
+
+    A ROOT without any sequence folder is an error naming it.
+    """
+    from stereovo.datasets.kitti_odometry import is_odometry_sequence
+
+    if not root.is_dir():
+        raise StereoVOError(f"KITTI odometry root {root} not found")
+    folders = sorted(p for p in (root / "sequences").glob("*") if p.is_dir())
+    if not folders:
+        raise StereoVOError(f"no KITTI odometry sequence under {root} (expected {root / 'sequences'}/XX with poses/XX.txt)")
+    found, skipped = {}, {}
+    for seq in folders:
+        poses = root / "poses" / f"{seq.name}.txt"
+        if not is_odometry_sequence(seq):
+            skipped[seq.name] = f"{seq} holds no image_0/: not an odometry sequence"
+        elif not poses.is_file():
+            test = seq.name.isdigit() and 11 <= int(seq.name) <= 21
+            skipped[seq.name] = f"no ground truth: {poses} does not exist" + (
+                " (KITTI withholds the poses of its test sequences 11-21)" if test else "")  # fmt: skip
+        else:
+            found[seq.name] = seq
+    return found, skipped
+
+
+def odometry_sequence_errors(seq: Path, poses_file: Path, run_dir: Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """The devkit's evaluation of one run: each estimator's KITTI pose file (``run_dir/poses_<est>.txt``,
+    the devkit's input) against the ground-truth rows of the images' frames; the frames, the path
+    length along the ground truth, and each estimator's segment errors."""
+    from stereovo.datasets import open_dataset
+    from stereovo.datasets.kitti_odometry import frame_numbers, read_kitti_poses
+    from stereovo.evaluation import kitti_segment_errors, trajectory_distances
+
+    gt = read_kitti_poses(poses_file)[frame_numbers(open_dataset(seq).left_paths)]
+    segments = {est: kitti_segment_errors(gt, read_kitti_poses(run_dir / f"poses_{est}.txt")) for est in ODOMETRY_ESTIMATORS}
+    return {"frames": len(gt), "length_m": float(trajectory_distances(gt)[-1])}, segments
+
+
+def _seg_stats(seg: np.ndarray) -> dict:
+    from stereovo.evaluation import kitti_overall_error
+
+    e = kitti_overall_error([seg])
+    return {"t_err_pct": None if e is None else e.t_err_pct, "r_err_deg_per_100m": None if e is None else e.r_err_deg_per_100m}
+
+
+def odometry_markdown(summary: dict) -> str:
+    """results.md of ``stereovo bench --kitti-odometry`` from its summary.json content."""
+    from stereovo.report import fmt
+
+    def err(d: dict, key: str, spec: str, why: str) -> str:
+        return fmt(d[key], spec) if d[key] is not None else why
+
+    lines = [f"# {summary['title']}", ""]
+    lines += [
+        f"Root: `{summary['root']}`" + (f"; configuration `{summary['config_file']}`" if summary.get("config_file") else "") + ".",
+        "",
+        "t_err and r_err as the KITTI devkit's `evaluate_odometry.cpp`: segments of 100, 200, ..., 800 m along the "
+        "ground truth, one starting every 10 frames; t_err = translation error / segment length (%), r_err = rotation "
+        "error / segment length (deg/100 m). The overall row averages over all segments of all sequences (the "
+        "devkit's `getStats(total_err)`), not over sequences. Length: the ground truth's 3-D path length. Relative "
+        "horizontal error: horizontal RMS / horizontal distance, the paper's Table 4 figure (per sequence only). "
+        "Poses (the devkit's input, KITTI format): `poses/vo/XX.txt` and `poses/vo_nhc/XX.txt`.",
+        "",
+        "| Sequence | Frames | Length (m) | Segments | VO t_err (%) | VO r_err (deg/100 m) | VO+NHC t_err (%) "
+        "| VO+NHC r_err (deg/100 m) | VO rel. horizontal error (%) | VO+NHC rel. horizontal error (%) |",
+        "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
+    ]
+    for name, s in summary["sequences"].items():
+        cells = [name, str(s["frames"]), f"{s['length_m']:.1f}", str(s["segments"])]
+        for est in ODOMETRY_ESTIMATORS:
+            cells += [err(s[est], "t_err_pct", "{:.2f}", SHORT_SEQUENCE), err(s[est], "r_err_deg_per_100m", "{:.3f}", SHORT_SEQUENCE)]
+        cells += [fmt(s[est]["relative_horizontal_error_pct"], "{:.3f}") for est in ODOMETRY_ESTIMATORS]
+        lines.append("| " + " | ".join(cells) + " |")
+    o = summary["overall"]
+    none = f"n/a: no sequence reaches {min(KITTI_SEGMENT_LENGTHS):.0f} m"
+    cells = ["**overall**", str(o["frames"]), f"{o['length_m']:.1f}", str(o["segments"])]
+    for est in ODOMETRY_ESTIMATORS:
+        cells += [err(o[est], "t_err_pct", "{:.2f}", none), err(o[est], "r_err_deg_per_100m", "{:.3f}", none)]
+    lines.append("| " + " | ".join(cells + ["", ""]) + " |")
+    if summary["skipped"]:
+        lines += ["", "Skipped:", ""] + [f"- {name}: {why}" for name, why in summary["skipped"].items()]
+    return "\n".join(lines) + "\n"
+
+
+def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, console: Console | None = None,
+                         scratch: Path = Path("runs") / "bench-kitti-odometry", reuse_motions: bool = False) -> dict[str, Path]:
+    """Every sequence ROOT/sequences/XX with ROOT/poses/XX.txt through ``stereovo run`` (one front-end run,
+    both estimators), scored as the KITTI devkit does; writes OUT/results.md, OUT/summary.json and
+    OUT/poses/<estimator>/XX.txt. The run folders (motions, figures, CSV) stay in ``scratch``."""
+    import json
+
+    from stereovo.cli import _load_config, run_drive
+    from stereovo.evaluation import kitti_overall_error
+    from stereovo.report import _json_default
+
+    console = console or Console()
+    cfg = _load_config(config)  # a bad configuration fails before any sequence runs
+    found, skipped = find_odometry_sequences(root)
+    if not found:
+        raise StereoVOError(f"no sequence under {root / 'sequences'} has ground truth in {root / 'poses'}: "
+                            + "; ".join(f"{n}: {why}" for n, why in skipped.items()))  # fmt: skip
+    for name, why in skipped.items():
+        console.print(f"[yellow]skipped {escape(name)}:[/] {escape(why)}")
+    sequences, all_segments = {}, {est: [] for est in ODOMETRY_ESTIMATORS}
+    for i, (name, seq) in enumerate(found.items(), 1):
+        console.rule(f"sequence {name} ({i}/{len(found)})")
+        metrics = run_drive(seq, scratch / name, config, title=f"sequence {name}", reuse_motions=reuse_motions)
+        row, segments = odometry_sequence_errors(seq, root / "poses" / f"{name}.txt", scratch / name)
+        row["horizontal_distance_m"] = metrics["vo"].distance_m
+        row["segments"] = len(segments["vo"])
+        row["poses"] = {est: f"poses/{est}/{name}.txt" for est in ODOMETRY_ESTIMATORS}
+        for est in ODOMETRY_ESTIMATORS:
+            all_segments[est].append(segments[est])
+            row[est] = {**_seg_stats(segments[est]), "relative_horizontal_error_pct": metrics[est].relative_horizontal_error_pct,
+                        "metrics": metrics[est].to_dict()}  # fmt: skip
+            _copy_atomic(scratch / name / f"poses_{est}.txt", out / "poses" / est / f"{name}.txt")
+        sequences[name] = row
+    overall = {"frames": sum(s["frames"] for s in sequences.values()), "length_m": sum(s["length_m"] for s in sequences.values()),
+               "segments": sum(s["segments"] for s in sequences.values())}  # fmt: skip
+    for est in ODOMETRY_ESTIMATORS:
+        e = kitti_overall_error(all_segments[est])
+        overall[est] = {"t_err_pct": None if e is None else e.t_err_pct, "r_err_deg_per_100m": None if e is None else e.r_err_deg_per_100m}
+    summary = {
+        "title": "KITTI odometry: VO and VO+NHC, the devkit's t_err / r_err",
+        "root": str(root.resolve()),
+        "config_file": None if config is None else str(config),
+        "config": cfg.to_dict(),
+        "segment_lengths_m": list(KITTI_SEGMENT_LENGTHS),
+        "step_frames": KITTI_STEP_FRAMES,
+        "sequences": sequences,
+        "overall": overall,
+        "skipped": skipped,
+    }
+    md = _write_atomic(out / "results.md", odometry_markdown(summary))
+    js = _write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default, allow_nan=False) + "\n")
+    return {"markdown": md, "json": js}

@@ -184,18 +184,26 @@ def demo(
 def bench(
     kitti_root: Optional[Path] = typer.Option(None, help="KITTI root holding raw drives (<date>/<date>_drive_NNNN_sync); with --sim: where the replays' OXTS records are"),
     sim: bool = typer.Option(False, "--sim", help="the long simulated routes and the simulated replays of the paper's drives"),
-    out: Optional[Path] = typer.Option(None, help="results folder (default results/kitti or results/sim)"),
+    kitti_odometry: Optional[Path] = typer.Option(None, help="KITTI odometry root (sequences/XX, poses/XX.txt): every sequence with poses, the devkit's t_err / r_err"),
+    out: Optional[Path] = typer.Option(None, help="results folder (default results/kitti, results/sim or results/kitti-odometry)"),
     drives_dir: Path = typer.Option(Path("drives"), help="where simulated drives are generated and cached"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration"),
     reuse_motions: bool = typer.Option(False, help="re-run only the filter on the motion streams of an earlier bench"),
 ) -> None:
-    """The paper's tables on its three KITTI drives (--kitti-root), or on the simulated routes (--sim)."""
-    from stereovo.bench import bench_kitti, bench_sim
+    """The paper's tables on its three KITTI drives (--kitti-root), on the simulated routes (--sim), or the
+    KITTI odometry benchmark's sequences (--kitti-odometry)."""
+    from stereovo.bench import bench_kitti, bench_kitti_odometry, bench_sim
 
-    if kitti_root is None and not sim:
-        _fail(StereoVOError("give --kitti-root ROOT (the paper's KITTI drives) or --sim (with --kitti-root for the replays)"))
+    if kitti_odometry is not None and (kitti_root is not None or sim):
+        _fail(StereoVOError("--kitti-odometry runs alone: give it without --kitti-root and --sim"))
+    if kitti_root is None and not sim and kitti_odometry is None:
+        _fail(StereoVOError("give --kitti-root ROOT (the paper's KITTI drives), --sim (with --kitti-root for the replays) "
+                            "or --kitti-odometry ROOT (the odometry sequences with poses)"))  # fmt: skip
     try:
-        if sim:
+        if kitti_odometry is not None:
+            paths = bench_kitti_odometry(kitti_odometry, out or REPO / "results" / "kitti-odometry", config, console=console,
+                                         reuse_motions=reuse_motions)  # fmt: skip
+        elif sim:
             root = kitti_root or (Path(os.environ["STEREOVO_KITTI"]) if os.environ.get("STEREOVO_KITTI") else None)
             paths = bench_sim(out or REPO / "results" / "sim", drives_dir, config, kitti_root=root, console=console,
                               reuse_motions=reuse_motions)  # fmt: skip
