@@ -1,5 +1,7 @@
 """Bench reports on made-up numbers: the long-route targets table and its reading (stereovo.bench.targets_markdown), the KITTI odometry overall figure."""
 
+import json
+import shutil
 from types import SimpleNamespace as NS
 
 import numpy as np
@@ -74,3 +76,114 @@ def test_overall_kitti_error_of_one_sequence_is_its_own():
     one = kitti_odometry_error(ref, est)
     overall = kitti_overall_error([kitti_segment_errors(ref, est)])
     assert overall.t_err == pytest.approx(one.t_err) and overall.r_err == pytest.approx(one.r_err)
+
+
+def _odometry_summary(sequences: dict) -> dict:
+    return {"title": "t", "root": "/r", "config_file": None, "sequences": sequences, "skipped": {"11": "no ground truth"},
+            "overall": {"frames": 1100, "length_m": 884.1, "segments": 70,
+                        "vo": {"t_err_pct": 1.5, "r_err_deg_per_100m": 0.4}, "vo_nhc": {"t_err_pct": 1.25, "r_err_deg_per_100m": 0.35}}}  # fmt: skip
+
+
+def test_odometry_table_prints_numbers_and_says_why_a_short_sequence_has_none():
+    from stereovo.bench import odometry_markdown
+
+    def est(t, r, rel):
+        return {"t_err_pct": t, "r_err_deg_per_100m": r, "relative_horizontal_error_pct": rel}
+
+    md = odometry_markdown(_odometry_summary({
+        "00": {"frames": 100, "length_m": 84.1, "segments": 0, "vo": est(None, None, 1.755), "vo_nhc": est(None, None, 1.731)},
+        "05": {"frames": 1000, "length_m": 800.0, "segments": 70, "vo": est(1.5, 0.4, 0.9), "vo_nhc": est(1.25, 0.35, 0.5)},
+    }))  # fmt: skip
+    short = "n/a: shorter than 100 m"
+    assert f"| 00 | 100 | 84.1 | 0 | {short} | {short} | {short} | {short} | 1.755 | 1.731 |" in md
+    assert "| 05 | 1000 | 800.0 | 70 | 1.50 | 0.400 | 1.25 | 0.350 | 0.900 | 0.500 |" in md
+    assert "| **overall** | 1100 | 884.1 | 70 | 1.50 | 0.400 | 1.25 | 0.350 |" in md
+    assert "| 0.00 |" not in md and "- 11: no ground truth" in md
+
+
+# -- stereovo bench --kitti-odometry on the shared extract's layout ---------------------------------
+
+
+def _invoke(*args):
+    from typer.testing import CliRunner
+
+    from stereovo.cli import app
+
+    return CliRunner().invoke(app, [str(a) for a in args], catch_exceptions=False)
+
+
+@pytest.mark.kitti
+def test_bench_kitti_odometry_on_the_extract_matches_run(kitti, kitti_odometry_seq, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # the scratch run folders go to ./runs
+    r = _invoke("bench", "--kitti-odometry", kitti / "odometry", "--out", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    seq = summary["sequences"]["00"]
+    assert seq["frames"] == 100 and seq["length_m"] == pytest.approx(84.1, abs=0.5) and seq["segments"] == 0
+    assert summary["skipped"] == {}
+    for est in ("vo", "vo_nhc"):
+        assert seq[est]["t_err_pct"] is None and seq[est]["r_err_deg_per_100m"] is None  # no 100 m segment
+        assert summary["overall"][est]["t_err_pct"] is None
+        assert np.loadtxt(tmp_path / "out" / "poses" / est / "00.txt").shape == (100, 12)
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "| 00 | 100 | 84.1 | 0 | n/a: shorter than 100 m |" in md
+    # the relative horizontal error is stereovo run's on the same sequence
+    r = _invoke("run", kitti_odometry_seq, "--out", tmp_path / "run", "--no-progress")
+    assert r.exit_code == 0, r.output
+    metrics = json.loads((tmp_path / "run" / "metrics.json").read_text())
+    for est in ("vo", "vo_nhc"):
+        assert seq[est]["relative_horizontal_error_pct"] == pytest.approx(metrics[est]["relative_horizontal_error_pct"], rel=1e-12)
+        assert f"| {seq[est]['relative_horizontal_error_pct']:.3f} |" in md
+    # the published poses are run's KITTI pose files (the devkit's input)
+    assert (tmp_path / "out" / "poses" / "vo_nhc" / "00.txt").read_text() == (tmp_path / "run" / "poses_vo_nhc.txt").read_text()
+
+
+@pytest.mark.kitti
+def test_bench_kitti_odometry_lists_a_sequence_without_poses_as_skipped(kitti_odometry_seq, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    root = tmp_path / "odometry"
+    seq = root / "sequences" / "00"
+    for cam in ("image_0", "image_1"):  # 12 frames of the extract, with their poses
+        (seq / cam).mkdir(parents=True)
+        for i in range(12):
+            shutil.copy(kitti_odometry_seq / cam / f"{i:06d}.png", seq / cam / f"{i:06d}.png")
+    shutil.copy(kitti_odometry_seq / "calib.txt", seq / "calib.txt")
+    (seq / "times.txt").write_text("\n".join((kitti_odometry_seq / "times.txt").read_text().split()[:12]) + "\n")
+    (root / "poses").mkdir()
+    gt = (kitti_odometry_seq.parents[1] / "poses" / "00.txt").read_text().splitlines()[:12]
+    (root / "poses" / "00.txt").write_text("\n".join(gt) + "\n")
+    shutil.copytree(seq, root / "sequences" / "11")  # a test sequence: images, no poses
+    r = _invoke("bench", "--kitti-odometry", root, "--out", tmp_path / "out")
+    assert r.exit_code == 0, r.output
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert list(summary["sequences"]) == ["00"] and list(summary["skipped"]) == ["11"]
+    assert str(root / "poses" / "11.txt") in summary["skipped"]["11"]
+    md = (tmp_path / "out" / "results.md").read_text()
+    assert "| 00 | 12 |" in md and "- 11: no ground truth" in md and "| 11 |" not in md
+    assert not (tmp_path / "out" / "poses" / "vo" / "11.txt").exists()
+    assert not list((tmp_path / "out").rglob(".*.tmp"))  # written through temporary files, renamed
+
+
+@pytest.mark.parametrize("make", ["empty", "missing", "empty sequences folder", "only a test sequence"])
+def test_bench_kitti_odometry_without_sequences_is_one_line_exit_2(make, tmp_path):
+    root = tmp_path / "odo"
+    if make != "missing":
+        root.mkdir()
+    if make in ("empty sequences folder", "only a test sequence"):
+        (root / "sequences").mkdir()
+        (root / "poses").mkdir()
+    if make == "only a test sequence":  # nothing to score: an error that says why, not an empty table
+        (root / "sequences" / "11" / "image_0").mkdir(parents=True)
+    r = _invoke("bench", "--kitti-odometry", root, "--out", tmp_path / "out")
+    assert r.exit_code == 2
+    assert len(r.output.strip().splitlines()) == 1 and str(root) in r.output and "Traceback" not in r.output
+    assert not (tmp_path / "out").exists()
+    if make == "only a test sequence":
+        assert str(root / "poses" / "11.txt") in r.output
+
+
+def test_bench_kitti_odometry_runs_alone(tmp_path):
+    r = _invoke("bench", "--kitti-odometry", tmp_path, "--sim", "--out", tmp_path / "out")
+    assert r.exit_code == 2 and "--kitti-odometry runs alone" in r.output
+    r = _invoke("bench")
+    assert r.exit_code == 2 and "--kitti-odometry ROOT" in r.output
