@@ -172,7 +172,28 @@ def _check_segments(path: Path, segments: Any) -> list[dict[str, Any]]:
         elif kind == "grade":
             _num(path, where, seg["grade"], -15, 15)
         out.append(dict(seg))
+    driven = sum(_driven_length(seg) for seg in out)
+    if driven < MIN_ROUTE_LENGTH:
+        raise _err(path, f"[route] drives {driven:.1f} m (stops and grades move nothing); a drive needs at least "
+                         f"{MIN_ROUTE_LENGTH:.0f} m of road")
     return out
+
+
+#: metres of road a scripted route must drive (the car accelerates, tracks and stops on it)
+MIN_ROUTE_LENGTH = 5.0
+
+
+def _driven_length(seg: dict[str, Any]) -> float:
+    """Metres a segment drives (for the route's length check; junction stubs are not driven)."""
+    if "straight" in seg:
+        return float(seg["straight"])
+    if "turn" in seg:
+        return abs(float(seg["turn"])) * math.pi / 180.0 * float(seg.get("radius", 12.0))
+    if "s_curve" in seg:
+        return float(seg.get("length", 50.0))
+    if "roundabout" in seg or "u_turn" in seg:
+        return MIN_ROUTE_LENGTH  # always longer than the bar: a ring or a half circle of 4 m or more
+    return 0.0  # stop, grade
 
 
 def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Scenario:

@@ -55,6 +55,9 @@ def test_expectations_table_is_ignored_and_not_part_of_the_fingerprint(tmp_path)
         ("[route]\nsegments = [ { straight = 50 } ]\n[speed]\ncruise = 'fast'\n", "speed.cruise"),
         ("route = [\n", "not valid TOML"),
         ("size = [10, 10]\n[route]\nsegments = [ { straight = 50 } ]\n", "size"),
+        # a route that drives nowhere made a drive in which the car still went 2.2 m
+        ("[route]\nsegments = [ { stop = 5 } ]\n", "drives 0.0 m"),
+        ("[route]\nsegments = [ { straight = 0.5 }, { grade = 3 } ]\n", "drives 0.5 m"),
     ],
 )
 def test_bad_scenarios_name_the_file_and_the_fault(tmp_path, text, message):
