@@ -1,0 +1,97 @@
+"""One-factor-at-a-time sweep of the VO front end's defaults on the real KITTI extracts, held out.
+
+Each setting changes one key from the default; the front end runs on every extract and VO alone is
+scored against the reference (horizontal RMS / distance and final error / distance, the project's
+metrics). A setting is chosen on the CHOOSE extracts (geometric mean of the RMS ratio to the
+default) and reported on the HELD_OUT one, which plays no part in choosing: a change is worth a
+default only where it helps on both (and on the simulated drives, checked separately).
+
+Writes results/kitti/sweep_vo.md and sweep_vo.json.
+
+    python -m bench.sweep_vo_real [--kitti-root ../shared/kitti]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+from bench.vo_bias import EXTRACTS, REPO, write_atomic
+from stereovo.config import Config
+from stereovo.datasets import open_dataset
+from stereovo.evaluation import drive_metrics
+from stereovo.odometry import accumulate
+from stereovo.pipeline import run_vo
+
+CHOOSE = ("raw 0039", "odometry 00")
+HELD_OUT = ("raw 0005",)
+SETTINGS: dict[str, tuple[str, str, object]] = {
+    "default": ("", "", None),
+    "klt_window 9": ("tracking", "klt_window", 9),
+    "klt_window 15": ("tracking", "klt_window", 15),
+    "klt_window 21": ("tracking", "klt_window", 21),
+    "inlier_threshold 0.7 px": ("motion", "inlier_threshold", 0.7),
+    "inlier_threshold 1.5 px": ("motion", "inlier_threshold", 1.5),
+    "inlier_threshold 2 px": ("motion", "inlier_threshold", 2.0),
+    "max_depth 40 m": ("motion", "max_depth", 40.0),
+    "max_depth 200 m": ("motion", "max_depth", 200.0),
+    "max_features 1500": ("tracking", "max_features", 1500),
+    "circular_threshold 0.5 px": ("tracking", "circular_threshold", 0.5),
+    "weighting identity": ("motion", "weighting", "identity"),
+}
+
+
+def score(path: Path, cfg: Config) -> dict:
+    ds = open_dataset(path)
+    motions, _ = run_vo(ds, cfg, progress=False)
+    ref = ds.reference.T_enu_cam0
+    m = drive_metrics(accumulate(ref[0], motions[1:]), ref)
+    return {"rms_pct": m.relative_horizontal_error_pct, "final_pct": m.final_horizontal_error_pct}
+
+
+def geo(values: list[float]) -> float:
+    return float(np.exp(np.mean(np.log(values))))
+
+
+def markdown(rows: dict[str, dict], names: list[str]) -> str:
+    out = ["# VO front end: one-factor sweep on the real extracts", "",
+           f"Written by `python -m bench.sweep_vo_real`. Chosen on {', '.join(CHOOSE)}; held out: {', '.join(HELD_OUT)}.",
+           "Per extract: VO horizontal RMS / final error, per cent of the distance; ratios: RMS over the default's.", "",
+           "| setting | " + " | ".join(names) + " | chosen-on ratio | held-out ratio |",
+           "| --- | " + " | ".join("---:" for _ in names) + " | ---: | ---: |"]
+    base = rows["default"]
+    for setting, r in rows.items():
+        choose = geo([r[n]["rms_pct"] / base[n]["rms_pct"] for n in CHOOSE if n in r])
+        held = geo([r[n]["rms_pct"] / base[n]["rms_pct"] for n in HELD_OUT if n in r])
+        out.append(f"| {setting} | " + " | ".join(f"{r[n]['rms_pct']:.3f} / {r[n]['final_pct']:.3f}" for n in names)
+                   + f" | {choose:.3f} | {held:.3f} |")
+    return "\n".join(out) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
+    args = ap.parse_args(argv)
+    paths = {n: args.kitti_root / rel for n, rel in EXTRACTS.items() if (args.kitti_root / rel).is_dir()}
+    if not all(n in paths for n in CHOOSE + HELD_OUT):
+        raise SystemExit(f"the sweep needs all three extracts under {args.kitti_root}")
+    rows = {}
+    for setting, (section, key, value) in SETTINGS.items():
+        cfg = Config()
+        if section:
+            setattr(getattr(cfg, section), key, value)
+        rows[setting] = {n: score(p, cfg) for n, p in paths.items()}
+        print(setting, {n: round(v["rms_pct"], 3) for n, v in rows[setting].items()}, flush=True)
+    write_atomic(args.out / "sweep_vo.json", json.dumps(rows, indent=2))
+    text = markdown(rows, list(paths))
+    write_atomic(args.out / "sweep_vo.md", text)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()
