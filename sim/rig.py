@@ -26,6 +26,9 @@ KITTI_BASELINE = 0.54
 R_VEH_CAM_NOMINAL = np.array([[0.0, 0.0, 1.0], [-1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
 #: The MuJoCo camera frame expressed in the computer-vision camera frame (and its own inverse).
 R_CV_MJ = np.diag([1.0, -1.0, -1.0])
+#: Smallest and largest image side (pixels) the renderer is asked for: a scenario's ``size`` and
+#: ``simulate --size`` alike (beyond 8192 MuJoCo's off-screen framebuffer fails or memory runs out).
+MIN_IMAGE_SIDE, MAX_IMAGE_SIDE = 16, 8192
 
 
 @dataclass(frozen=True)
@@ -45,8 +48,8 @@ class RigSpec:
     mount_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
-        if self.width < 16 or self.height < 16:
-            raise ValueError(f"image size {self.width}x{self.height} is too small")
+        if not (MIN_IMAGE_SIDE <= self.width <= MAX_IMAGE_SIDE and MIN_IMAGE_SIDE <= self.height <= MAX_IMAGE_SIDE):
+            raise ValueError(f"image size {self.width}x{self.height}: each side must be {MIN_IMAGE_SIDE} to {MAX_IMAGE_SIDE} pixels")
         if self.fx <= 0 or self.baseline <= 0:
             raise ValueError(f"focal length {self.fx} and baseline {self.baseline} must be positive")
 

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from sim.profile import SpeedLimits, TimingProfile, scripted_timing
-from sim.rig import KITTI_BASELINE, KITTI_FX, RigSpec
+from sim.rig import KITTI_BASELINE, KITTI_FX, MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, RigSpec
 from sim.route import Route, RouteBuilder
 from sim.vehicle import VehicleSpec
 from sim.world import WorldStyle
@@ -199,7 +199,7 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
     size = data.get("size", list(sc.size))
     if not (isinstance(size, list) and len(size) == 2):
         raise _err(path, "size must be [width, height]")
-    sc.size = (int(_num(path, "size[0]", size[0], 16, 8192)), int(_num(path, "size[1]", size[1], 16, 8192)))
+    sc.size = tuple(int(_num(path, f"size[{i}]", size[i], MIN_IMAGE_SIDE, MAX_IMAGE_SIDE)) for i in (0, 1))
     if "frames" in data:
         sc.frames = int(_num(path, "frames", data["frames"], 1))
     sc.start_heading_deg = _num(path, "start_heading_deg", data.get("start_heading_deg", 0.0))

@@ -18,6 +18,7 @@ app = typer.Typer(
     help="Stereo visual odometry with a non-holonomic constraint (NHC), and its MuJoCo testbench.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help: typer's rich panels print "<bool>" beside every flag
 )
 console = Console()
 err_console = Console(stderr=True, soft_wrap=True)  # no wrapping inside file names
@@ -131,31 +132,47 @@ def eval_cmd(
     console.print(f"files in {out}")
 
 
+def _parse_size(size: str) -> tuple[int, int]:
+    """``--size WxH``, each side within the simulator's limits (checked before MuJoCo is even imported)."""
+    from sim.rig import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE  # no MuJoCo in sim.rig
+
+    try:
+        w, h = (int(x) for x in size.lower().split("x"))
+    except ValueError:
+        _fail(StereoVOError(f"--size {size!r}: expected WxH, e.g. 1384x1032"))
+    if not (MIN_IMAGE_SIDE <= w <= MAX_IMAGE_SIDE and MIN_IMAGE_SIDE <= h <= MAX_IMAGE_SIDE):
+        _fail(StereoVOError(f"--size {size}: each side must be {MIN_IMAGE_SIDE} to {MAX_IMAGE_SIDE} pixels"))
+    return w, h
+
+
+def _simulator(what: str):
+    """``(sim.drive.simulate, SimulationError)``, or one line saying why MuJoCo cannot start."""
+    try:
+        from sim.drive import SimulationError, simulate as sim_simulate
+    except ImportError as exc:  # mujoco is an optional dependency of the estimator
+        _fail(StereoVOError(f"{what} needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    except (RuntimeError, OSError) as exc:  # MuJoCo refuses its GL backend at import (MUJOCO_GL=bogus)
+        gl = os.environ.get("MUJOCO_GL")
+        _fail(StereoVOError(f"MuJoCo cannot start with MUJOCO_GL={gl!r} ({exc}); use egl or osmesa, or unset MUJOCO_GL"))
+    return sim_simulate, SimulationError
+
+
 @app.command()
 def simulate(
     scenario: Path = typer.Argument(..., help="scenario file (TOML), e.g. scenarios/straight_200m.toml"),
-    out: Path = typer.Option(..., "--out", "-o", help="output root: <out>/<date>/<date>_drive_NNNN_sync"),
+    out: Path = typer.Option(..., "--out", "-o", help="output root: <out>/<date>/<date>_drive_NNNN_sync (an existing drive of the same scenario, seed and size is resumed)"),
     frames: Optional[int] = typer.Option(None, help="stop after this many frames"),
-    size: Optional[str] = typer.Option(None, help="image size WxH (default 1384x1032)"),
+    size: Optional[str] = typer.Option(None, metavar="WxH", help="image size WxH, each side 16 to 8192 pixels (default: the scenario's, usually 1384x1032)"),
     seed: Optional[int] = typer.Option(None, help="world seed (default: the scenario's)"),
     kitti_root: Optional[Path] = typer.Option(None, envvar="STEREOVO_KITTI", help="KITTI root for replay scenarios"),
     progress: bool = typer.Option(True, help="show a progress bar"),
 ) -> None:
     """Simulate a drive with the MuJoCo testbench, written in KITTI raw layout (resumable)."""
-    wh = None
-    if size is not None:
-        try:
-            w, h = (int(x) for x in size.lower().split("x"))
-            wh = (w, h)
-        except ValueError:
-            _fail(StereoVOError(f"--size {size!r}: expected WxH, e.g. 1384x1032"))
-    try:
-        from sim import simulate as sim_simulate
-    except ImportError as exc:  # mujoco is an optional dependency of the estimator
-        _fail(StereoVOError(f"the simulator needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    wh = None if size is None else _parse_size(size)
+    sim_simulate, SimulationError = _simulator("the simulator")
     try:
         drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root)
-    except (StereoVOError, ValueError, FileNotFoundError) as exc:
+    except (StereoVOError, SimulationError, ValueError, FileNotFoundError) as exc:
         _fail(exc)
     console.print(f"drive written to {escape(str(drive))}")
 
@@ -167,16 +184,13 @@ def demo(
     frames: Optional[int] = typer.Option(None, help="limit the drive to this many frames"),
 ) -> None:
     """Simulate a short residential drive, run VO and VO+NHC, print the table and write the figures."""
-    try:
-        from sim import simulate as sim_simulate
-    except ImportError as exc:
-        _fail(StereoVOError(f"the demo needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    sim_simulate, SimulationError = _simulator("the demo")
     console.print(f"[bold]1/2 simulating[/] {escape(scenario.name)} (cached in {escape(str(out / 'drive'))})")
     try:
         drive = sim_simulate(scenario, out / "drive", frames=frames, progress=True)
         console.print("[bold]2/2 estimating[/] VO and VO+NHC")
         run_drive(drive, out / "results", title=f"demo: {scenario.stem}")
-    except StereoVOError as exc:
+    except (StereoVOError, SimulationError, ValueError) as exc:
         _fail(exc)
 
 

@@ -276,6 +276,54 @@ def test_simulate_rejects_a_bad_size(tmp_path):
     assert r.exit_code == 2 and "WxH" in r.output
 
 
+@pytest.mark.parametrize("cmd", [["run"], ["simulate"], ["bench"], ["demo"]])
+def test_help_shows_flags_as_flags(cmd):
+    """typer's rich help printed "<bool>" beside --progress/--no-progress, --sim and even --help."""
+    r = invoke(*cmd, "--help")
+    assert r.exit_code == 0 and "<bool>" not in r.output, r.output
+    assert "--help " in r.output
+
+
+def test_help_states_the_size_limits():
+    assert "16 to 8192 pixels" in " ".join(invoke("simulate", "--help").output.split())
+
+
+@pytest.mark.parametrize("size", ["100000x100000", "20000x16", "8x8"])
+def test_simulate_refuses_sizes_beyond_the_cap_before_rendering(size, tmp_path, monkeypatch):
+    """Old code: 100000x100000 ended in a MemoryError and left a skeleton drive that blocked the same
+    --out; 20000x16 in a framebuffer error (the scenario file's 8192 cap was skipped by --size)."""
+    r = invoke("simulate", SCENARIOS / "turn_90.toml", "--out", tmp_path / "out", "--size", size, "--no-progress")
+    assert r.exit_code == 2, r.output
+    assert r.output.strip() == f"error: --size {size}: each side must be 16 to 8192 pixels"
+    assert not (tmp_path / "out").exists()
+    from sim.rig import RigSpec  # the Python API refuses it too, before any physics or rendering
+
+    w, h = (int(x) for x in size.split("x"))
+    with pytest.raises(ValueError, match="each side must be 16 to 8192 pixels"):
+        RigSpec(width=w, height=h)
+
+
+def test_simulate_with_another_seed_into_an_existing_drive_is_one_line(tmp_path):
+    """Old code: an uncaught SimulationError traceback. The drive's sim_meta.json is written by hand
+    (as the simulator writes it before the first image), so nothing is rendered."""
+    pytest.importorskip("sim.gl", reason="the simulator needs MuJoCo")
+    from sim.drive import simulator_version
+    from sim.kitti_writer import drive_dir
+    from sim.scenario import load_scenario
+
+    sc = load_scenario(SCENARIOS / "turn_90.toml")
+    drive = drive_dir(tmp_path, sc.date, sc.drive)
+    drive.mkdir(parents=True)
+    meta = {"fingerprint": sc.fingerprint(), "seed": sc.seed, "size": [346, 258], "simulator": simulator_version()}
+    (drive / "sim_meta.json").write_text(json.dumps(meta))
+    r = invoke("simulate", SCENARIOS / "turn_90.toml", "--out", tmp_path, "--size", "346x258", "--seed", sc.seed + 1,
+               "--no-progress")  # fmt: skip
+    assert r.exit_code == 2, r.output
+    lines = r.output.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: ") and "seed" in lines[0] and str(drive) in lines[0], r.output
+    assert sorted(p.name for p in drive.iterdir()) == ["sim_meta.json"]  # nothing rendered or written
+
+
 @pytest.mark.render
 def test_demo_runs_end_to_end(tmp_path):
     """The README's first command, shortened to 25 frames: simulate, run both, write table and figures."""
