@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import datetime as _dt
 import os
+import shutil
 from pathlib import Path
 from typing import Optional
 
@@ -52,7 +53,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     """
     from stereovo.datasets import open_dataset
     from stereovo.pipeline import load_motions, run, save_motions
-    from stereovo.report import print_results_table, write_run_report
+    from stereovo.report import check_out_folder, image_folders, print_results_table, read_metrics_json, replacing_folder, write_run_report
 
     config = _load_config(config_path)
     ds = open_dataset(drive)
@@ -60,22 +61,19 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         ds = ds.limit(first, frames)
     if ds.reference is None:
         raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
+    check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
     if not quiet:
         console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
-    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions)
-    out.mkdir(parents=True, exist_ok=True)
-    if motions is None:
-        save_motions(motions_file, result.motions)
-        fps_vo = len(ds) / result.vo_seconds
-        fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
-    else:  # the front end did not run: keep the speed the earlier run measured
-        from stereovo.report import read_metrics_json
-
+    if motions is not None:  # the front end will not run: keep the speed the earlier run measured
         old, _ = read_metrics_json(out / "metrics.json")
         fps_vo, fps_nhc = old["vo"].frames_per_second, old["vo_nhc"].frames_per_second
+    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions)
+    if motions is None:
+        fps_vo = len(ds) / result.vo_seconds
+        fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
     extra = {
         "config": config,
         "drive": str(drive.resolve()),
@@ -83,8 +81,16 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
         "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
     }
-    metrics = write_run_report(out, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
-                               result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
+    try:  # into a folder beside OUT, renamed into place when every file is written
+        with replacing_folder(out) as tmp:
+            if motions is None:
+                save_motions(tmp / "motions.npz", result.motions)
+            else:
+                shutil.copy2(motions_file, tmp / "motions.npz")
+            metrics = write_run_report(tmp, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
+                                       result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
+    except OSError as exc:
+        raise StereoVOError(f"results not written, {out} left as it was: {exc}") from exc
     if not quiet:
         print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console)
         if result.flagged:
@@ -96,7 +102,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
 @app.command("run")
 def run_cmd(
     drive: Path = typer.Argument(..., help="a KITTI raw drive (<date>/<date>_drive_NNNN_sync) or odometry sequence (sequences/XX)"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder (default: runs/<drive>-<time>)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder, replaced whole by this run's files (an earlier run's folder only; default: runs/<drive>-<time>)"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration (see stereovo/config.py)"),
     first: int = typer.Option(0, help="first frame"),
     frames: Optional[int] = typer.Option(None, help="number of frames (default: all)"),
@@ -114,7 +120,7 @@ def eval_cmd(
     poses: Path = typer.Argument(..., help="camera-0 poses, one line a frame (KITTI: 3x4 row-major; TUM: t x y z qx qy qz qw)"),
     reference: Path = typer.Option(..., "--reference", "-r", help="the drive whose reference scores them (raw drive or odometry sequence)"),
     fmt: str = typer.Option("kitti", "--format", "-f", help="kitti or tum"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder (default: runs/eval-<poses>-<time>)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder, replaced whole by this evaluation's files (an earlier run's folder only; default: runs/eval-<poses>-<time>)"),
     first: int = typer.Option(0, help="first frame of the drive the poses start at (as run --first)"),
     frames: Optional[int] = typer.Option(None, help="number of frames (as run --frames; default: all)"),
     name: str = typer.Option("estimate", help="the estimator's name in metrics.json and the figures"),

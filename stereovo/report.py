@@ -18,8 +18,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import fnmatch
 import json
 import math
+import os
+import secrets
+import shutil
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +34,7 @@ from rich.console import Console
 from rich.table import Table
 from scipy.spatial.transform import Rotation
 
+from stereovo.errors import StereoVOError
 from stereovo.evaluation import DriveMetrics, EpochErrors, drive_metrics, epoch_errors
 from stereovo.geometry import inv_T
 from stereovo.plotting import plot_errors, plot_trajectories, style
@@ -260,8 +267,6 @@ def write_run_report(
     meta.update(extra or {})
     if hasattr(meta.get("config"), "to_dict"):
         meta["config"] = meta["config"].to_dict()
-    write_metrics_json(out_dir / "metrics.json", metrics, meta)
-
     T_cam00_enu = inv_T(T_ref[0])
     for name, T in {"reference": T_ref, **estimates}.items():
         T = np.asarray(T, dtype=float)
@@ -270,7 +275,89 @@ def write_run_report(
     write_errors_csv(out_dir / "errors.csv", t, errors)
     plot_trajectories(out_dir / "trajectories.png", T_ref, estimates, f"{dataset_name}: trajectories")
     plot_errors(out_dir / "errors.png", errors, f"{dataset_name}: position errors against the reference")
+    write_metrics_json(out_dir / "metrics.json", metrics, meta)  # last: it stands for a complete folder
     return metrics
+
+
+# --- the results folder, checked first and replaced whole ---------------------------------------
+
+#: The names a run (or an eval) writes into its folder. An existing --out holding anything else is
+#: refused, never replaced: it is not an earlier run's results (``--out .``, a drive, a home folder).
+RESULT_FILES = ("metrics.json", "motions.npz", "errors.csv", "trajectories.png", "errors.png", "poses_*.txt", "poses_*.tum")
+
+
+def image_folders(dataset) -> list[Path]:
+    """The folders a dataset's images are in (raw drives: ``image_0X/data`` and ``image_0X``)."""
+    dirs = {Path(paths[0]).parent for paths in (dataset.left_paths, dataset.right_paths) if len(paths)}
+    return sorted(dirs | {d.parent for d in dirs if d.name == "data"})
+
+
+def check_out_folder(out: Path, inside_forbidden: Iterable[Path] = (), inputs: Iterable[Path] = ()) -> None:
+    """Refuse, before any compute, a results folder that cannot be written or must not be replaced.
+
+    ``out`` must be a folder (or not exist yet) holding nothing but :data:`RESULT_FILES`, must not
+    be or lie inside one of ``inside_forbidden`` (the image folders) nor hold one of ``inputs``, and
+    its nearest existing parent must let a folder be created in it (a real probe, so a read-only
+    filesystem is caught whoever runs it). Raises a one-line StereoVOError naming the path.
+    """
+    out = Path(out)
+    where = out.resolve()
+    if out.exists() and not out.is_dir():
+        raise StereoVOError(f"--out {out} is a file, not a folder: give a folder for the results")
+    for d in inside_forbidden:
+        d = Path(d).resolve()
+        if where == d or d in where.parents:
+            raise StereoVOError(f"--out {out} is inside the image folder {d}: put the results elsewhere")
+    for f in inputs:
+        f = Path(f).resolve()
+        if where == f or where in f.parents:
+            raise StereoVOError(f"--out {out} holds the input {f}, and the results folder is replaced whole: choose another --out")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir() if not (p.is_file() and any(fnmatch.fnmatch(p.name, pat) for pat in RESULT_FILES)))
+        if foreign:
+            more = f" (and {len(foreign) - 1} more)" if len(foreign) > 1 else ""
+            raise StereoVOError(f"--out {out} holds {foreign[0]!r}{more}, which no run writes; the results folder is "
+                                f"replaced whole, so choose another --out or empty it")  # fmt: skip
+    parent = where.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise StereoVOError(f"--out {out}: {parent} is a file, not a folder")
+    probe = parent / f".stereovo-probe-{secrets.token_hex(4)}"
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as exc:
+        raise StereoVOError(f"--out {out}: cannot create a folder in {parent} ({exc.strerror or exc})") from None
+
+
+@contextmanager
+def replacing_folder(out: Path) -> Iterator[Path]:
+    """A new hidden folder beside ``out`` to write the results into; it replaces ``out`` (an earlier
+    run's folder included) only when the block ends normally. On any exception, Ctrl-C included, it
+    is deleted and ``out`` is left exactly as it was (or absent), so no metrics.json ever stands
+    beside missing, truncated or older files. (A SIGKILL can leave the hidden ``.NAME.partial-*``.)"""
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}-{secrets.token_hex(3)}"
+    tmp = out.with_name(f".{out.name}.partial-{tag}")
+    tmp.mkdir()
+    try:
+        yield tmp
+        old = out.with_name(f".{out.name}.old-{tag}") if out.exists() else None
+        if old is not None:
+            os.rename(out, old)
+        try:
+            os.rename(tmp, out)
+        except BaseException:
+            if old is not None:
+                os.rename(old, out)
+            raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 # --- a benchmark -----------------------------------------------------------------------------------

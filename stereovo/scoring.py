@@ -129,13 +129,15 @@ def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: 
     """
     from stereovo.datasets import open_dataset
     from stereovo.evaluation import drive_metrics
-    from stereovo.report import write_run_report
+    from stereovo.report import check_out_folder, image_folders, replacing_folder, write_run_report
 
     ds = open_dataset(drive)
     if first or frames is not None:
         ds = ds.limit(first, frames)
     if ds.reference is None:
         raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
+    if out is not None:
+        check_out_folder(out, inside_forbidden=image_folders(ds), inputs=[poses_path])
     P, _, lines = read_pose_file(poses_path, fmt)
     what = f"{drive}" + (f" (frames {first}..{first + len(ds) - 1})" if first or frames is not None else "")
     check_pose_count(poses_path, lines, len(ds), what)
@@ -146,4 +148,8 @@ def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: 
     meta = {"command": "eval", "poses": str(Path(poses_path).resolve()), "pose_format": fmt, "drive": str(Path(drive).resolve()),
             "first_frame": first, "placement": "T_enu = T_ref[0] @ inv(P[0]) @ P (the reference's first camera-0 pose)"}  # fmt: skip
     meta.update(extra or {})
-    return write_run_report(out, Path(drive).name, ds.reference, {name: T_enu}, ds.timestamps, meta)
+    try:  # into a folder beside OUT, renamed into place when every file is written
+        with replacing_folder(out) as tmp:
+            return write_run_report(tmp, Path(drive).name, ds.reference, {name: T_enu}, ds.timestamps, meta)
+    except OSError as exc:
+        raise StereoVOError(f"results not written, {out} left as it was: {exc}") from exc

@@ -4,6 +4,7 @@ values; bad input ends in a clear message or a flagged epoch; `simulate` writes 
 from __future__ import annotations
 
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -284,8 +285,11 @@ def test_help_shows_flags_as_flags(cmd):
     assert "--help " in r.output
 
 
-def test_help_states_the_size_limits():
+def test_help_states_the_size_limits_and_that_out_is_replaced():
     assert "16 to 8192 pixels" in " ".join(invoke("simulate", "--help").output.split())
+    for cmd in ("run", "eval"):
+        text = " ".join(invoke(cmd, "--help").output.split())
+        assert "replaced whole" in text, (cmd, text)
 
 
 @pytest.mark.parametrize("size", ["100000x100000", "20000x16", "8x8"])
@@ -496,3 +500,143 @@ def test_broken_input_is_one_line_naming_the_culprit_with_exit_code_2(name, layo
     assert not out.exists()  # stopped before anything was written
     if extra:  # the configuration is checked before the drive is even opened
         assert "frames," not in r.stdout
+
+
+# -- the results folder: checked before the compute, written whole or not at all ----------------------
+
+
+def _old_results(out: Path) -> dict[str, bytes]:
+    """An earlier run's folder (what a run writes, with recognisable content)."""
+    out.mkdir(parents=True)
+    files = {"metrics.json": b'{"old": true}\n', "poses_vo.txt": b"old poses\n", "trajectories.png": b"old png"}
+    for name, data in files.items():
+        (out / name).write_bytes(data)
+    return files
+
+
+def _folder(out: Path) -> dict[str, bytes]:
+    return {p.name: p.read_bytes() for p in out.iterdir()}
+
+
+def _no_partial_left(parent: Path) -> None:
+    left = [p.name for p in parent.iterdir() if ".partial-" in p.name or ".old-" in p.name or ".stereovo-probe" in p.name]
+    assert not left, left
+
+
+@pytest.mark.kitti
+@pytest.mark.parametrize("fails", ["errors.csv", "trajectories.png", "ctrl-c"])
+@pytest.mark.parametrize("earlier", [True, False], ids=["over-an-earlier-run", "new-out"])
+def test_a_run_that_fails_while_writing_leaves_out_as_it_was(fails, earlier, kitti_odometry_seq, tmp_path, monkeypatch):
+    """Old code wrote metrics.json first, then the poses, the CSV and the figures into OUT itself: a
+    failure (full disk) or Ctrl-C midway left a complete-looking metrics.json beside missing files, or
+    a new metrics.json beside an earlier run's poses and figures."""
+    import stereovo.report as report
+
+    def boom(*args, **kwargs):
+        if fails == "ctrl-c":
+            raise KeyboardInterrupt
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report, "plot_trajectories" if fails != "errors.csv" else "write_errors_csv", boom)
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
+    out = tmp_path / "results" / "out"
+    before = _old_results(out) if earlier else None
+    r = runner.invoke(app, ["run", str(seq), "--out", str(out), "--no-progress"])
+    if fails == "ctrl-c":
+        assert r.exit_code != 0 and not isinstance(r.exception, OSError), r.output
+    else:
+        assert r.exit_code == 2, (r.output, r.exception)
+        assert "No space left on device" in r.stderr and str(out) in r.stderr and "left as it was" in r.stderr
+        assert len(r.stderr.strip().splitlines()) == 1
+    if earlier:
+        assert _folder(out) == before
+    else:
+        assert not out.exists()
+    _no_partial_left(out.parent)
+
+
+@pytest.mark.kitti
+def test_a_run_replaces_an_earlier_runs_folder_whole(kitti_odometry_seq, tmp_path):
+    """Old code wrote over the files one by one and kept whatever else the folder held."""
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
+    out = tmp_path / "out"
+    _old_results(out)
+    (out / "poses_libviso2.txt").write_text("an earlier run's extra estimator\n")
+    r = invoke("run", seq, "--out", out, "--no-progress")
+    assert r.exit_code == 0, r.output
+    assert "poses_libviso2.txt" not in _folder(out)
+    assert json.loads((out / "metrics.json").read_text())["vo"]["frames"] == 3
+    assert set(_folder(out)) == {*FILES, "poses_reference.tum"}
+    _no_partial_left(tmp_path)
+
+
+@pytest.mark.kitti
+def test_an_eval_that_fails_while_writing_leaves_out_as_it_was(kitti_odometry_seq, kitti, tmp_path, monkeypatch):
+    import stereovo.report as report
+
+    def boom(*args, **kwargs):
+        raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(report, "plot_errors", boom)
+    out = tmp_path / "out"
+    before = _old_results(out)
+    r = runner.invoke(app, ["eval", str(kitti / "anchors" / "libviso2" / "odometry_00.txt"), "--reference", str(kitti_odometry_seq),
+                            "--out", str(out)])  # fmt: skip
+    assert r.exit_code == 2, (r.output, r.exception)
+    assert "No space left on device" in r.stderr and str(out) in r.stderr
+    assert _folder(out) == before
+    _no_partial_left(tmp_path)
+
+
+def _unwritable(tmp_path: Path) -> Path:
+    """A folder in which nothing can be created: a read-only folder, or for root (who writes anywhere) /sys."""
+    if os.geteuid() == 0:
+        return Path("/sys") / "stereovo-out"
+    ro = tmp_path / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    return ro / "out"
+
+
+OUT_CASES = {
+    "an existing file": (lambda seq, tmp: tmp.joinpath("out.txt").write_text("x") and tmp / "out.txt", "is a file, not a folder"),
+    "a read-only location": (lambda seq, tmp: _unwritable(tmp), "cannot create a folder in"),
+    "inside the image folder": (lambda seq, tmp: seq / "image_0" / "out", "is inside the image folder"),
+    "a folder of other files": (lambda seq, tmp: tmp.joinpath("notes").mkdir() or tmp.joinpath("notes", "todo.txt").write_text("x")
+                                and tmp / "notes", "'todo.txt', which no run writes"),
+    "the drive itself": (lambda seq, tmp: seq, "'calib.txt' (and 3 more), which no run writes"),
+}  # fmt: skip
+
+
+@pytest.mark.kitti
+@pytest.mark.parametrize("case", list(OUT_CASES))
+def test_a_bad_out_is_refused_before_the_first_frame(case, kitti_odometry_seq, tmp_path, monkeypatch):
+    """Old code ran the whole VO pass first, then failed on OUT (FileExistsError, PermissionError
+    tracebacks), wrote the results among the images, or wrote them into any folder at all."""
+    import stereovo.pipeline as pipeline
+
+    def no_vo(*args, **kwargs):
+        raise AssertionError("the VO pass ran before OUT was checked")
+
+    monkeypatch.setattr(pipeline, "run", no_vo)
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
+    make, words = OUT_CASES[case]
+    out = make(seq, tmp_path)
+    before = sorted(p.name for p in seq.rglob("*"))
+    r = runner.invoke(app, ["run", str(seq), "--out", str(out), "--no-progress"])
+    assert r.exit_code == 2, (r.output, r.exception)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(f"error: --out {out}") and words in lines[0], r.stderr
+    assert sorted(p.name for p in seq.rglob("*")) == before
+
+
+@pytest.mark.kitti
+def test_eval_refuses_an_out_that_holds_the_poses_it_scores(kitti_odometry_seq, kitti, tmp_path):
+    """``eval runs/x/poses_vo.txt --out runs/x`` would replace the run being scored."""
+    run_dir = tmp_path / "x"
+    run_dir.mkdir()
+    poses = run_dir / "poses_vo.txt"
+    shutil.copy(kitti / "anchors" / "libviso2" / "odometry_00.txt", poses)
+    r = runner.invoke(app, ["eval", str(poses), "--reference", str(kitti_odometry_seq), "--out", str(run_dir)])
+    assert r.exit_code == 2 and "holds the input" in r.stderr and str(poses) in r.stderr, r.output
+    assert sorted(p.name for p in run_dir.iterdir()) == ["poses_vo.txt"]
