@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import os
 import shutil
 from pathlib import Path
@@ -45,11 +46,14 @@ def _default_out(name: str) -> Path:
 
 
 def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
-              progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False):
+              progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False,
+              initial_speed: Optional[float] = None):
     """Run both estimators on one drive and write the report folder; returns the metrics.
 
     ``reuse_motions``: take the front end's output from OUT/motions.npz of an earlier run (the
     filter and the evaluation run again, e.g. with another [nhc] configuration).
+    ``initial_speed`` (m/s, forward along camera z; default 0): the start of a drive without a
+    reference, whose metrics that need one are then None; a drive with a reference starts from it.
     """
     from stereovo.datasets import open_dataset
     from stereovo.pipeline import load_motions, run, save_motions
@@ -59,18 +63,23 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     ds = open_dataset(drive)
     if first or frames is not None:
         ds = ds.limit(first, frames)
-    if ds.reference is None:
-        raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
+    if initial_speed is not None and not math.isfinite(initial_speed):
+        raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
     check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
     if not quiet:
         console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
+        if ds.reference is None:
+            console.print(f"[yellow]no reference[/] (no poses file or OXTS): poses and motions only, starting at "
+                          f"{initial_speed or 0.0:g} m/s (--initial-speed)")  # fmt: skip
+        elif initial_speed is not None:
+            console.print("[yellow]--initial-speed ignored[/]: the drive's reference gives the initial velocity")
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
     if motions is not None:  # the front end will not run: keep the speed the earlier run measured
         old, _ = read_metrics_json(out / "metrics.json")
         fps_vo, fps_nhc = old["vo"].frames_per_second, old["vo_nhc"].frames_per_second
-    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions)
+    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions, initial_speed=initial_speed or 0.0)
     if motions is None:
         fps_vo = len(ds) / result.vo_seconds
         fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
@@ -80,7 +89,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         "flagged_epochs": [{"index": m.index, "status": m.status.value, "message": m.message} for m in result.flagged],
         "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
         "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
-    }
+        "initial_velocity": "the reference's first interval" if ds.reference is not None else
+                            f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
+    }  # fmt: skip
     try:  # into a folder beside OUT, renamed into place when every file is written
         with replacing_folder(out) as tmp:
             if motions is None:
@@ -92,7 +103,15 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     except OSError as exc:
         raise StereoVOError(f"results not written, {out} left as it was: {exc}") from exc
     if not quiet:
-        print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console)
+        from stereovo.report import NO_REFERENCE
+
+        print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console,
+                            caption=NO_REFERENCE if ds.reference is None else None)  # fmt: skip
+        if ds.reference is None:
+            from stereovo.evaluation import horizontal_distance
+
+            console.print(f"estimated horizontal path: VO {horizontal_distance(result.T_enu_vo):.1f} m, "
+                          f"VO+NHC {horizontal_distance(result.T_enu_vo_nhc):.1f} m")  # fmt: skip
         if result.flagged:
             console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {escape(result.flagged[0].message)}")
         console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
@@ -107,10 +126,11 @@ def run_cmd(
     first: int = typer.Option(0, help="first frame"),
     frames: Optional[int] = typer.Option(None, help="number of frames (default: all)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    initial_speed: Optional[float] = typer.Option(None, "--initial-speed", metavar="M_PER_S", help="speed at the first frame, forward along camera z, for a drive without a reference (no poses file or OXTS; default 0); a drive with one starts from it"),
 ) -> None:
-    """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures."""
+    """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures (a drive without a reference: the poses, motions.npz and trajectories.png, metrics that need a reference null)."""
     try:
-        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress)
+        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress, initial_speed=initial_speed)
     except StereoVOError as exc:
         _fail(exc)
 

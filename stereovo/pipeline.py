@@ -65,17 +65,19 @@ def start_velocity(ref: Reference, timestamps: np.ndarray) -> tuple[np.ndarray, 
     return velocity_from_translation(rel[:3, 3], dt), omega_from_euler(R_to_euler(rel[:3, :3]), dt)
 
 
-def start_state(dataset: StereoDataset) -> tuple[Reference, np.ndarray, np.ndarray]:
+def start_state(dataset: StereoDataset, initial_speed: float = 0.0) -> tuple[Reference, np.ndarray, np.ndarray]:
     """The reference (or a placement at the default georeference), and the initial v_c and omega_ec_c.
 
     The paper takes the initial position, velocity and attitude as known: they come from the
-    reference's first two epochs (zero where there is no reference).
+    reference's first two epochs. Where there is no reference, the car starts level, heading north,
+    at rest or at ``initial_speed`` (m/s) forward along camera z, without turning.
     """
     ref = dataset.reference
     if ref is None:
         n = len(dataset)
         T0 = np.tile(make_T(R_ENU_CAM_ODOMETRY, np.zeros(3)), (n, 1, 1))
-        return Reference(T0, DEFAULT_LLA0.copy(), source="none (placed at the default georeference)"), np.zeros(3), np.zeros(3)
+        placed = Reference(T0, DEFAULT_LLA0.copy(), source="none (placed at the default georeference)")
+        return placed, np.array([0.0, 0.0, float(initial_speed)]), np.zeros(3)
     return ref, *start_velocity(ref, np.asarray(dataset.timestamps))
 
 
@@ -155,12 +157,13 @@ def run_filter_enu(motions: list[Motion], ref: Reference, v0: np.ndarray, w0: np
 
 
 def run(dataset: StereoDataset, config: Config | None = None, progress: bool = True, name: str | None = None,
-        motions: list[Motion] | None = None) -> RunResult:
-    """Run VO (unless ``motions`` are given) and both estimators on a dataset."""
+        motions: list[Motion] | None = None, initial_speed: float = 0.0) -> RunResult:
+    """Run VO (unless ``motions`` are given) and both estimators on a dataset (``initial_speed``:
+    the forward speed at the first epoch where the dataset has no reference, see :func:`start_state`)."""
     config = config or Config()
     if len(dataset) < 2:
         raise StereoVOError(f"{dataset.root}: {len(dataset)} frame(s); a run needs at least 2")
-    ref, v0, w0 = start_state(dataset)
+    ref, v0, w0 = start_state(dataset, initial_speed)
     vo_seconds = float("nan")
     if motions is None:
         motions, vo_seconds = run_vo(dataset, config, progress)

@@ -37,14 +37,17 @@ def _save(fig: Figure, path: Path) -> Path:
 
 
 def plot_trajectories(
-    path: Path, T_enu_ref: np.ndarray, estimates: dict[str, np.ndarray], title: str = "Trajectories"
+    path: Path, T_enu_ref: np.ndarray | None, estimates: dict[str, np.ndarray], title: str = "Trajectories"
 ) -> Path:
-    """East/north plan view of the reference and each estimate, equal scale, start and end marked."""
+    """East/north plan view of the reference (if any) and each estimate, equal scale, start and end marked."""
     fig = Figure(figsize=(7.5, 7.0), layout="constrained")
     ax = fig.add_subplot()
-    p_ref = np.asarray(T_enu_ref)[:, :3, 3]
     tracks = [(style(name, i), np.asarray(T)[:, :3, 3], 2) for i, (name, T) in enumerate(estimates.items())]
-    tracks.append((REFERENCE_STYLE, p_ref, 3))  # the reference on top
+    if T_enu_ref is not None:
+        p_ref = np.asarray(T_enu_ref)[:, :3, 3]
+        tracks.append((REFERENCE_STYLE, p_ref, 3))  # the reference on top
+    else:
+        p_ref = tracks[0][1]
     for (colour, label), p, z in tracks:
         ax.plot(p[:, 0], p[:, 1], color=colour, lw=1.6, label=label, zorder=z)
         ax.plot(p[-1, 0], p[-1, 1], marker="o", ms=6, color=colour, mfc="white", ls="none", zorder=z + 2)

@@ -202,9 +202,9 @@ def read_metrics_json(path: Path) -> tuple[dict[str, DriveMetrics], dict[str, An
 # --- the terminal table ----------------------------------------------------------------------------
 
 
-def results_table(metrics: dict[str, DriveMetrics], title: str = "Results") -> Table:
-    """A rich table: one row per metric, one column per estimator."""
-    table = Table(title=title)
+def results_table(metrics: dict[str, DriveMetrics], title: str = "Results", caption: str | None = None) -> Table:
+    """A rich table: one row per metric, one column per estimator (``caption`` printed below it)."""
+    table = Table(title=title, caption=caption)
     table.add_column("Metric")
     for i, name in enumerate(metrics):
         table.add_column(style(name, i)[1], justify="right")
@@ -214,10 +214,20 @@ def results_table(metrics: dict[str, DriveMetrics], title: str = "Results") -> T
 
 
 def print_results_table(
-    metrics: dict[str, DriveMetrics], title: str = "Results", console: Console | None = None
+    metrics: dict[str, DriveMetrics], title: str = "Results", console: Console | None = None, caption: str | None = None
 ) -> None:
     """Print :func:`results_table` (to a new rich Console unless one is given)."""
-    (console or Console()).print(results_table(metrics, title))
+    (console or Console()).print(results_table(metrics, title, caption))
+
+
+#: What the terminal table and metrics.json say of a drive without a reference.
+NO_REFERENCE = "no reference (no poses file or OXTS): errors, distance and KITTI metrics not computed (null in metrics.json)"
+
+
+def unreferenced_metrics(frames: int, frames_per_second: float | None = None) -> DriveMetrics:
+    """An estimator's metrics on a drive without a reference: every number that needs one is None."""
+    blank = {f.name: None for f in dataclasses.fields(DriveMetrics)}
+    return DriveMetrics(**{**blank, "frames": int(frames), "frames_per_second": frames_per_second})
 
 
 # --- a run -----------------------------------------------------------------------------------------
@@ -226,7 +236,7 @@ def print_results_table(
 def write_run_report(
     out_dir: Path,
     dataset_name: str,
-    reference: Reference | np.ndarray,
+    reference: Reference | np.ndarray | None,
     estimates: dict[str, np.ndarray],
     timestamps: np.ndarray | None = None,
     extra: dict[str, Any] | None = None,
@@ -237,9 +247,14 @@ def write_run_report(
     ``timestamps`` are seconds per epoch (default 0.1 s steps); ``extra`` goes into metrics.json's
     ``meta`` (config, command, versions...; dataclasses and arrays are converted); ``frames_per_second``
     is the processing rate, one number for all estimators or one per name. Returns the metrics.
+
+    Without a reference (None) only the estimates' poses and the trajectory figure are written, and
+    every metric that needs a reference is None (:func:`unreferenced_metrics`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if reference is None:
+        return _write_unreferenced_report(out_dir, dataset_name, estimates, timestamps, extra, frames_per_second)
     T_ref = np.asarray(reference.T_enu_cam0 if isinstance(reference, Reference) else reference, dtype=float)
     n = len(T_ref)
     t = np.arange(n) * 0.1 if timestamps is None else np.asarray(timestamps, dtype=float)
@@ -275,6 +290,42 @@ def write_run_report(
     write_errors_csv(out_dir / "errors.csv", t, errors)
     plot_trajectories(out_dir / "trajectories.png", T_ref, estimates, f"{dataset_name}: trajectories")
     plot_errors(out_dir / "errors.png", errors, f"{dataset_name}: position errors against the reference")
+    write_metrics_json(out_dir / "metrics.json", metrics, meta)  # last: it stands for a complete folder
+    return metrics
+
+
+def _write_unreferenced_report(out_dir: Path, dataset_name: str, estimates: dict[str, np.ndarray], timestamps: np.ndarray | None,
+                               extra: dict[str, Any] | None, frames_per_second: dict[str, float] | float | None) -> dict[str, DriveMetrics]:
+    from stereovo.evaluation import horizontal_distance
+
+    first = np.asarray(next(iter(estimates.values())), dtype=float)
+    n = len(first)
+    t = np.arange(n) * 0.1 if timestamps is None else np.asarray(timestamps, dtype=float)
+    if len(t) != n or any(len(T) != n for T in estimates.values()):
+        raise ValueError(f"{len(t)} timestamps for estimates of {[len(T) for T in estimates.values()]} poses")
+    metrics = {name: unreferenced_metrics(n, frames_per_second.get(name) if isinstance(frames_per_second, dict) else frames_per_second)
+               for name in estimates}  # fmt: skip
+    meta: dict[str, Any] = {
+        "dataset": dataset_name,
+        "frames": n,
+        "duration_s": float(t[-1] - t[0]),
+        "estimators": list(estimates),
+        "reference_source": None,
+        "reference": NO_REFERENCE,
+        "path_length_m": {name: horizontal_distance(T) for name, T in estimates.items()},
+        "kitti_pose_frame": "camera 0 at epoch 0 (x right, y down, z forward)",
+        "tum_pose_frame": "placed by convention (no reference): origin camera 0 at epoch 0, x along its x (right), "
+                          "y along its z (forward), z up, the camera taken as level at epoch 0",
+    }  # fmt: skip
+    meta.update(extra or {})
+    if hasattr(meta.get("config"), "to_dict"):
+        meta["config"] = meta["config"].to_dict()
+    T_cam00_enu = inv_T(first[0])
+    for name, T in estimates.items():
+        T = np.asarray(T, dtype=float)
+        write_kitti_poses(out_dir / f"poses_{name}.txt", T_cam00_enu @ T)
+        write_tum_poses(out_dir / f"poses_{name}.tum", t, T)
+    plot_trajectories(out_dir / "trajectories.png", None, estimates, f"{dataset_name}: trajectories (no reference)")
     write_metrics_json(out_dir / "metrics.json", metrics, meta)  # last: it stands for a complete folder
     return metrics
 

@@ -640,3 +640,68 @@ def test_eval_refuses_an_out_that_holds_the_poses_it_scores(kitti_odometry_seq, 
     r = runner.invoke(app, ["eval", str(poses), "--reference", str(kitti_odometry_seq), "--out", str(run_dir)])
     assert r.exit_code == 2 and "holds the input" in r.stderr and str(poses) in r.stderr, r.output
     assert sorted(p.name for p in run_dir.iterdir()) == ["poses_vo.txt"]
+
+
+# -- drives without ground truth ---------------------------------------------------------------------
+
+REFERENCE_METRICS = METRIC_KEYS - {"frames", "frames_per_second"}
+
+
+@pytest.mark.kitti
+def test_run_on_a_drive_without_ground_truth_writes_poses_and_says_there_is_no_reference(kitti_odometry_seq, tmp_path):
+    """KITTI odometry 11-21 and a user's own drives have no poses/XX.txt. Old code refused them ("no
+    reference (OXTS or poses file) to evaluate against"). The VO and VO+NHC poses do not depend on the
+    reference: they are those of the same frames run with the poses file, to the files' precision."""
+    with_poses = _copy_odometry(kitti_odometry_seq, tmp_path / "with", frames=20)
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "without", frames=20)
+    shutil.rmtree(seq.parents[1] / "poses")
+    out = tmp_path / "out"
+    r = invoke("run", seq, "--out", out, "--frames", 15, "--initial-speed", 8.3, "--no-progress")
+    assert r.exit_code == 0, r.output
+    assert "no reference" in r.output and "not computed" in r.output and "estimated horizontal path" in r.output
+    names = {p.name for p in out.iterdir()}
+    assert names == {"metrics.json", "motions.npz", "trajectories.png", "poses_vo.txt", "poses_vo_nhc.txt", "poses_vo.tum",
+                     "poses_vo_nhc.tum"}  # fmt: skip
+    data = json.loads((out / "metrics.json").read_text())
+    assert data["meta"]["reference_source"] is None and "no reference" in data["meta"]["reference"]
+    assert "8.3 m/s" in data["meta"]["initial_velocity"]
+    for est in ("vo", "vo_nhc"):
+        m = data[est]
+        assert set(m) == METRIC_KEYS and m["frames"] == 15 and m["frames_per_second"] > 0
+        assert all(m[k] is None for k in REFERENCE_METRICS), {k: m[k] for k in REFERENCE_METRICS}
+        assert 8 < data["meta"]["path_length_m"][est] < 14
+        tum = np.loadtxt(out / f"poses_{est}.tum")
+        assert tum.shape == (15, 8) and np.all(np.isfinite(tum))
+    assert len(load_motions_npz(out)) == 15
+
+    r = invoke("run", with_poses, "--out", tmp_path / "ref", "--frames", 15, "--no-progress")
+    assert r.exit_code == 0, r.output
+    for est in ("vo", "vo_nhc"):
+        ours, theirs = (np.loadtxt(d / f"poses_{est}.txt") for d in (out, tmp_path / "ref"))
+        assert ours.shape == (15, 12) and np.allclose(ours, theirs, atol=1e-5), est
+
+
+def load_motions_npz(out: Path):
+    from stereovo.pipeline import load_motions
+
+    return load_motions(out / "motions.npz")
+
+
+def test_initial_speed_sets_the_start_of_a_drive_without_reference():
+    """Forward along camera z, no turn; old code had no way to give it (always zero)."""
+    from stereovo.pipeline import start_state
+
+    ds = type("NoRef", (), {"reference": None, "__len__": lambda self: 4})()
+    ref, v0, w0 = start_state(ds, 7.5)
+    assert np.allclose(v0, [0.0, 0.0, 7.5]) and np.allclose(w0, 0.0) and len(ref) == 4
+    assert np.allclose(start_state(ds)[1], 0.0)
+
+
+@pytest.mark.kitti
+def test_a_speed_that_is_no_number_is_refused_before_the_vo(kitti_odometry_seq, tmp_path, monkeypatch):
+    import stereovo.pipeline as pipeline
+
+    monkeypatch.setattr(pipeline, "run", lambda *a, **k: pytest.fail("the VO pass ran"))
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
+    r = runner.invoke(app, ["run", str(seq), "--out", str(tmp_path / "out"), "--initial-speed", "nan", "--no-progress"])
+    assert r.exit_code == 2 and "--initial-speed nan" in r.stderr, r.output
