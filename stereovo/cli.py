@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import datetime as _dt
+import math
 import os
+import shutil
 from pathlib import Path
 from typing import Optional
 
@@ -18,6 +20,7 @@ app = typer.Typer(
     help="Stereo visual odometry with a non-holonomic constraint (NHC), and its MuJoCo testbench.",
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help: typer's rich panels print "<bool>" beside every flag
 )
 console = Console()
 err_console = Console(stderr=True, soft_wrap=True)  # no wrapping inside file names
@@ -43,49 +46,72 @@ def _default_out(name: str) -> Path:
 
 
 def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
-              progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False):
+              progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False,
+              initial_speed: Optional[float] = None):
     """Run both estimators on one drive and write the report folder; returns the metrics.
 
     ``reuse_motions``: take the front end's output from OUT/motions.npz of an earlier run (the
     filter and the evaluation run again, e.g. with another [nhc] configuration).
+    ``initial_speed`` (m/s, forward along camera z; default 0): the start of a drive without a
+    reference, whose metrics that need one are then None; a drive with a reference starts from it.
     """
     from stereovo.datasets import open_dataset
     from stereovo.pipeline import load_motions, run, save_motions
-    from stereovo.report import print_results_table, write_run_report
+    from stereovo.report import check_out_folder, image_folders, print_results_table, read_metrics_json, replacing_folder, write_run_report
 
     config = _load_config(config_path)
     ds = open_dataset(drive)
     if first or frames is not None:
         ds = ds.limit(first, frames)
-    if ds.reference is None:
-        raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
+    if initial_speed is not None and not math.isfinite(initial_speed):
+        raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
+    check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
     if not quiet:
         console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
+        if ds.reference is None:
+            console.print(f"[yellow]no reference[/] (no poses file or OXTS): poses and motions only, starting at "
+                          f"{initial_speed or 0.0:g} m/s (--initial-speed)")  # fmt: skip
+        elif initial_speed is not None:
+            console.print("[yellow]--initial-speed ignored[/]: the drive's reference gives the initial velocity")
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
-    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions)
-    out.mkdir(parents=True, exist_ok=True)
-    if motions is None:
-        save_motions(motions_file, result.motions)
-        fps_vo = len(ds) / result.vo_seconds
-        fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
-    else:  # the front end did not run: keep the speed the earlier run measured
-        from stereovo.report import read_metrics_json
-
+    if motions is not None:  # the front end will not run: keep the speed the earlier run measured
         old, _ = read_metrics_json(out / "metrics.json")
         fps_vo, fps_nhc = old["vo"].frames_per_second, old["vo_nhc"].frames_per_second
+    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions, initial_speed=initial_speed or 0.0)
+    if motions is None:
+        fps_vo = len(ds) / result.vo_seconds
+        fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
     extra = {
         "config": config,
         "drive": str(drive.resolve()),
         "flagged_epochs": [{"index": m.index, "status": m.status.value, "message": m.message} for m in result.flagged],
         "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
         "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
-    }
-    metrics = write_run_report(out, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
-                               result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
+        "initial_velocity": "the reference's first interval" if ds.reference is not None else
+                            f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
+    }  # fmt: skip
+    try:  # into a folder beside OUT, renamed into place when every file is written
+        with replacing_folder(out) as tmp:
+            if motions is None:
+                save_motions(tmp / "motions.npz", result.motions)
+            else:
+                shutil.copy2(motions_file, tmp / "motions.npz")
+            metrics = write_run_report(tmp, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
+                                       result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
+    except OSError as exc:
+        raise StereoVOError(f"results not written, {out} left as it was: {exc}") from exc
     if not quiet:
-        print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console)
+        from stereovo.report import NO_REFERENCE
+
+        print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console,
+                            caption=NO_REFERENCE if ds.reference is None else None)  # fmt: skip
+        if ds.reference is None:
+            from stereovo.evaluation import horizontal_distance
+
+            console.print(f"estimated horizontal path: VO {horizontal_distance(result.T_enu_vo):.1f} m, "
+                          f"VO+NHC {horizontal_distance(result.T_enu_vo_nhc):.1f} m")  # fmt: skip
         if result.flagged:
             console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {escape(result.flagged[0].message)}")
         console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
@@ -95,15 +121,16 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
 @app.command("run")
 def run_cmd(
     drive: Path = typer.Argument(..., help="a KITTI raw drive (<date>/<date>_drive_NNNN_sync) or odometry sequence (sequences/XX)"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder (default: runs/<drive>-<time>)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder, replaced whole by this run's files (an earlier run's folder only; default: runs/<drive>-<time>)"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration (see stereovo/config.py)"),
     first: int = typer.Option(0, help="first frame"),
     frames: Optional[int] = typer.Option(None, help="number of frames (default: all)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    initial_speed: Optional[float] = typer.Option(None, "--initial-speed", metavar="M_PER_S", help="speed at the first frame, forward along camera z, for a drive without a reference (no poses file or OXTS; default 0); a drive with one starts from it"),
 ) -> None:
-    """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures."""
+    """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures (a drive without a reference: the poses, motions.npz and trajectories.png, metrics that need a reference null)."""
     try:
-        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress)
+        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress, initial_speed=initial_speed)
     except StereoVOError as exc:
         _fail(exc)
 
@@ -113,7 +140,7 @@ def eval_cmd(
     poses: Path = typer.Argument(..., help="camera-0 poses, one line a frame (KITTI: 3x4 row-major; TUM: t x y z qx qy qz qw)"),
     reference: Path = typer.Option(..., "--reference", "-r", help="the drive whose reference scores them (raw drive or odometry sequence)"),
     fmt: str = typer.Option("kitti", "--format", "-f", help="kitti or tum"),
-    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder (default: runs/eval-<poses>-<time>)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="results folder, replaced whole by this evaluation's files (an earlier run's folder only; default: runs/eval-<poses>-<time>)"),
     first: int = typer.Option(0, help="first frame of the drive the poses start at (as run --first)"),
     frames: Optional[int] = typer.Option(None, help="number of frames (as run --frames; default: all)"),
     name: str = typer.Option("estimate", help="the estimator's name in metrics.json and the figures"),
@@ -131,31 +158,47 @@ def eval_cmd(
     console.print(f"files in {out}")
 
 
+def _parse_size(size: str) -> tuple[int, int]:
+    """``--size WxH``, each side within the simulator's limits (checked before MuJoCo is even imported)."""
+    from sim.rig import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE  # no MuJoCo in sim.rig
+
+    try:
+        w, h = (int(x) for x in size.lower().split("x"))
+    except ValueError:
+        _fail(StereoVOError(f"--size {size!r}: expected WxH, e.g. 1384x1032"))
+    if not (MIN_IMAGE_SIDE <= w <= MAX_IMAGE_SIDE and MIN_IMAGE_SIDE <= h <= MAX_IMAGE_SIDE):
+        _fail(StereoVOError(f"--size {size}: each side must be {MIN_IMAGE_SIDE} to {MAX_IMAGE_SIDE} pixels"))
+    return w, h
+
+
+def _simulator(what: str):
+    """``(sim.drive.simulate, SimulationError)``, or one line saying why MuJoCo cannot start."""
+    try:
+        from sim.drive import SimulationError, simulate as sim_simulate
+    except ImportError as exc:  # mujoco is an optional dependency of the estimator
+        _fail(StereoVOError(f"{what} needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    except (RuntimeError, OSError) as exc:  # MuJoCo refuses its GL backend at import (MUJOCO_GL=bogus)
+        gl = os.environ.get("MUJOCO_GL")
+        _fail(StereoVOError(f"MuJoCo cannot start with MUJOCO_GL={gl!r} ({exc}); use egl or osmesa, or unset MUJOCO_GL"))
+    return sim_simulate, SimulationError
+
+
 @app.command()
 def simulate(
     scenario: Path = typer.Argument(..., help="scenario file (TOML), e.g. scenarios/straight_200m.toml"),
-    out: Path = typer.Option(..., "--out", "-o", help="output root: <out>/<date>/<date>_drive_NNNN_sync"),
+    out: Path = typer.Option(..., "--out", "-o", help="output root: <out>/<date>/<date>_drive_NNNN_sync (an existing drive of the same scenario, seed and size is resumed)"),
     frames: Optional[int] = typer.Option(None, help="stop after this many frames"),
-    size: Optional[str] = typer.Option(None, help="image size WxH (default 1384x1032)"),
+    size: Optional[str] = typer.Option(None, metavar="WxH", help="image size WxH, each side 16 to 8192 pixels (default: the scenario's, usually 1384x1032)"),
     seed: Optional[int] = typer.Option(None, help="world seed (default: the scenario's)"),
     kitti_root: Optional[Path] = typer.Option(None, envvar="STEREOVO_KITTI", help="KITTI root for replay scenarios"),
     progress: bool = typer.Option(True, help="show a progress bar"),
 ) -> None:
     """Simulate a drive with the MuJoCo testbench, written in KITTI raw layout (resumable)."""
-    wh = None
-    if size is not None:
-        try:
-            w, h = (int(x) for x in size.lower().split("x"))
-            wh = (w, h)
-        except ValueError:
-            _fail(StereoVOError(f"--size {size!r}: expected WxH, e.g. 1384x1032"))
-    try:
-        from sim import simulate as sim_simulate
-    except ImportError as exc:  # mujoco is an optional dependency of the estimator
-        _fail(StereoVOError(f"the simulator needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    wh = None if size is None else _parse_size(size)
+    sim_simulate, SimulationError = _simulator("the simulator")
     try:
         drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root)
-    except (StereoVOError, ValueError, FileNotFoundError) as exc:
+    except (StereoVOError, SimulationError, ValueError, FileNotFoundError) as exc:
         _fail(exc)
     console.print(f"drive written to {escape(str(drive))}")
 
@@ -167,16 +210,13 @@ def demo(
     frames: Optional[int] = typer.Option(None, help="limit the drive to this many frames"),
 ) -> None:
     """Simulate a short residential drive, run VO and VO+NHC, print the table and write the figures."""
-    try:
-        from sim import simulate as sim_simulate
-    except ImportError as exc:
-        _fail(StereoVOError(f"the demo needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
+    sim_simulate, SimulationError = _simulator("the demo")
     console.print(f"[bold]1/2 simulating[/] {escape(scenario.name)} (cached in {escape(str(out / 'drive'))})")
     try:
         drive = sim_simulate(scenario, out / "drive", frames=frames, progress=True)
         console.print("[bold]2/2 estimating[/] VO and VO+NHC")
         run_drive(drive, out / "results", title=f"demo: {scenario.stem}")
-    except StereoVOError as exc:
+    except (StereoVOError, SimulationError, ValueError) as exc:
         _fail(exc)
 
 

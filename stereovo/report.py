@@ -18,8 +18,14 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import fnmatch
 import json
 import math
+import os
+import secrets
+import shutil
+from collections.abc import Iterable, Iterator
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -28,6 +34,7 @@ from rich.console import Console
 from rich.table import Table
 from scipy.spatial.transform import Rotation
 
+from stereovo.errors import StereoVOError
 from stereovo.evaluation import DriveMetrics, EpochErrors, drive_metrics, epoch_errors
 from stereovo.geometry import inv_T
 from stereovo.plotting import plot_errors, plot_trajectories, style
@@ -195,9 +202,9 @@ def read_metrics_json(path: Path) -> tuple[dict[str, DriveMetrics], dict[str, An
 # --- the terminal table ----------------------------------------------------------------------------
 
 
-def results_table(metrics: dict[str, DriveMetrics], title: str = "Results") -> Table:
-    """A rich table: one row per metric, one column per estimator."""
-    table = Table(title=title)
+def results_table(metrics: dict[str, DriveMetrics], title: str = "Results", caption: str | None = None) -> Table:
+    """A rich table: one row per metric, one column per estimator (``caption`` printed below it)."""
+    table = Table(title=title, caption=caption)
     table.add_column("Metric")
     for i, name in enumerate(metrics):
         table.add_column(style(name, i)[1], justify="right")
@@ -207,10 +214,20 @@ def results_table(metrics: dict[str, DriveMetrics], title: str = "Results") -> T
 
 
 def print_results_table(
-    metrics: dict[str, DriveMetrics], title: str = "Results", console: Console | None = None
+    metrics: dict[str, DriveMetrics], title: str = "Results", console: Console | None = None, caption: str | None = None
 ) -> None:
     """Print :func:`results_table` (to a new rich Console unless one is given)."""
-    (console or Console()).print(results_table(metrics, title))
+    (console or Console()).print(results_table(metrics, title, caption))
+
+
+#: What the terminal table and metrics.json say of a drive without a reference.
+NO_REFERENCE = "no reference (no poses file or OXTS): errors, distance and KITTI metrics not computed (null in metrics.json)"
+
+
+def unreferenced_metrics(frames: int, frames_per_second: float | None = None) -> DriveMetrics:
+    """An estimator's metrics on a drive without a reference: every number that needs one is None."""
+    blank = {f.name: None for f in dataclasses.fields(DriveMetrics)}
+    return DriveMetrics(**{**blank, "frames": int(frames), "frames_per_second": frames_per_second})
 
 
 # --- a run -----------------------------------------------------------------------------------------
@@ -219,7 +236,7 @@ def print_results_table(
 def write_run_report(
     out_dir: Path,
     dataset_name: str,
-    reference: Reference | np.ndarray,
+    reference: Reference | np.ndarray | None,
     estimates: dict[str, np.ndarray],
     timestamps: np.ndarray | None = None,
     extra: dict[str, Any] | None = None,
@@ -230,9 +247,14 @@ def write_run_report(
     ``timestamps`` are seconds per epoch (default 0.1 s steps); ``extra`` goes into metrics.json's
     ``meta`` (config, command, versions...; dataclasses and arrays are converted); ``frames_per_second``
     is the processing rate, one number for all estimators or one per name. Returns the metrics.
+
+    Without a reference (None) only the estimates' poses and the trajectory figure are written, and
+    every metric that needs a reference is None (:func:`unreferenced_metrics`).
     """
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
+    if reference is None:
+        return _write_unreferenced_report(out_dir, dataset_name, estimates, timestamps, extra, frames_per_second)
     T_ref = np.asarray(reference.T_enu_cam0 if isinstance(reference, Reference) else reference, dtype=float)
     n = len(T_ref)
     t = np.arange(n) * 0.1 if timestamps is None else np.asarray(timestamps, dtype=float)
@@ -260,8 +282,6 @@ def write_run_report(
     meta.update(extra or {})
     if hasattr(meta.get("config"), "to_dict"):
         meta["config"] = meta["config"].to_dict()
-    write_metrics_json(out_dir / "metrics.json", metrics, meta)
-
     T_cam00_enu = inv_T(T_ref[0])
     for name, T in {"reference": T_ref, **estimates}.items():
         T = np.asarray(T, dtype=float)
@@ -270,7 +290,125 @@ def write_run_report(
     write_errors_csv(out_dir / "errors.csv", t, errors)
     plot_trajectories(out_dir / "trajectories.png", T_ref, estimates, f"{dataset_name}: trajectories")
     plot_errors(out_dir / "errors.png", errors, f"{dataset_name}: position errors against the reference")
+    write_metrics_json(out_dir / "metrics.json", metrics, meta)  # last: it stands for a complete folder
     return metrics
+
+
+def _write_unreferenced_report(out_dir: Path, dataset_name: str, estimates: dict[str, np.ndarray], timestamps: np.ndarray | None,
+                               extra: dict[str, Any] | None, frames_per_second: dict[str, float] | float | None) -> dict[str, DriveMetrics]:
+    from stereovo.evaluation import horizontal_distance
+
+    first = np.asarray(next(iter(estimates.values())), dtype=float)
+    n = len(first)
+    t = np.arange(n) * 0.1 if timestamps is None else np.asarray(timestamps, dtype=float)
+    if len(t) != n or any(len(T) != n for T in estimates.values()):
+        raise ValueError(f"{len(t)} timestamps for estimates of {[len(T) for T in estimates.values()]} poses")
+    metrics = {name: unreferenced_metrics(n, frames_per_second.get(name) if isinstance(frames_per_second, dict) else frames_per_second)
+               for name in estimates}  # fmt: skip
+    meta: dict[str, Any] = {
+        "dataset": dataset_name,
+        "frames": n,
+        "duration_s": float(t[-1] - t[0]),
+        "estimators": list(estimates),
+        "reference_source": None,
+        "reference": NO_REFERENCE,
+        "path_length_m": {name: horizontal_distance(T) for name, T in estimates.items()},
+        "kitti_pose_frame": "camera 0 at epoch 0 (x right, y down, z forward)",
+        "tum_pose_frame": "placed by convention (no reference): origin camera 0 at epoch 0, x along its x (right), "
+                          "y along its z (forward), z up, the camera taken as level at epoch 0",
+    }  # fmt: skip
+    meta.update(extra or {})
+    if hasattr(meta.get("config"), "to_dict"):
+        meta["config"] = meta["config"].to_dict()
+    T_cam00_enu = inv_T(first[0])
+    for name, T in estimates.items():
+        T = np.asarray(T, dtype=float)
+        write_kitti_poses(out_dir / f"poses_{name}.txt", T_cam00_enu @ T)
+        write_tum_poses(out_dir / f"poses_{name}.tum", t, T)
+    plot_trajectories(out_dir / "trajectories.png", None, estimates, f"{dataset_name}: trajectories (no reference)")
+    write_metrics_json(out_dir / "metrics.json", metrics, meta)  # last: it stands for a complete folder
+    return metrics
+
+
+# --- the results folder, checked first and replaced whole ---------------------------------------
+
+#: The names a run (or an eval) writes into its folder. An existing --out holding anything else is
+#: refused, never replaced: it is not an earlier run's results (``--out .``, a drive, a home folder).
+RESULT_FILES = ("metrics.json", "motions.npz", "errors.csv", "trajectories.png", "errors.png", "poses_*.txt", "poses_*.tum")
+
+
+def image_folders(dataset) -> list[Path]:
+    """The folders a dataset's images are in (raw drives: ``image_0X/data`` and ``image_0X``)."""
+    dirs = {Path(paths[0]).parent for paths in (dataset.left_paths, dataset.right_paths) if len(paths)}
+    return sorted(dirs | {d.parent for d in dirs if d.name == "data"})
+
+
+def check_out_folder(out: Path, inside_forbidden: Iterable[Path] = (), inputs: Iterable[Path] = ()) -> None:
+    """Refuse, before any compute, a results folder that cannot be written or must not be replaced.
+
+    ``out`` must be a folder (or not exist yet) holding nothing but :data:`RESULT_FILES`, must not
+    be or lie inside one of ``inside_forbidden`` (the image folders) nor hold one of ``inputs``, and
+    its nearest existing parent must let a folder be created in it (a real probe, so a read-only
+    filesystem is caught whoever runs it). Raises a one-line StereoVOError naming the path.
+    """
+    out = Path(out)
+    where = out.resolve()
+    if out.exists() and not out.is_dir():
+        raise StereoVOError(f"--out {out} is a file, not a folder: give a folder for the results")
+    for d in inside_forbidden:
+        d = Path(d).resolve()
+        if where == d or d in where.parents:
+            raise StereoVOError(f"--out {out} is inside the image folder {d}: put the results elsewhere")
+    for f in inputs:
+        f = Path(f).resolve()
+        if where == f or where in f.parents:
+            raise StereoVOError(f"--out {out} holds the input {f}, and the results folder is replaced whole: choose another --out")
+    if out.is_dir():
+        foreign = sorted(p.name for p in out.iterdir() if not (p.is_file() and any(fnmatch.fnmatch(p.name, pat) for pat in RESULT_FILES)))
+        if foreign:
+            more = f" (and {len(foreign) - 1} more)" if len(foreign) > 1 else ""
+            raise StereoVOError(f"--out {out} holds {foreign[0]!r}{more}, which no run writes; the results folder is "
+                                f"replaced whole, so choose another --out or empty it")  # fmt: skip
+    parent = where.parent
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise StereoVOError(f"--out {out}: {parent} is a file, not a folder")
+    probe = parent / f".stereovo-probe-{secrets.token_hex(4)}"
+    try:
+        probe.mkdir()
+        probe.rmdir()
+    except OSError as exc:
+        raise StereoVOError(f"--out {out}: cannot create a folder in {parent} ({exc.strerror or exc})") from None
+
+
+@contextmanager
+def replacing_folder(out: Path) -> Iterator[Path]:
+    """A new hidden folder beside ``out`` to write the results into; it replaces ``out`` (an earlier
+    run's folder included) only when the block ends normally. On any exception, Ctrl-C included, it
+    is deleted and ``out`` is left exactly as it was (or absent), so no metrics.json ever stands
+    beside missing, truncated or older files. (A SIGKILL can leave the hidden ``.NAME.partial-*``.)"""
+    out = Path(out).resolve()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tag = f"{os.getpid()}-{secrets.token_hex(3)}"
+    tmp = out.with_name(f".{out.name}.partial-{tag}")
+    tmp.mkdir()
+    try:
+        yield tmp
+        old = out.with_name(f".{out.name}.old-{tag}") if out.exists() else None
+        if old is not None:
+            os.rename(out, old)
+        try:
+            os.rename(tmp, out)
+        except BaseException:
+            if old is not None:
+                os.rename(old, out)
+            raise
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if old is not None:
+        shutil.rmtree(old, ignore_errors=True)
 
 
 # --- a benchmark -----------------------------------------------------------------------------------
