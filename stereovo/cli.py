@@ -201,6 +201,9 @@ def simulate(
     except (StereoVOError, SimulationError, ValueError, FileNotFoundError) as exc:
         _fail(exc)
     console.print(f"drive written to {escape(str(drive))}")
+    n_written = len(sorted((Path(drive) / "image_00" / "data").glob("*.png")))
+    if frames is not None and n_written > frames:  # simulate never deletes frames already rendered
+        console.print(f"note: --frames {frames}, but the drive already held {n_written} frames; all {n_written} are kept")
 
 
 @app.command()

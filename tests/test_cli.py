@@ -270,6 +270,11 @@ def test_simulate_writes_a_drive_the_reader_opens(tmp_path):
     ds = open_dataset(drive)
     assert len(ds) == 4 and (ds.rig.width, ds.rig.height) == (346, 258)
     assert ds.reference is not None and len(ds.reference) == 4
+    # fewer frames into the same drive: nothing is deleted, and the command says what it kept
+    r = invoke("simulate", SCENARIOS / "turn_90.toml", "--out", tmp_path, "--frames", 2, "--size", "346x258", "--no-progress")
+    assert r.exit_code == 0, r.output
+    assert "already held 4 frames; all 4 are kept" in " ".join(r.output.split())
+    assert len(open_dataset(drive)) == 4
 
 
 def test_simulate_rejects_a_bad_size(tmp_path):
