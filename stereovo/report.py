@@ -194,9 +194,12 @@ def write_metrics_json(path: Path, metrics: dict[str, DriveMetrics], meta: dict[
 
 def read_metrics_json(path: Path) -> tuple[dict[str, DriveMetrics], dict[str, Any]]:
     """The estimators' metrics and the metadata of a run's ``metrics.json``."""
-    data = json.loads(Path(path).read_text())
-    meta = data.pop("meta", {})
-    return {name: DriveMetrics.from_dict(d) for name, d in data.items()}, meta
+    try:
+        data = json.loads(Path(path).read_text())
+        meta = data.pop("meta", {})
+        return {name: DriveMetrics.from_dict(d) for name, d in data.items()}, meta
+    except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
+        raise StereoVOError(f"{path}: not a readable metrics.json of a run ({exc})") from exc
 
 
 # --- the terminal table ----------------------------------------------------------------------------

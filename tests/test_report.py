@@ -229,3 +229,17 @@ def test_bench_report(tmp_path, run):
     assert d["paper_drive"] == "2011_09_30_drive_0018" and d["paper"]["vo_nhc"]["horizontal_rms_m"] == 4.92
     assert DriveMetrics.from_dict(d["ours"]["vo"]) == metrics["vo"]
     assert summary["drives"]["straight_200m"]["paper"] is None
+
+
+def test_an_unreadable_metrics_json_is_one_error_naming_the_file(tmp_path):
+    from stereovo.errors import StereoVOError
+    from stereovo.report import read_metrics_json
+
+    for text in (None, "{not json", '{"vo": {"east_rms_m": 1}}'):
+        p = tmp_path / "metrics.json"
+        if text is None:
+            p.unlink(missing_ok=True)
+        else:
+            p.write_text(text)
+        with pytest.raises(StereoVOError, match="metrics.json"):
+            read_metrics_json(p)
