@@ -41,7 +41,7 @@ def find_raw_drives(root: Path) -> dict[str, Path]:
 def bench_kitti(root: Path, out: Path, config: Path | None = None, console: Console | None = None,
                 scratch: Path = Path("runs") / "bench-kitti", reuse_motions: bool = False) -> dict[str, Path]:
     """Run the paper's three drives where present under ``root`` (and any other raw drive found)."""
-    from stereovo.cli import run_drive
+    from stereovo.app import run_drive
     from stereovo.report import paper_key_for, write_bench_report
 
     console = console or Console()
@@ -71,7 +71,7 @@ TARGET_RATIO = 0.5
 def rate_diagnostics(drive: Path, run_dir: Path, config: Path | None) -> dict:
     """What limits NHC on a drive: VO's and the filter's lateral-velocity and yaw-rate errors against
     the exact truth, on the epochs where NHC was applied, and the heading error at the end."""
-    from stereovo.cli import _load_config
+    from stereovo.app import load_config as _load_config
     from stereovo.datasets import open_dataset
     from stereovo.evaluation import rate_errors
     from stereovo.pipeline import load_motions, run
@@ -180,7 +180,7 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables."""
     from sim import simulate as sim_simulate
 
-    from stereovo.cli import run_drive
+    from stereovo.app import run_drive
     from stereovo.report import paper_key_for, write_bench_report
 
     console = console or Console()
@@ -330,7 +330,7 @@ def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, cons
     OUT/poses/<estimator>/XX.txt. The run folders (motions, figures, CSV) stay in ``scratch``."""
     import json
 
-    from stereovo.cli import _load_config, run_drive
+    from stereovo.app import load_config as _load_config, run_drive
     from stereovo.evaluation import kitti_overall_error
     from stereovo.report import _json_default
 

@@ -2,10 +2,7 @@
 
 from __future__ import annotations
 
-import datetime as _dt
-import math
 import os
-import shutil
 from pathlib import Path
 from typing import Optional
 
@@ -14,6 +11,8 @@ from rich.console import Console
 from rich.markup import escape
 from rich.text import Text
 
+from stereovo.app import default_out as _default_out
+from stereovo.app import run_drive
 from stereovo.errors import StereoVOError
 
 app = typer.Typer(
@@ -33,89 +32,6 @@ def _fail(exc: Exception) -> None:
     "[speed]" or a path with brackets must print as written (markup would delete or choke on them)."""
     err_console.print(Text.assemble(("error:", "bold red"), " ", str(exc)), highlight=False)
     raise typer.Exit(2)
-
-
-def _load_config(path: Optional[Path]):
-    from stereovo.config import Config
-
-    return Config.from_toml(path) if path is not None else Config()
-
-
-def _default_out(name: str) -> Path:
-    return Path("runs") / f"{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}"
-
-
-def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
-              progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False,
-              initial_speed: Optional[float] = None):
-    """Run both estimators on one drive and write the report folder; returns the metrics.
-
-    ``reuse_motions``: take the front end's output from OUT/motions.npz of an earlier run (the
-    filter and the evaluation run again, e.g. with another [nhc] configuration).
-    ``initial_speed`` (m/s, forward along camera z; default 0): the start of a drive without a
-    reference, whose metrics that need one are then None; a drive with a reference starts from it.
-    """
-    from stereovo.datasets import open_dataset
-    from stereovo.pipeline import load_motions, run, save_motions
-    from stereovo.report import check_out_folder, image_folders, print_results_table, read_metrics_json, replacing_folder, write_run_report
-
-    config = _load_config(config_path)
-    ds = open_dataset(drive)
-    if first or frames is not None:
-        ds = ds.limit(first, frames)
-    if initial_speed is not None and not math.isfinite(initial_speed):
-        raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
-    check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
-    if not quiet:
-        console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
-                      f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
-        if ds.reference is None:
-            console.print(f"[yellow]no reference[/] (no poses file or OXTS): poses and motions only, starting at "
-                          f"{initial_speed or 0.0:g} m/s (--initial-speed)")  # fmt: skip
-        elif initial_speed is not None:
-            console.print("[yellow]--initial-speed ignored[/]: the drive's reference gives the initial velocity")
-    motions_file = out / "motions.npz"
-    motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
-    if motions is not None:  # the front end will not run: keep the speed the earlier run measured
-        old, _ = read_metrics_json(out / "metrics.json")
-        fps_vo, fps_nhc = old["vo"].frames_per_second, old["vo_nhc"].frames_per_second
-    result = run(ds, config, progress=progress, name=title or drive.name, motions=motions, initial_speed=initial_speed or 0.0)
-    if motions is None:
-        fps_vo = len(ds) / result.vo_seconds
-        fps_nhc = len(ds) / (result.vo_seconds + result.filter_seconds)
-    extra = {
-        "config": config,
-        "drive": str(drive.resolve()),
-        "flagged_epochs": [{"index": m.index, "status": m.status.value, "message": m.message} for m in result.flagged],
-        "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
-        "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
-        "initial_velocity": "the reference's first interval" if ds.reference is not None else
-                            f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
-    }  # fmt: skip
-    try:  # into a folder beside OUT, renamed into place when every file is written
-        with replacing_folder(out) as tmp:
-            if motions is None:
-                save_motions(tmp / "motions.npz", result.motions)
-            else:
-                shutil.copy2(motions_file, tmp / "motions.npz")
-            metrics = write_run_report(tmp, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
-                                       result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
-    except OSError as exc:
-        raise StereoVOError(f"results not written, {out} left as it was: {exc}") from exc
-    if not quiet:
-        from stereovo.report import NO_REFERENCE
-
-        print_results_table(metrics, title=f"{title or drive.name}: {len(ds)} frames", console=console,
-                            caption=NO_REFERENCE if ds.reference is None else None)  # fmt: skip
-        if ds.reference is None:
-            from stereovo.evaluation import horizontal_distance
-
-            console.print(f"estimated horizontal path: VO {horizontal_distance(result.T_enu_vo):.1f} m, "
-                          f"VO+NHC {horizontal_distance(result.T_enu_vo_nhc):.1f} m")  # fmt: skip
-        if result.flagged:
-            console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {escape(result.flagged[0].message)}")
-        console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
-    return metrics
 
 
 @app.command("run")
