@@ -3,10 +3,10 @@
 Eq. 4 propagates independent pixel noise. Errors common to every feature of a frame pair (the
 rectification's own error, each camera's exposure, the tracker's response to a whole image) do not
 average out over the features and leave no trace in the residuals. On the clean simulated drives
-they are absent and R_pnp is close to the real error; on KITTI they are most of it. On raw 0039 an
-epoch's yaw angle errs by 0.19 mrad and its lateral translation by 4.7 mm (std against OXTS), where
-eq. 4 says 0.04 mrad and 0.76 mm; and the two errors are measured nearly uncorrelated (+0.19) where
-R_pnp claims -0.87 (results/kitti/vo_bias.md). Through that claimed correlation every NHC update
+they are absent and R_pnp is within a factor of 2 of the real error; on KITTI they are most of it. On raw 0039 an
+epoch's yaw angle errs by 0.19 mrad and its lateral translation by 4.8 mm (std against OXTS), where
+eq. 4 says 0.04 mrad and 0.7 mm; and the two errors are measured nearly uncorrelated (+0.17) where
+R_pnp claims -0.88 (results/kitti/vo_bias.md). Through that claimed correlation every NHC update
 then turns a lateral-velocity error into a yaw-rate correction it does not deserve, and NHC makes the
 drive worse (issue: NHC on real drives).
 
@@ -23,7 +23,7 @@ along VO's own error structure (the lateral-translation / yaw ambiguity that R_p
 describes) is exactly what the paper's NHC removes through that correlation, and must keep it.
 The model error added to R_pnp is a floor sigma_t^2 on each translation component (PNP_PARAM_ORDER),
 sigma_t = sigma_v dt. NHC observes no rotation error; a rotation floor in the ratio measured on raw
-0039 (0.19 mrad / 4.7 mm = 0.04 rad/m; 0.02 and 0.08 tried too) changed no figure on any real or
+0039 (0.19 mrad / 4.8 mm = 0.04 rad/m; 0.02 and 0.08 tried too) changed no figure on any real or
 simulated drive to two digits, so there is none. The estimate uses past epochs only, and is zero
 until ``min_epochs`` NHC epochs have been seen, so a drive whose VO is as good as R_pnp says (the
 clean world) keeps the paper's filter.
