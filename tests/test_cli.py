@@ -133,7 +133,6 @@ def test_error_messages_print_square_brackets_as_written(tmp_path):
     assert "Traceback" not in r.output and "MarkupError" not in r.output
 
 
-@pytest.mark.render
 # -- stereovo eval -----------------------------------------------------------------------------------
 
 
