@@ -49,7 +49,10 @@ def test_interrupted_run_leaves_a_readable_drive_and_resumes(tmp_path):
     with pytest.raises(KeyboardInterrupt):
         simulate(scenario_path("s_curve"), tmp_path, frames=12, size=SIZE, progress=False, on_frame=stop_at_7)
     drive = tmp_path / "2030_01_01" / "2030_01_01_drive_0001_sync"
-    ds = KittiRaw(drive)  # consistent: as many OXTS packets and timestamps as image pairs
+    from stereovo.datasets.kitti_raw import IncompleteDriveWarning
+
+    with pytest.warns(IncompleteDriveWarning):  # a run on it is told the drive stopped early
+        ds = KittiRaw(drive)  # consistent: as many OXTS packets and timestamps as image pairs
     assert 6 <= len(ds) <= 8
     simulate(scenario_path("s_curve"), tmp_path, frames=12, size=SIZE, progress=False)
     assert len(KittiRaw(drive)) == 12
