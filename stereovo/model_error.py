@@ -37,6 +37,11 @@ import numpy as np
 
 #: sigma of a Gaussian over its median absolute deviation
 MAD_TO_SIGMA = 1.4826
+#: the spread must exceed R_pnp's prediction by this factor (in variance) to count: the MAD of n
+#: Gaussian samples estimates sigma^2 with a relative standard error of about 2.5 / sqrt(n), 0.25 at
+#: n = 100, so below 1.5 S_0 the excess is not told from the estimate's own noise (2 standard
+#: errors); a chance excess would otherwise dilute an R_pnp that is right
+SIGNIFICANT_EXCESS = 1.5
 
 
 class ModelErrorEstimate:
@@ -53,8 +58,11 @@ class ModelErrorEstimate:
         if len(self._y) < self.min_epochs:
             return 0.0
         y = np.asarray(self._y)
-        spread = MAD_TO_SIGMA * float(np.median(np.abs(y - np.median(y))))
-        excess = spread**2 - float(np.median(self._S0))
+        spread2 = (MAD_TO_SIGMA * float(np.median(np.abs(y - np.median(y))))) ** 2
+        S0 = float(np.median(self._S0))
+        if spread2 < SIGNIFICANT_EXCESS * S0:  # as R_pnp predicts, within the estimate's own noise
+            return 0.0
+        excess = spread2 - S0
         return float(np.sqrt(max(excess, 0.0)))
 
     def floor(self, dt: float) -> np.ndarray:

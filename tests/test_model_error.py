@@ -31,7 +31,7 @@ def test_estimate_is_zero_where_the_innovations_are_as_predicted():
     est = ModelErrorEstimate(window=100, min_epochs=10)
     for y in rng.normal(0.0, np.sqrt(S0), 100):
         est.add(y, S0)
-    assert est.lateral_velocity_sigma < 0.5 * np.sqrt(S0)  # a chance excess, far below the 0.04 above
+    assert est.lateral_velocity_sigma == 0.0  # within the estimate's own noise of what R_pnp predicts
 
 
 def test_estimate_waits_for_min_epochs_and_ignores_non_finite_samples():
