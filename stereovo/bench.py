@@ -8,6 +8,7 @@ small enough for git.
 
 from __future__ import annotations
 
+import json
 import shutil
 from pathlib import Path
 
@@ -24,11 +25,31 @@ REPO = Path(__file__).resolve().parents[1]
 KEEP = ("metrics.json", "trajectories.png", "errors.png")
 
 
+def portable_path(path: Path | str) -> str:
+    """A path as the results in the repository record it: relative to the repository where it can
+    be (the KITTI extracts beside it as ../shared/...), else its name: never this machine's layout."""
+    p = Path(path).resolve()
+    for base, prefix in ((REPO, ""), (REPO.parent, "../")):
+        try:
+            return prefix + str(p.relative_to(base))
+        except ValueError:
+            continue
+    return p.name
+
+
 def _keep_small(run_dir: Path, dest: Path) -> None:
     dest.mkdir(parents=True, exist_ok=True)
     for name in KEEP:
         if (run_dir / name).exists():
             shutil.copy2(run_dir / name, dest / name)
+    metrics = dest / "metrics.json"
+    if metrics.exists():  # the run folder names its drive by absolute path; the kept copy does not
+        data = json.loads(metrics.read_text())
+        if isinstance(data.get("meta"), dict) and data["meta"].get("drive"):
+            data["meta"]["drive"] = portable_path(data["meta"]["drive"])
+            tmp = metrics.with_name(f".{metrics.name}.tmp")
+            tmp.write_text(json.dumps(data, indent=2) + "\n")
+            tmp.replace(metrics)
 
 
 def find_raw_drives(root: Path) -> dict[str, Path]:
@@ -363,7 +384,7 @@ def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, cons
         overall[est] = {"t_err_pct": None if e is None else e.t_err_pct, "r_err_deg_per_100m": None if e is None else e.r_err_deg_per_100m}
     summary = {
         "title": "KITTI odometry: VO and VO+NHC, the devkit's t_err / r_err",
-        "root": str(root.resolve()),
+        "root": portable_path(root),
         "config_file": None if config is None else str(config),
         "config": cfg.to_dict(),
         "segment_lengths_m": list(KITTI_SEGMENT_LENGTHS),

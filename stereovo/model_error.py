@@ -15,7 +15,8 @@ zero to within sigma_nhc, so the NHC innovation y spreads by about what R_pnp pr
 lateral velocity plus sigma_nhc^2 (S_0), unless VO errs more than R_pnp says. Innovation-based
 covariance matching (Mehra 1970, "On the identification of variances and adaptive Kalman filtering"):
 
-    sigma_v^2 = max(0, (1.4826 MAD(y))^2 - median(S_0))      over the last ``window`` NHC epochs
+    sigma_v^2 = (1.4826 MAD(y))^2 - median(S_0)      over the last ``window`` NHC epochs,
+                0 where that spread is under SIGNIFICANT_EXCESS * median(S_0)
 
 with MAD the median absolute deviation from the median, so that a few bad epochs do not decide. The
 spread is taken about the innovations' own centre: a steady lateral bias is not counted. A bias
