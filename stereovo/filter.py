@@ -397,8 +397,9 @@ class VONHCFilter:
         cfg = self.config
         nhc_applied = zupt_applied = False
         innovation = None
-        R_pnp = motion.R_pnp if self.model_error is None else motion.R_pnp + self.model_error.floor(dt)
-        vo = vo_measurement(angles, dt, R_pnp, cfg.filter.use_pnp_correlation)
+        vo_pnp = vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation)  # R_pnp as eq. 4 gives it
+        floor = self.model_error.floor(dt) if self.model_error is not None else None
+        vo = vo_pnp if floor is None or not floor.any() else vo_measurement(angles, dt, motion.R_pnp + floor, cfg.filter.use_pnp_correlation)
         self.ekf.update(vo)
         if not cfg.nhc.gate_previous:
             self._recent_yaw_rates.append(float(w_vo[1]))
@@ -412,9 +413,8 @@ class VONHCFilter:
             nhc = self._nhc_measurement(v_vo, w_vo, dt)
             innovation = self.ekf.update(nhc)
             if self.model_error is not None and self._feeds_model_error:  # what R_pnp alone and sigma_nhc predict for y
-                R0 = vo_measurement(angles, dt, motion.R_pnp, cfg.filter.use_pnp_correlation).R
                 H0 = nhc.H[:1, :DIM_X] @ H_VO.T  # the innovation's dependence on (v_c, omega_ec_c)
-                self.model_error.add(float(np.ravel(innovation)[0]), float((H0 @ R0 @ H0.T)[0, 0] + nhc.R[0, 0]))
+                self.model_error.add(float(np.ravel(innovation)[0]), float((H0 @ vo_pnp.R @ H0.T)[0, 0] + nhc.R[0, 0]))
             if self._keep_innovation_stats:
                 self.nhc_innovation_stats = _innovation_stats(innovation, self.ekf.kf.S)
             nhc_applied = True

@@ -63,8 +63,7 @@ class ModelErrorEstimate:
         S0 = float(np.median(self._S0))
         if spread2 < SIGNIFICANT_EXCESS * S0:  # as R_pnp predicts, within the estimate's own noise
             return 0.0
-        excess = spread2 - S0
-        return float(np.sqrt(max(excess, 0.0)))
+        return float(np.sqrt(spread2 - S0))
 
     def floor(self, dt: float) -> np.ndarray:
         """The 6x6 model-error covariance for an epoch of ``dt`` seconds, in PNP_PARAM_ORDER."""
