@@ -23,13 +23,10 @@ Writes results/kitti/nhc_real.md and nhc_real.json.
 
 from __future__ import annotations
 
-import argparse
 import copy
-import json
-import os
 from pathlib import Path
 
-from bench.vo_bias import EXTRACTS, REPO, scenario_drives, write_atomic
+from bench.extracts import argument_parser, extract_paths, scenario_drives, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -96,11 +93,8 @@ def markdown(rows: dict[str, dict]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
-    args = ap.parse_args(argv)
-    drives = {name: args.kitti_root / rel for name, rel in EXTRACTS.items() if (args.kitti_root / rel).is_dir()}
+    args = argument_parser(__doc__).parse_args(argv)
+    drives = extract_paths(args.kitti_root)
     if not drives:
         raise SystemExit(f"no KITTI extract under {args.kitti_root}")
     drives.update(scenario_drives())
@@ -108,10 +102,7 @@ def main(argv: list[str] | None = None) -> None:
     for name, path in drives.items():
         print(f"{name}: {path}")
         rows[name] = drive_row(path, kitti=not name.startswith("sim "))
-    write_atomic(args.out / "nhc_real.json", json.dumps(rows, indent=2))
-    text = markdown(rows)
-    write_atomic(args.out / "nhc_real.md", text)
-    print(text)
+    write_results(args.out, "nhc_real", rows, markdown(rows))
 
 
 if __name__ == "__main__":

@@ -13,14 +13,11 @@ Writes results/kitti/sweep_vo.md and sweep_vo.json.
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 
-from bench.vo_bias import EXTRACTS, REPO, write_atomic
+from bench.extracts import argument_parser, extract_paths, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -73,11 +70,8 @@ def markdown(rows: dict[str, dict], names: list[str]) -> str:
 
 
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
-    args = ap.parse_args(argv)
-    paths = {n: args.kitti_root / rel for n, rel in EXTRACTS.items() if (args.kitti_root / rel).is_dir()}
+    args = argument_parser(__doc__).parse_args(argv)
+    paths = extract_paths(args.kitti_root)
     if not all(n in paths for n in CHOOSE + HELD_OUT):
         raise SystemExit(f"the sweep needs all three extracts under {args.kitti_root}")
     rows = {}
@@ -87,10 +81,7 @@ def main(argv: list[str] | None = None) -> None:
             setattr(getattr(cfg, section), key, value)
         rows[setting] = {n: score(p, cfg) for n, p in paths.items()}
         print(setting, {n: round(v["rms_pct"], 3) for n, v in rows[setting].items()}, flush=True)
-    write_atomic(args.out / "sweep_vo.json", json.dumps(rows, indent=2))
-    text = markdown(rows, list(paths))
-    write_atomic(args.out / "sweep_vo.md", text)
-    print(text)
+    write_results(args.out, "sweep_vo", rows, markdown(rows, list(paths)))
 
 
 if __name__ == "__main__":

@@ -24,15 +24,12 @@ Writes results/kitti/vo_bias.md and vo_bias.json.
 
 from __future__ import annotations
 
-import argparse
-import json
-import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from bench.extracts import EXTRACTS, argument_parser, scenario_drives, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.kitti_raw import read_T_cam0_imu
@@ -40,28 +37,6 @@ from stereovo.geometry import R_to_euler, euler_to_R, inv_T
 from stereovo.motion import MotionEstimator
 from stereovo.odometry import StereoOdometry
 from stereovo.reference import read_oxts_folder
-
-REPO = Path(__file__).resolve().parents[1]
-EXTRACTS = {
-    "raw 0039": "raw/2011_09_26/2011_09_26_drive_0039_sync",
-    "raw 0005": "raw/2011_09_26/2011_09_26_drive_0005_sync",
-    "odometry 00": "odometry/sequences/00",
-}
-
-
-SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
-
-
-def scenario_drives() -> dict[str, Path]:
-    """The clean scenario drives the suite rendered and cached, by name ("sim <scenario>")."""
-    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "drives"
-    found = {}
-    for name in SCENARIOS:
-        hit = sorted(cache.glob(f"{name}-*/*/*_sync"))
-        if hit:
-            found[f"sim {name}"] = hit[-1]
-    return found
-
 
 def oxts_camera_velocity(drive: Path) -> np.ndarray:
     """Camera-0 velocity (N, 3) in camera 0's frame from the OXTS velocities and gyros (lever arm included)."""
@@ -175,18 +150,8 @@ def markdown(results: dict) -> str:
     return "\n".join(out) + "\n"
 
 
-def write_atomic(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.")
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-    os.replace(tmp, path)
-
-
 def main(argv: list[str] | None = None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
-    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
+    ap = argument_parser(__doc__)
     ap.add_argument("--no-sim", action="store_true", help="leave out the cached clean scenario drives")
     args = ap.parse_args(argv)
     results = {}
@@ -203,10 +168,7 @@ def main(argv: list[str] | None = None) -> None:
                          "models": {rows: reestimate(data, rows) for rows in ("separate", "left")}}
     if not results:
         raise SystemExit(f"no KITTI extract under {args.kitti_root}")
-    write_atomic(args.out / "vo_bias.json", json.dumps(results, indent=2))
-    text = markdown(results)
-    write_atomic(args.out / "vo_bias.md", text)
-    print(text)
+    write_results(args.out, "vo_bias", results, markdown(results))
 
 
 if __name__ == "__main__":

@@ -47,9 +47,7 @@ def _keep_small(run_dir: Path, dest: Path) -> None:
         data = json.loads(metrics.read_text())
         if isinstance(data.get("meta"), dict) and data["meta"].get("drive"):
             data["meta"]["drive"] = portable_path(data["meta"]["drive"])
-            tmp = metrics.with_name(f".{metrics.name}.tmp")
-            tmp.write_text(json.dumps(data, indent=2) + "\n")
-            tmp.replace(metrics)
+            write_text_atomic(metrics, json.dumps(data, indent=2) + "\n")
 
 
 def find_raw_drives(root: Path) -> dict[str, Path]:
@@ -242,7 +240,7 @@ ODOMETRY_ESTIMATORS = {"vo": "VO", "vo_nhc": "VO+NHC"}
 SHORT_SEQUENCE = f"n/a: shorter than {min(KITTI_SEGMENT_LENGTHS):.0f} m"
 
 
-def _write_atomic(path: Path, text: str) -> Path:
+def write_text_atomic(path: Path, text: str) -> Path:
     """Write ``text`` to a temporary file beside ``path`` and rename it over ``path`` (never half written)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
@@ -393,6 +391,6 @@ def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, cons
         "overall": overall,
         "skipped": skipped,
     }
-    md = _write_atomic(out / "results.md", odometry_markdown(summary))
-    js = _write_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default, allow_nan=False) + "\n")
+    md = write_text_atomic(out / "results.md", odometry_markdown(summary))
+    js = write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default, allow_nan=False) + "\n")
     return {"markdown": md, "json": js}

@@ -1,0 +1,55 @@
+"""What the real-data benchmarks share: the KITTI extracts by name, the cached clean scenario drives
+beside them, their command-line options and how their tables are written (whole, never half).
+
+Used by ``bench.vo_bias``, ``bench.nhc_real`` and ``bench.sweep_vo_real``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+from pathlib import Path
+
+from stereovo.bench import write_text_atomic
+
+REPO = Path(__file__).resolve().parents[1]
+#: the shared extracts, by the name the tables use -> path under the KITTI root
+EXTRACTS = {
+    "raw 0039": "raw/2011_09_26/2011_09_26_drive_0039_sync",
+    "raw 0005": "raw/2011_09_26/2011_09_26_drive_0005_sync",
+    "odometry 00": "odometry/sequences/00",
+}
+#: the clean scenario drives measured beside them, where the scenario suite has rendered them
+SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
+
+
+def scenario_drives() -> dict[str, Path]:
+    """The clean scenario drives the suite rendered and cached, by name ("sim <scenario>")."""
+    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "drives"
+    found = {}
+    for name in SCENARIOS:
+        hit = sorted(cache.glob(f"{name}-*/*/*_sync"))
+        if hit:
+            found[f"sim {name}"] = hit[-1]
+    return found
+
+
+def argument_parser(doc: str) -> argparse.ArgumentParser:
+    """--kitti-root (``$STEREOVO_KITTI`` or ../shared/kitti) and --out (results/kitti)."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
+    ap.add_argument("--out", type=Path, default=REPO / "results" / "kitti")
+    return ap
+
+
+def extract_paths(root: Path) -> dict[str, Path]:
+    """The extracts found under a KITTI root, by name."""
+    return {name: root / rel for name, rel in EXTRACTS.items() if (root / rel).is_dir()}
+
+
+def write_results(out: Path, stem: str, payload, text: str) -> None:
+    """OUT/STEM.json and OUT/STEM.md, each written whole; the table printed."""
+    write_text_atomic(out / f"{stem}.json", json.dumps(payload, indent=2))
+    write_text_atomic(out / f"{stem}.md", text)
+    print(text)
