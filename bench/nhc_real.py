@@ -44,7 +44,7 @@ def configurations(kitti: bool = True) -> dict[str, Config]:
     out = {n: Config() for n in names}
     out["paper"].filter.adaptive_model_error = False
     out["no correlation"].filter.use_pnp_correlation = False
-    out["mount yaw"].nhc.estimate_mount_yaw = True
+    out["mount yaw"].mount_yaw.estimate = True
     out["gate 0.05 rad/s"].nhc.yaw_rate_threshold = 0.05
     out["NHC sigma 0.05 m/s"].nhc.lateral_sigma = 0.05
     if kitti:  # the lever arm is the KITTI car's; the testbench car has its own (configs/sim_rear_axle.toml)

@@ -16,7 +16,7 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal, get_args, get_type_hints
 
 from stereovo.errors import StereoVOError
 
@@ -66,12 +66,12 @@ class MotionConfig:
     # stereo triangulation error propagated through the motion (motion.triangulation_whitening).
     # It makes R_pnp consistent with the real error (tests/test_motion.py) and, on the eight short
     # simulated scenarios, cut VO's relative horizontal error by 13 % (geometric mean).
-    weighting: str = "triangulation"
+    weighting: Literal["triangulation", "identity"] = "triangulation"
     # observation rows per point (motion.py's docstring): "left" (default) (uL, vL, uR), immune to a
     # rectification's residual vertical disparity; "separate" the paper's (uL, vL, uR, vR), which
     # turns that residual into rotation-rate biases (-1.9 to -2.3 mrad/s of pitch on the KITTI raw
     # extracts; results/kitti/vo_bias.md)
-    stereo_rows: str = "left"
+    stereo_rows: Literal["left", "separate"] = "left"
     max_depth: float = 80.0  # m; points farther away carry little translation
     seed: int = 0  # RANSAC random generator seed (runs are reproducible)
 
@@ -99,7 +99,7 @@ class FilterConfig:
     # corrected v_c and omega_ec_c. "mechanise_first": the literal reading of eq. 14 (mechanise with
     # the raw VO, then predict and update), with which NHC cannot reach the pose (PAPER-NOTES
     # note 6); kept for the ablation that shows it.
-    order: str = "update_first"
+    order: Literal["update_first", "mechanise_first"] = "update_first"
     # Beyond the paper (stereovo/model_error.py): VO's per-epoch error beyond R_pnp, estimated from
     # the NHC innovations of the last model_error_window NHC epochs (none before
     # model_error_min_epochs) and added to R_pnp's translation block as a floor. It is zero where
@@ -133,29 +133,53 @@ class NHCConfig:
     # frame halfway through the epoch instead of at its end (removes the chord term of note 7).
     lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
     mid_interval: bool = False
-    # Beyond the paper, off by default: zero-velocity update when the VO velocity is below zupt_speed
-    # and consistent with zero under its covariance (chi-square with 3 dof below zupt_chi2).
-    zupt: bool = False
-    zupt_speed: float = 0.2  # m/s
-    zupt_chi2: float = 11.34  # 99 % of chi-square(3)
-    zupt_sigma: float = 0.005  # m/s (and rad/s for the angular rate)
-    # Beyond the paper, off by default: the camera-to-vehicle mount yaw delta (PAPER-NOTES note 8).
-    # delta > 0: the camera points LEFT of the vehicle's forward axis (a yaw about the vehicle's up
-    # axis; the simulator's mount_rpy_deg[2] in radians). NHC then constrains the vehicle's lateral
-    # velocity v_x cos(delta) - v_z sin(delta) instead of the camera's v_x. mount_yaw is the prior
-    # (or, without estimation, the known) value; 0 with estimation off is the paper's NHC exactly.
-    # With estimate_mount_yaw the error filter carries d_delta as a 13th state (docs/filter.md,
-    # "Mount yaw"), observed by NHC on gated epochs faster than mount_yaw_min_speed.
-    estimate_mount_yaw: bool = False
-    mount_yaw: float = 0.0  # rad
-    mount_yaw_sigma: float = 0.035  # rad (2 degrees), prior sigma of delta
-    mount_yaw_q: float = 1e-12  # rad^2/s, random walk of delta (0.2 mrad = 0.01 deg in 10 h)
-    mount_yaw_min_speed: float = 2.0  # m/s, |v_c| below this: NHC does not update delta
-    # The filter with delta estimated runs beside the one with delta = mount_yaw fixed; the epochs
+
+
+@dataclass
+class ZUPTConfig:
+    """Beyond the paper, off by default: the zero-velocity update (stereovo/zupt.py), applied when the
+    VO velocity is below ``speed`` and consistent with zero under its covariance (chi-square with 3
+    dof below ``chi2``); NHC is then skipped for the epoch."""
+
+    enabled: bool = False
+    speed: float = 0.2  # m/s
+    chi2: float = 11.34  # 99 % of chi-square(3)
+    sigma: float = 0.005  # m/s (and rad/s for the angular rate)
+
+
+@dataclass
+class MountYawConfig:
+    """Beyond the paper, off by default: the camera-to-vehicle mount yaw delta (PAPER-NOTES note 8).
+
+    delta > 0: the camera points LEFT of the vehicle's forward axis (a yaw about the vehicle's up
+    axis; the simulator's mount_rpy_deg[2] in radians). NHC then constrains the vehicle's lateral
+    velocity v_x cos(delta) - v_z sin(delta) instead of the camera's v_x. ``value`` is the prior (or,
+    without estimation, the known) delta; 0 with estimation off is the paper's NHC exactly. With
+    ``estimate`` the error filter carries d_delta as a 13th state (stereovo/mount_yaw.py,
+    docs/filter.md "Mount yaw"), observed by NHC on gated epochs faster than ``min_speed``.
+    """
+
+    estimate: bool = False
+    value: float = 0.0  # rad
+    sigma: float = 0.035  # rad (2 degrees), prior sigma of delta
+    q: float = 1e-12  # rad^2/s, random walk of delta (0.2 mrad = 0.01 deg in 10 h)
+    min_speed: float = 2.0  # m/s, |v_c| below this: NHC does not update delta
+    # The filter with delta estimated runs beside the one with delta = value fixed; the epochs
     # report the first once ln p(NHC innovations | estimated) - ln p(... | fixed) exceeds this
     # (nats; 0 = equal prior odds). Estimating delta costs NHC most of its position gain when the
     # mount is in fact aligned (docs/filter.md), so it is used only where the data ask for it.
-    mount_yaw_min_log_evidence: float = 0.0  # nats
+    min_log_evidence: float = 0.0  # nats
+
+
+@dataclass
+class GNSSConfig:
+    """Beyond the paper: GNSS position updates where the drive has a GNSS stream (stereovo/gnss.py)."""
+
+    enabled: bool = False
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # camera 0 -> antenna, camera frame (m)
+    gate_chi2: float = 16.27  # 99.9 % of chi-square(3): an innovation beyond it is rejected (multipath)
+    sigma_scale: float = 1.0  # multiplies the fix's reported accuracy
+    min_sigma: float = 0.01  # m, floor of each axis' sigma
 
 
 #: Smallest allowed value of a numeric key, and whether the bound itself is allowed; checked when a
@@ -181,22 +205,34 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("filter", "model_error_window"): (1, True), ("filter", "model_error_min_epochs"): (1, True),
     ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
     ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),
-    ("nhc", "zupt_speed"): (0.0, True), ("nhc", "zupt_chi2"): (0.0, False), ("nhc", "zupt_sigma"): (0.0, False),
-    ("nhc", "mount_yaw_sigma"): (0.0, True), ("nhc", "mount_yaw_q"): (0.0, True),
-    ("nhc", "mount_yaw_min_speed"): (0.0, True),
+    ("zupt", "speed"): (0.0, True), ("zupt", "chi2"): (0.0, False), ("zupt", "sigma"): (0.0, False),
+    ("mount_yaw", "sigma"): (0.0, True), ("mount_yaw", "q"): (0.0, True), ("mount_yaw", "min_speed"): (0.0, True),
+    ("gnss", "gate_chi2"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
 }  # fmt: skip
-#: The allowed values of the text keys.
-CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
-    ("motion", "weighting"): ("triangulation", "identity"),
-    ("motion", "stereo_rows"): ("left", "separate"),
-    ("filter", "order"): ("update_first", "mechanise_first"),
-}
+#: Keys that moved to their own section, for a clear error on an older configuration file.
+MOVED: dict[tuple[str, str], tuple[str, str]] = {
+    ("nhc", "zupt"): ("zupt", "enabled"), ("nhc", "zupt_speed"): ("zupt", "speed"),
+    ("nhc", "zupt_chi2"): ("zupt", "chi2"), ("nhc", "zupt_sigma"): ("zupt", "sigma"),
+    ("nhc", "estimate_mount_yaw"): ("mount_yaw", "estimate"), ("nhc", "mount_yaw"): ("mount_yaw", "value"),
+    ("nhc", "mount_yaw_sigma"): ("mount_yaw", "sigma"), ("nhc", "mount_yaw_q"): ("mount_yaw", "q"),
+    ("nhc", "mount_yaw_min_speed"): ("mount_yaw", "min_speed"),
+    ("nhc", "mount_yaw_min_log_evidence"): ("mount_yaw", "min_log_evidence"),
+}  # fmt: skip
 
 
-def _check_value(source: str, section: str, key: str, value: Any) -> None:
-    """Refuse a value the modules cannot use, naming the file, the section and the key."""
+def choices(section_type: type, key: str) -> tuple[str, ...] | None:
+    """The allowed values of a text key: the arguments of its ``Literal`` type (None: any text)."""
+    hint = get_type_hints(section_type).get(key)
+    return get_args(hint) if getattr(hint, "__origin__", None) is Literal else None
+
+
+
+def _check_value(source: str, section: str, key: str, value: Any, allowed: tuple[str, ...] | None = None,
+                 infinite: bool = False) -> None:  # fmt: skip
+    """Refuse a value the modules cannot use, naming the file, the section and the key (``infinite``:
+    an infinite number passes, as code may set one, e.g. an NHC gate that is always open)."""
     where = f"{source}: [{section}] {key}"
-    if isinstance(value, float) and not math.isfinite(value):
+    if isinstance(value, float) and not math.isfinite(value) and not (infinite and not math.isnan(value)):
         raise StereoVOError(f"{where} must be a finite number, got {value}")
     if isinstance(value, tuple) and not all(math.isfinite(v) for v in value):
         raise StereoVOError(f"{where} must hold finite numbers, got {list(value)}")
@@ -204,8 +240,8 @@ def _check_value(source: str, section: str, key: str, value: Any) -> None:
         lo, inclusive = LIMITS[(section, key)]
         if value < lo or (value == lo and not inclusive):
             raise StereoVOError(f"{where} must be {'at least' if inclusive else 'greater than'} {lo}, got {value}")
-    if (section, key) in CHOICES and value not in CHOICES[(section, key)]:
-        have = " or ".join(repr(c) for c in CHOICES[(section, key)])
+    if allowed is not None and value not in allowed:
+        have = " or ".join(repr(c) for c in allowed)
         raise StereoVOError(f"{where} must be {have}, got {value!r}")
 
 
@@ -215,6 +251,9 @@ class Config:
     motion: MotionConfig = field(default_factory=MotionConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     nhc: NHCConfig = field(default_factory=NHCConfig)
+    zupt: ZUPTConfig = field(default_factory=ZUPTConfig)
+    mount_yaw: MountYawConfig = field(default_factory=MountYawConfig)
+    gnss: GNSSConfig = field(default_factory=GNSSConfig)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> Config:
@@ -227,6 +266,9 @@ class Config:
             target = getattr(cfg, section)
             fields = {f.name: f for f in dataclasses.fields(target)}
             for key, value in values.items():
+                if (section, key) in MOVED:
+                    new_section, new_key = MOVED[(section, key)]
+                    raise StereoVOError(f"{source}: [{section}] {key} has moved: write it as [{new_section}] {new_key}")
                 if key not in fields:
                     raise StereoVOError(f"{source}: unknown key {key!r} in [{section}] (have {', '.join(fields)})")
                 default = getattr(target, key)
@@ -245,7 +287,7 @@ class Config:
                     if not ok or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
                         raise StereoVOError(f"{source}: [{section}] {key} must be a list of {len(default)} numbers")
                     value = tuple(float(v) for v in value)
-                _check_value(source, section, key, value)
+                _check_value(source, section, key, value, choices(type(target), key))
                 setattr(target, key, value)
         return cfg
 
@@ -259,6 +301,15 @@ class Config:
         except tomllib.TOMLDecodeError as exc:
             raise StereoVOError(f"config file {path} does not parse: {exc}") from exc
         return cls.from_dict(data, str(path))
+
+    def check(self, source: str = "config") -> Config:
+        """Every key through the checks of :meth:`from_dict` (for a configuration built in code, where
+        an infinite number is allowed: a file cannot hold one)."""
+        for section in dataclasses.fields(self):
+            target = getattr(self, section.name)
+            for f in dataclasses.fields(target):
+                _check_value(source, section.name, f.name, getattr(target, f.name), choices(type(target), f.name), True)
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

@@ -74,11 +74,28 @@ def initial_covariance(cfg: FilterConfig) -> np.ndarray:
 
 @dataclass
 class Measurement:
-    """One linear measurement of the error state: z (m, 1) column, H (m, 12), R (m, m)."""
+    """One linear measurement of the error state: z (m, 1) column, H (m, 12), R (m, m).
+
+    ``name`` labels it in an epoch's results; ``gate`` (optional) is a chi-square threshold on the
+    NIS y^T S^-1 y above which the update is rejected (an outlier, e.g. a multipath jump).
+    """
 
     z: np.ndarray
     H: np.ndarray
     R: np.ndarray
+    name: str = ""
+    gate: float | None = None
+
+
+@dataclass(frozen=True)
+class UpdateResult:
+    """One update tried: its innovation y = z - H x, S = H P H^T + R, and the NIS y^T S^-1 y."""
+
+    name: str
+    accepted: bool  # False: the NIS was above the measurement's gate and nothing changed
+    y: np.ndarray
+    S: np.ndarray
+    nis: float
 
 
 def vo_measurement(angles: np.ndarray, dt: float, R_pnp: np.ndarray, correlated: bool = True) -> Measurement:
@@ -87,7 +104,7 @@ def vo_measurement(angles: np.ndarray, dt: float, R_pnp: np.ndarray, correlated:
     The nominal v_c and omega_ec_c ARE the VO values, so the innovation is zero; the update only
     shapes P, coupling dv_c and domega_ec_c through R_pnp's translation-rotation block.
     """
-    return Measurement(np.zeros((6, 1)), H_VO, vo_rate_covariance(angles, dt, R_pnp, correlated))
+    return Measurement(np.zeros((6, 1)), H_VO, vo_rate_covariance(angles, dt, R_pnp, correlated), "vo")
 
 
 @dataclass
@@ -102,6 +119,9 @@ class NominalState:
 
 class ErrorStateEKF:
     """The error filter: filterpy's KalmanFilter holds x (12, 1) and P and does the algebra."""
+
+    mount_yaw: float | None = None  # not a state here (stereovo.mount_yaw.MountYawEKF carries it)
+    mount_yaw_sigma: float = 0.0
 
     def __init__(self, cfg: FilterConfig):
         self.cfg = cfg
@@ -127,13 +147,21 @@ class ErrorStateEKF:
         """The pose errors carried through one mechanisation step: P = Phi P Phi^T (x is zero)."""
         self.kf.predict(F=Phi, Q=self._zero_Q)
 
-    def update(self, m: Measurement) -> np.ndarray:
-        """Eq. 11's measurement update; returns the innovation z - H x (before the update)."""
+    def update(self, m: Measurement) -> UpdateResult:
+        """Eq. 11's measurement update, unless the NIS exceeds ``m.gate``; the innovation z - H x is
+        taken before the update."""
         # filterpy keeps x as a (12, 1) column: z must be a column too, or x silently broadcasts.
         if m.z.ndim != 2 or m.z.shape != (m.H.shape[0], 1):
-            raise ValueError(f"measurement z must be a ({m.H.shape[0]}, 1) column, got shape {m.z.shape}")
+            raise ValueError(f"measurement {m.name!r}: z must be a ({m.H.shape[0]}, 1) column, got shape {m.z.shape}")
+        if m.gate is not None:
+            y = m.z - m.H @ self.kf.x
+            S = m.H @ self.kf.P @ m.H.T + m.R
+            nis = float(y[:, 0] @ np.linalg.solve(S, y[:, 0]))
+            if nis > m.gate:
+                return UpdateResult(m.name, False, y[:, 0].copy(), S, nis)
         self.kf.update(m.z, R=m.R, H=m.H)
-        return self.kf.y[:, 0].copy()
+        y, S = self.kf.y[:, 0].copy(), self.kf.S.copy()
+        return UpdateResult(m.name, True, y, S, float(y @ self.kf.SI @ y))
 
     def feedback(self, nominal: NominalState) -> NominalState:
         """Closed loop: the estimated errors correct the nominal states, then x is reset to zero."""

@@ -10,23 +10,29 @@ Beyond the paper (off by default): with a lever arm l (camera -> rear-axle midpo
 the constrained velocity is the rear axle's, ``v_c + omega x l``; with ``mid_interval`` it is
 expressed in the frame halfway through the epoch, ``v_c + (dt/2) omega x v_c`` to first order.
 
-Also beyond the paper (off by default): a camera yawed by ``delta`` on its mount (note 8; delta > 0
-= camera pointing left of the vehicle's forward axis) sees the vehicle's forward motion as
-``v_x = v sin(delta)``, ``v_z = v cos(delta)``. NHC then constrains the VEHICLE's lateral velocity,
-the constrained velocity projected on the vehicle's right axis expressed in the camera frame,
-``e(delta) = (cos delta, 0, -sin delta)``: ``z = 0 - e(delta) . h``. With ``estimate_mount_yaw``
-the error state carries ``d_delta`` (true minus estimated) as a 13th entry, index MOUNT.
+Also beyond the paper (``[mount_yaw]``, off by default): a camera yawed by ``delta`` on its mount
+(note 8; delta > 0 = camera pointing left of the vehicle's forward axis) sees the vehicle's forward
+motion as ``v_x = v sin(delta)``, ``v_z = v cos(delta)``. NHC then constrains the VEHICLE's lateral
+velocity, the constrained velocity projected on the vehicle's right axis expressed in the camera
+frame, ``e(delta) = (cos delta, 0, -sin delta)``: ``z = 0 - e(delta) . h``, which for delta = 0 is
+eq. 18 exactly (e = (1, 0, 0)). With ``[mount_yaw] estimate`` the error state carries ``d_delta``
+(true minus estimated) as a 13th entry, index MOUNT (stereovo/mount_yaw.py).
 """
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Sequence
 
 import numpy as np
 
-from stereovo.config import NHCConfig
-from stereovo.ekf import DIM_X, H_VO, RATE, VEL, Measurement
+from stereovo.config import MountYawConfig, NHCConfig
+from stereovo.ekf import DIM_X, H_VO, RATE, VEL, Measurement, UpdateResult
+from stereovo.errors import StereoVOError
 from stereovo.geometry import skew
+from stereovo.measurement import UpdateContext
+from stereovo.model_error import ModelErrorEstimate
+from stereovo.vo_update import VOUpdate
 
 
 def nhc_gate(omega_ec_c: np.ndarray, cfg: NHCConfig, recent_yaw_rates: Sequence[float] | None = None) -> bool:
@@ -60,18 +66,6 @@ def constrained_velocity(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg
     return h, J_v, J_w
 
 
-def nhc_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHCConfig) -> Measurement:
-    """Eq. 18 (or eq. 17 with ``cfg.vertical``): z = 0 - v_x (, 0 - v_y), H, R = sigma^2."""
-    h, J_v, J_w = constrained_velocity(v_c, omega_ec_c, dt, cfg)
-    rows = [0, 1] if cfg.vertical else [0]
-    sigmas = [cfg.lateral_sigma, cfg.vertical_sigma][: len(rows)]
-    H = np.zeros((len(rows), DIM_X))
-    H[:, VEL] = J_v[rows]
-    H[:, RATE] = J_w[rows]
-    z = (0.0 - h[rows]).reshape(-1, 1)  # eq. 18: 0 - v_x_c
-    return Measurement(z, H, np.diag(np.square(sigmas)))
-
-
 #: Index of the mount-yaw error d_delta in the augmented error state (after the paper's 12).
 MOUNT = DIM_X
 
@@ -91,19 +85,14 @@ def vehicle_lateral_axis_derivative(mount_yaw: float) -> np.ndarray:
     return np.array([-np.sin(mount_yaw), 0.0, -np.cos(mount_yaw)])
 
 
-def observes_mount_yaw(v_c: np.ndarray, cfg: NHCConfig) -> bool:
-    """True when this epoch's NHC may update delta: estimation on and |v_c| >= mount_yaw_min_speed."""
-    return bool(cfg.estimate_mount_yaw) and float(np.linalg.norm(v_c)) >= cfg.mount_yaw_min_speed
+def nhc_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, cfg: NHCConfig, mount_yaw: float = 0.0,
+                    estimated: MountYawConfig | None = None) -> Measurement:  # fmt: skip
+    """Eq. 18 (eq. 17's two rows with ``cfg.vertical``): ``z = 0 - e(delta) . h`` (, ``0 - h_y``).
 
-
-def mount_yaw_nhc_measurement(
-    v_c: np.ndarray, omega_ec_c: np.ndarray, dt: float, mount_yaw: float, cfg: NHCConfig
-) -> Measurement:
-    """NHC in the vehicle frame: ``z = 0 - e(delta) . h`` (and ``0 - h_y`` with ``cfg.vertical``).
-
-    ``h`` and its Jacobians are :func:`constrained_velocity`'s (lever arm, mid-interval). With
-    ``cfg.estimate_mount_yaw`` H has DIM_X + 1 columns, the last one ``de/d delta . h`` (zero where
-    :func:`observes_mount_yaw` says no); otherwise DIM_X (a known, fixed mount yaw).
+    ``h`` and its Jacobians are :func:`constrained_velocity`'s (lever arm, mid-interval); with
+    delta = 0 the first row is the paper's ``0 - v_x_c``. With ``estimated`` (the mount yaw is a
+    state) H has DIM_X + 1 columns, the last one ``de/d delta . h`` on epochs faster than
+    ``estimated.min_speed`` (zero otherwise); else DIM_X (a known, fixed mount yaw).
     """
     h, J_v, J_w = constrained_velocity(v_c, omega_ec_c, dt, cfg)
     e = vehicle_lateral_axis(mount_yaw)
@@ -113,25 +102,57 @@ def mount_yaw_nhc_measurement(
         Jv_rows.append(J_v[1])
         Jw_rows.append(J_w[1])
         sigmas.append(cfg.vertical_sigma)
-    H = np.zeros((len(h_rows), DIM_X + (1 if cfg.estimate_mount_yaw else 0)))
+    H = np.zeros((len(h_rows), DIM_X + (1 if estimated is not None else 0)))
     H[:, VEL] = np.array(Jv_rows)
     H[:, RATE] = np.array(Jw_rows)
-    if observes_mount_yaw(v_c, cfg):
+    if estimated is not None and float(np.linalg.norm(v_c)) >= estimated.min_speed:
         H[0, MOUNT] = float(vehicle_lateral_axis_derivative(mount_yaw) @ h)
-    z = (0.0 - np.array(h_rows, dtype=float)).reshape(-1, 1)  # eq. 18, in the vehicle frame
-    return Measurement(z, H, np.diag(np.square(sigmas)))
+    z = (0.0 - np.array(h_rows, dtype=float)).reshape(-1, 1)  # eq. 18: 0 - v_x_c (vehicle frame)
+    return Measurement(z, H, np.diag(np.square(sigmas)), "nhc")
 
 
-def zupt_gate(v_c: np.ndarray, R_v: np.ndarray, cfg: NHCConfig) -> bool:
-    """True when the VO velocity is consistent with standing still (beyond the paper; off by default):
-    below ``zupt_speed`` and within the chi-square(3) gate ``zupt_chi2`` of its covariance R_v."""
-    v_c = np.asarray(v_c, dtype=float)
-    if not cfg.zupt or float(np.linalg.norm(v_c)) >= cfg.zupt_speed:
-        return False
-    return float(v_c @ np.linalg.solve(R_v, v_c)) < cfg.zupt_chi2
+class NHCUpdate:
+    """NHC behind its gate (section 3.3), skipped on an epoch where ZUPT applied.
 
+    ``model_error``: the estimate this update feeds (y against S_0 = what R_pnp alone and sigma_nhc
+    predict for y); None where it feeds none (the mount-yaw twin shares its fixed twin's).
+    ``estimated``: the mount yaw is a state of the filter (13 columns of H).
+    """
 
-def zupt_measurement(v_c: np.ndarray, omega_ec_c: np.ndarray, cfg: NHCConfig) -> Measurement:
-    """Zero velocity and zero angular rate: z = 0 - (v_c, omega_ec_c), H of eq. 16."""
-    z = -np.concatenate([v_c, omega_ec_c]).reshape(-1, 1)
-    return Measurement(z, H_VO, np.eye(6) * cfg.zupt_sigma**2)
+    name = "nhc"
+    stage = "rates"
+
+    def __init__(self, cfg: NHCConfig, vo: VOUpdate, model_error: ModelErrorEstimate | None = None,
+                 estimated: MountYawConfig | None = None):  # fmt: skip
+        if cfg.gate_window < 1:
+            raise StereoVOError(f"[nhc] gate_window must be at least 1, got {cfg.gate_window}")
+        self.cfg, self.vo, self.model_error, self.estimated = cfg, vo, model_error, estimated
+        self._recent_yaw_rates: deque[float] = deque(maxlen=cfg.gate_window)
+        self._last: Measurement | None = None
+
+    def gate(self, omega_vo: np.ndarray) -> bool:
+        """The yaw-rate gate on this epoch's omega_y (or the mean of the last ``gate_window``;
+        with ``gate_previous`` the epochs before this one); keeps the rates it needs."""
+        cfg = self.cfg
+        if not cfg.gate_previous:
+            self._recent_yaw_rates.append(float(omega_vo[1]))
+        rates = self._recent_yaw_rates if (cfg.gate_window > 1 or cfg.gate_previous) else None
+        if cfg.gate_previous and not rates:  # nothing seen yet: gate on this epoch
+            rates = [float(omega_vo[1])]
+        open_ = nhc_gate(omega_vo, cfg, rates)
+        if cfg.gate_previous:
+            self._recent_yaw_rates.append(float(omega_vo[1]))
+        return open_
+
+    def measurement(self, ctx: UpdateContext) -> Measurement | None:
+        if not self.gate(ctx.omega_vo) or "zupt" in ctx.applied:
+            return None
+        self._last = nhc_measurement(ctx.v_vo, ctx.omega_vo, ctx.dt, self.cfg, ctx.mount_yaw, self.estimated)
+        return self._last
+
+    def after_update(self, ctx: UpdateContext, result: UpdateResult) -> None:
+        if self.model_error is None or self.vo.R_pnp_rates is None or not result.accepted:
+            return
+        m = self._last
+        H0 = m.H[:1, :DIM_X] @ H_VO.T  # the innovation's dependence on (v_c, omega_ec_c)
+        self.model_error.add(float(result.y[0]), float((H0 @ self.vo.R_pnp_rates @ H0.T)[0, 0] + m.R[0, 0]))

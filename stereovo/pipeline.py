@@ -142,10 +142,10 @@ def run_filter_enu(motions: list[Motion], ref: Reference, v0: np.ndarray, w0: np
 
     ``filter_cls`` swaps in a subclass of VONHCFilter (the tests' deliberately broken filters).
     """
-    from stereovo.filter import VONHCFilter
+    from stereovo.filter import VONHCFilter, make_filter
 
     T_ecef_enu0 = T_ecef_enu(ref.lla0)
-    flt = (filter_cls or VONHCFilter)(T_ecef_enu0 @ ref.T_enu_cam0[0], config, v_c0=v0, omega0=w0)
+    flt = make_filter(T_ecef_enu0 @ ref.T_enu_cam0[0], config, v0, w0, filter_cls=filter_cls or VONHCFilter)
     out, applied, v, w = [ref.T_enu_cam0[0].copy()], [False], [np.asarray(v0, float)], [np.asarray(w0, float)]
     for m in motions[1:]:
         ep = flt.step(m)

@@ -13,6 +13,7 @@ from stereovo.config import Config
 from stereovo.ekf import ErrorStateEKF, H_VO, process_noise, vo_measurement
 from stereovo.errors import StereoVOError
 from stereovo.filter import VONHCFilter, run_filter
+from stereovo.odometry import accumulate as accumulate_vo
 from stereovo.mechanisation import accumulate, euler_rotation, so3_exp, so3_log
 from stereovo.synthetic import (
     VONoise,
@@ -168,7 +169,8 @@ def test_failed_epoch_coasts_with_last_velocity_and_inflates_P():
     # no VO update: the velocity variance carries the whole Q of the epoch
     assert np.diag(failed.P)[3] > np.diag(before.P)[3] + 0.9 * Config().filter.q_velocity * 0.1
     # VO alone holds its pose (the failed motion is the identity)
-    assert failed.T_ecef_cam0_vo == pytest.approx(before.T_ecef_cam0_vo)
+    acc = accumulate_vo(d.T_ecef_cam0[0], motions[: k + 1])
+    assert acc[k + 1] == pytest.approx(acc[k])
 
 
 def test_failed_epoch_holds_without_coasting():
@@ -291,12 +293,14 @@ def test_config_values_the_modules_cannot_use_are_refused_when_read(tmp_path, to
 
 
 def test_every_default_passes_the_config_checks():
-    from stereovo.config import CHOICES, LIMITS
+    from stereovo.config import LIMITS, MOVED
 
     cfg = Config.from_dict(Config().to_dict())  # each key read back through the checks
     assert cfg == Config()
-    for section, key in list(LIMITS) + list(CHOICES):
+    for section, key in list(LIMITS) + list(MOVED.values()):
         assert hasattr(getattr(cfg, section), key), (section, key)  # no stale names in the tables
+    for section, key in MOVED:
+        assert not hasattr(getattr(cfg, section), key), (section, key)
     assert Config.from_dict({"motion": {"ransac_iterations": 50.0}}).motion.ransac_iterations == 50
 
 
@@ -343,7 +347,7 @@ def test_zupt_pins_the_pose_while_standing_still():
     stop = straight(0.01, 0.001)  # 10 s at 1 mm/s: standing
     d = make_drive([straight(50, 10), stop, straight(50, 10)], VONoise(seed=4))
     cfg = Config()
-    cfg.nhc.zupt = True
+    cfg.zupt.enabled = True
     run = run_filter(d.T_ecef_cam0[0], d.motions, cfg)
     standing = [k for k, e in enumerate(run.epochs) if e.zupt_applied]
     assert len(standing) > 80  # ~100 epochs of standstill detected, none while driving

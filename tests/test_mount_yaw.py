@@ -26,11 +26,12 @@ from stereovo import synthetic as sy
 from stereovo.config import Config
 from stereovo.ekf import Measurement
 from stereovo.errors import StereoVOError
-from stereovo.filter import FilterRun, VONHCFilter, _EvidenceSums, run_filter
+from stereovo.filter import FilterRun, VONHCFilter, make_filter, run_filter
+from stereovo.mount_yaw import EvidenceSums, MountYawBank
 from stereovo.nhc import (
     MOUNT,
+    NHCUpdate,
     constrained_velocity,
-    mount_yaw_nhc_measurement,
     nhc_measurement,
     vehicle_lateral_axis,
     vehicle_lateral_axis_derivative,
@@ -58,12 +59,22 @@ def mounted_drive(segments, noise: sy.VONoise, delta: float) -> sy.SyntheticDriv
     return sy.SyntheticDrive(Reference(T, DEFAULT_LLA0.copy(), source="synthetic"), noisy, true, tuple(segments), 0.1)
 
 
-def config(estimate: bool = False, **nhc) -> Config:
+def config(estimate: bool = False, **keys) -> Config:
+    """The configuration with [mount_yaw] estimate; ``mount_yaw`` / ``mount_yaw_<key>`` set [mount_yaw]
+    value / <key>, the other keys [nhc]'s."""
     cfg = Config()
-    cfg.nhc.estimate_mount_yaw = estimate
-    for key, value in nhc.items():
-        setattr(cfg.nhc, key, value)
+    cfg.mount_yaw.estimate = estimate
+    for key, value in keys.items():
+        if key.startswith("mount_yaw"):
+            setattr(cfg.mount_yaw, key.removeprefix("mount_yaw").removeprefix("_") or "value", value)
+        else:
+            setattr(cfg.nhc, key, value)
     return cfg
+
+
+def mount_measurement(v, w, dt, delta, cfg: Config):
+    """NHC in the vehicle frame, with the mount-yaw column where ``cfg`` estimates it."""
+    return nhc_measurement(v, w, dt, cfg.nhc, delta, cfg.mount_yaw if cfg.mount_yaw.estimate else None)
 
 
 def hrms(run: FilterRun, drive: sy.SyntheticDrive) -> tuple[float, float]:
@@ -103,13 +114,18 @@ def test_lateral_axis_is_the_vehicle_right_axis():
 
 
 def test_zero_mount_is_the_paper_nhc():
-    """With delta = 0 the vehicle-frame measurement is eq. 17-18 (also with the rear-axle options)."""
+    """With delta = 0 the vehicle-frame measurement is eq. 17-18 exactly, z = 0 - v_x (, 0 - v_y) of
+    the constrained velocity and H its Jacobian rows (also with the rear-axle options)."""
     rng = np.random.default_rng(3)
     for vertical, lever, mid in ((False, (0, 0, 0), False), (True, (0.0, 1.4, -1.1), True)):
         cfg = config(vertical=vertical, lever_arm=lever, mid_interval=mid)
         v, w = rng.normal(size=3), rng.normal(size=3) * 0.1
-        a, b = nhc_measurement(v, w, 0.1, cfg.nhc), mount_yaw_nhc_measurement(v, w, 0.1, 0.0, cfg.nhc)
-        assert np.allclose(a.z, b.z) and np.allclose(a.H, b.H) and np.allclose(a.R, b.R)
+        h, J_v, J_w = constrained_velocity(v, w, 0.1, cfg.nhc)
+        rows = [0, 1] if vertical else [0]
+        m = nhc_measurement(v, w, 0.1, cfg.nhc, 0.0)
+        assert np.array_equal(m.z[:, 0], -h[rows])
+        assert np.array_equal(m.H[:, 3:6], J_v[rows]) and np.array_equal(m.H[:, 9:12], J_w[rows])
+        assert not m.H[:, :3].any() and not m.H[:, 6:9].any()
 
 
 def test_mount_measurement_jacobian_matches_finite_differences():
@@ -123,27 +139,31 @@ def test_mount_measurement_jacobian_matches_finite_differences():
         h, _, _ = constrained_velocity(v_, w_, dt, cfg.nhc)
         return -(vehicle_lateral_axis(d_) @ h)
 
-    H = mount_yaw_nhc_measurement(v, w, dt, delta, cfg.nhc).H[0]
+    H = mount_measurement(v, w, dt, delta, cfg).H[0]
     eps = 1e-6
     for i in range(3):
         e = np.eye(3)[i] * eps
         assert H[3 + i] == pytest.approx(-(z(v + e, w, delta) - z(v - e, w, delta)) / (2 * eps), abs=1e-6)
         assert H[9 + i] == pytest.approx(-(z(v, w + e, delta) - z(v, w - e, delta)) / (2 * eps), abs=1e-6)
     assert H[MOUNT] == pytest.approx(-(z(v, w, delta + eps) - z(v, w, delta - eps)) / (2 * eps), abs=1e-6)
-    slow = mount_yaw_nhc_measurement(v * 0.1, w, dt, delta, cfg.nhc)  # 0.9 m/s < mount_yaw_min_speed
+    slow = mount_measurement(v * 0.1, w, dt, delta, cfg)  # 0.9 m/s < mount_yaw_min_speed
     assert slow.H.shape == (1, 13) and slow.H[0, MOUNT] == 0.0
 
 
 def test_config_from_toml(tmp_path):
     p = tmp_path / "mount.toml"
-    p.write_text("[nhc]\nestimate_mount_yaw = true\nmount_yaw_sigma = 0.02\nmount_yaw_min_speed = 3\n")
+    p.write_text("[mount_yaw]\nestimate = true\nsigma = 0.02\nmin_speed = 3\n")
     cfg = Config.from_toml(p)
-    assert cfg.nhc.estimate_mount_yaw and cfg.nhc.mount_yaw_sigma == 0.02 and cfg.nhc.mount_yaw_min_speed == 3.0
-    assert Config().nhc.estimate_mount_yaw is False and Config().nhc.mount_yaw == 0.0
+    assert cfg.mount_yaw.estimate and cfg.mount_yaw.sigma == 0.02 and cfg.mount_yaw.min_speed == 3.0
+    assert Config().mount_yaw.estimate is False and Config().mount_yaw.value == 0.0
+    old = tmp_path / "old.toml"  # the keys' former place in [nhc]: an error that says where they went
+    old.write_text("[nhc]\nestimate_mount_yaw = true\n")
+    with pytest.raises(StereoVOError, match=r"old.toml: \[nhc\] estimate_mount_yaw has moved: write it as \[mount_yaw\] estimate"):
+        Config.from_toml(old)
     T0 = sy.make_drive([sy.straight(10)]).T_ecef_cam0[0]
-    for key, value in (("mount_yaw_sigma", 0.0), ("mount_yaw_q", -1.0), ("mount_yaw", float("nan"))):
-        with pytest.raises(StereoVOError, match=key):
-            VONHCFilter(T0, config(estimate=True, **{key: value}))
+    for key, value, words in (("mount_yaw_sigma", 0.0, "sigma"), ("mount_yaw_q", -1.0, "q"), ("mount_yaw", float("nan"), "value")):
+        with pytest.raises(StereoVOError, match=rf"\[mount_yaw\] {words}"):
+            make_filter(T0, config(estimate=True, **{key: value}))
 
 
 # ------------------------------------------------------------------------------ a known mount
@@ -160,39 +180,51 @@ def test_known_mount_makes_nhc_whole_again():
 
 
 # ------------------------------------------------------------------------------ estimation
-class FlippedMountFilter(VONHCFilter):
+class FlippedMountNHC(NHCUpdate):
     """Mutant: the rotation's sign flipped (vehicle right taken as (cos d, 0, +sin d))."""
 
-    def _nhc_measurement(self, v_c, omega_ec_c, dt) -> Measurement:
-        if not self._vehicle_frame_nhc:
-            return super()._nhc_measurement(v_c, omega_ec_c, dt)
-        m = mount_yaw_nhc_measurement(v_c, omega_ec_c, dt, -self.mount_yaw, self.config.nhc)
+    def measurement(self, ctx):
+        m = super().measurement(ctx)
+        if m is None or ctx.mount_yaw == 0.0 and self.estimated is None:
+            return m
+        m = nhc_measurement(ctx.v_vo, ctx.omega_vo, ctx.dt, self.cfg, -ctx.mount_yaw, self.estimated)
         H = m.H.copy()
         if H.shape[1] > MOUNT:
             H[:, MOUNT] *= -1.0  # consistent with the flipped model: d/d delta of e(-delta) . h
-        return Measurement(m.z, H, m.R)
+        self._last = Measurement(m.z, H, m.R, m.name)
+        return self._last
+
+
+class FlippedJacobianNHC(NHCUpdate):
+    """Mutant: the d/d delta column of H with the wrong sign (the innovation right)."""
+
+    def measurement(self, ctx):
+        m = super().measurement(ctx)
+        if m is not None and m.H.shape[1] > MOUNT:
+            m.H[:, MOUNT] *= -1.0
+        return m
+
+
+class UnrotatedNHC(NHCUpdate):
+    """Mutant: the innovation of the camera's v_x (no rotation by the estimate), H as it should be."""
+
+    def measurement(self, ctx):
+        m = super().measurement(ctx)
+        if m is not None and self.estimated is not None:
+            m.z = nhc_measurement(ctx.v_vo, ctx.omega_vo, ctx.dt, self.cfg, 0.0).z
+        return m
+
+
+class FlippedMountFilter(VONHCFilter):
+    nhc_model = FlippedMountNHC
 
 
 class FlippedJacobianFilter(VONHCFilter):
-    """Mutant: the d/d delta column of H with the wrong sign (the innovation right)."""
-
-    def _nhc_measurement(self, v_c, omega_ec_c, dt) -> Measurement:
-        m = super()._nhc_measurement(v_c, omega_ec_c, dt)
-        H = m.H.copy()
-        if H.shape[1] > MOUNT:
-            H[:, MOUNT] *= -1.0
-        return Measurement(m.z, H, m.R)
+    nhc_model = FlippedJacobianNHC
 
 
 class UnrotatedFilter(VONHCFilter):
-    """Mutant: the innovation of the camera's v_x (no rotation by the estimate), H as it should be."""
-
-    def _nhc_measurement(self, v_c, omega_ec_c, dt) -> Measurement:
-        m = super()._nhc_measurement(v_c, omega_ec_c, dt)
-        if not self._vehicle_frame_nhc:
-            return m
-        z = mount_yaw_nhc_measurement(v_c, omega_ec_c, dt, 0.0, self.config.nhc).z
-        return Measurement(z, m.H, m.R)
+    nhc_model = UnrotatedNHC
 
 
 def estimates(delta: float, seeds, filter_cls: type[VONHCFilter] = VONHCFilter, segments=ROUTE, **noise):
@@ -271,17 +303,15 @@ def test_correlated_vo_lateral_bias_is_read_as_a_mount_yaw():
     assert est[:, 0] == pytest.approx(np.full(3, np.arctan2(b, 10.0)), rel=0.15)
 
 
-class _UnscaledEvidence(_EvidenceSums):
+class _UnscaledEvidence(EvidenceSums):
     def log_evidence(self) -> float:
         return 0.0 if self.rows == 0 else self.d_nis / 2.0 - 0.5 * self.d_logdet
 
 
-class UnscaledEvidenceFilter(VONHCFilter):
+class UnscaledEvidenceBank(MountYawBank):
     """Mutant: the evidence taken at R_pnp's word (no rescaling by the innovations' own NIS)."""
 
-    def __init__(self, *args, **kwargs):
-        super().__init__(*args, **kwargs)
-        self._evidence = _UnscaledEvidence()
+    evidence_cls = _UnscaledEvidence
 
 
 @pytest.mark.parametrize("mutant", [False, True])
@@ -299,7 +329,7 @@ def test_overconfident_r_pnp_does_not_make_vo_bias_a_mount(mutant):
     for seed in range(6):
         d = mounted_drive(STRAIGHT, sy.VONoise(seed=seed, lateral_bias_sigmas=0.1), 0.0)
         told = [m if m.R_pnp is None else replace(m, R_pnp=m.R_pnp / 9.0) for m in d.motions]
-        run = run_filter(d.T_ecef_cam0[0], told, cfg, UnscaledEvidenceFilter if mutant else VONHCFilter)
+        run = run_filter(d.T_ecef_cam0[0], told, cfg, bank_cls=UnscaledEvidenceBank if mutant else MountYawBank)
         selected.append(bool(run.mount_yaw_selected[-1]))
     assert (sum(selected) >= 3) if mutant else not any(selected), selected
 
@@ -308,7 +338,7 @@ def test_slow_epochs_leave_delta_alone_and_failed_epochs_coast():
     """Below mount_yaw_min_speed NHC does not update delta; a failed VO epoch coasts as without the option."""
     slow = mounted_drive((sy.straight(30, 1.5),), sy.VONoise(seed=1), 1.0 * DEG)
     run = run_filter(slow.T_ecef_cam0[0], slow.motions, config(estimate=True))
-    prior = Config().nhc.mount_yaw_sigma
+    prior = Config().mount_yaw.sigma
     assert run.mount_yaw_sigma[-1] == pytest.approx(prior, rel=1e-6) and run.mount_yaw[-1] == 0.0
     d = mounted_drive(ROUTE, sy.VONoise(seed=2), 1.0 * DEG)
     motions = list(d.motions)
@@ -343,7 +373,7 @@ def test_rendered_misaligned_mount():
     nhc_off = drive_metrics(r_off.T_enu_vo_nhc, ref).horizontal_rms_m
     nhc_on = drive_metrics(r_on.T_enu_vo_nhc, ref).horizontal_rms_m
     ref0, v0, w0 = start_state(ds)
-    f = VONHCFilter(T_ecef_enu(ref0.lla0) @ ref0.T_enu_cam0[0], copy.deepcopy(on), v_c0=v0, omega0=w0)
+    f = make_filter(T_ecef_enu(ref0.lla0) @ ref0.T_enu_cam0[0], copy.deepcopy(on), v_c0=v0, omega0=w0)
     ep = [f.step(m) for m in r_on.motions[1:]][-1]
     assert abs(ep.mount_yaw - true_delta) < 0.2 * DEG, ep.mount_yaw / DEG
     assert ep.mount_yaw_selected

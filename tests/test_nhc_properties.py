@@ -21,6 +21,7 @@ from hypothesis import strategies as st
 from stereovo.config import Config
 from stereovo.ekf import Measurement
 from stereovo.filter import VONHCFilter, run_filter
+from stereovo.nhc import NHCUpdate
 from stereovo.geometry import inv_T
 from stereovo.synthetic import VONoise, antithetic_quadruple, horizontal_errors, make_drive, rms, straight, turn
 
@@ -28,12 +29,16 @@ SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[Healt
 SEARCH = settings(max_examples=40, deadline=None, database=None, phases=[Phase.generate])
 
 
-class FlippedNHCFilter(VONHCFilter):
+class FlippedNHC(NHCUpdate):
     """Mutant: the NHC innovation with the wrong sign (z = +v_x instead of 0 - v_x)."""
 
-    def _nhc_measurement(self, v_c, omega_ec_c, dt) -> Measurement:
-        m = super()._nhc_measurement(v_c, omega_ec_c, dt)
-        return Measurement(-m.z, m.H, m.R)
+    def measurement(self, ctx) -> Measurement | None:
+        m = super().measurement(ctx)
+        return None if m is None else Measurement(-m.z, m.H, m.R, m.name)
+
+
+class FlippedNHCFilter(VONHCFilter):
+    nhc_model = FlippedNHC
 
 
 def signed(lo: float, hi: float) -> st.SearchStrategy[float]:
@@ -151,7 +156,7 @@ def check_gate(p: dict) -> None:
     for k in np.flatnonzero(ok & ~expected):
         e, prev = run.epochs[k], run.epochs[k - 1]
         step_nhc = inv_T(prev.T_ecef_cam0) @ e.T_ecef_cam0
-        step_vo = inv_T(prev.T_ecef_cam0_vo) @ e.T_ecef_cam0_vo
+        step_vo = inv_T(run.T_ecef_cam0_vo[k - 1]) @ run.T_ecef_cam0_vo[k]
         assert step_nhc == pytest.approx(step_vo, abs=1e-6)
         assert np.array_equal(e.v_c, e.v_c_vo)
     # a turn well above the threshold is driven with NHC off throughout
@@ -176,12 +181,12 @@ def test_gate_keeps_nhc_off_while_yaw_rate_exceeds_threshold(p):
 
 def test_mutation_gate_on_the_wrong_axis_breaks_the_gate_property(monkeypatch):
     """Mutant: the gate reads omega_z (camera roll axis) instead of omega_y (yaw)."""
-    import stereovo.filter
+    import stereovo.nhc
 
     def wrong_axis_gate(omega_ec_c, cfg, recent=None):
         return bool(cfg.enabled) and abs(float(omega_ec_c[2])) < cfg.yaw_rate_threshold
 
-    monkeypatch.setattr(stereovo.filter, "nhc_gate", wrong_axis_gate)
+    monkeypatch.setattr(stereovo.nhc, "nhc_gate", wrong_axis_gate)
     counterexample = find(TURNS, lambda p: not gate_holds(p), settings=SEARCH)
     monkeypatch.undo()
     assert gate_holds(counterexample)
