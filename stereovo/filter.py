@@ -65,13 +65,8 @@ class FilterEpoch:
     mount_yaw_log_evidence: float = 0.0  # nats
     mount_yaw_selected: bool = False
 
-    @property
-    def nhc_applied(self) -> bool:
-        return find(self.updates, "nhc") is not None
-
-    @property
-    def zupt_applied(self) -> bool:
-        return find(self.updates, "zupt") is not None
+    nhc_applied = property(lambda self: find(self.updates, "nhc") is not None)
+    zupt_applied = property(lambda self: find(self.updates, "zupt") is not None)
 
     @property
     def innovation(self) -> np.ndarray | None:
@@ -215,9 +210,8 @@ class VONHCFilter:
                 self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), self.ekf.mount_yaw)  # fmt: skip
 
     def _roll_back_to(self, t_start: float) -> None:
-        """Restore the state of the epoch at ``t_start`` if a later epoch has moved it since (the
-        coasted epoch of a flagged frame was a prediction only). Without a matching epoch (a motion
-        stream whose t and dt do not line up) nothing changes."""
+        """Restore the state of the epoch at ``t_start`` if a later epoch has moved it since (a
+        coasted epoch was a prediction only); without a matching epoch nothing changes."""
         tol = 1e-6 * max(1.0, abs(t_start))
         for i in range(len(self._snapshots) - 1, -1, -1):
             t_i, snap = self._snapshots[i]
@@ -261,21 +255,9 @@ class FilterRun:
     nhc_applied: np.ndarray  # (N,) bool
     P_diag: np.ndarray  # (N, 12)
     epochs: list[FilterEpoch]
-
-    @property
-    def mount_yaw(self) -> np.ndarray:
-        """(N,) the mount-yaw estimate after each epoch (rad; the configured value when not estimated)."""
-        return np.array([e.mount_yaw for e in self.epochs])
-
-    @property
-    def mount_yaw_sigma(self) -> np.ndarray:
-        """(N,) its standard deviation (rad; 0 when not estimated)."""
-        return np.array([e.mount_yaw_sigma for e in self.epochs])
-
-    @property
-    def mount_yaw_selected(self) -> np.ndarray:
-        """(N,) bool: the epoch's pose is that of the filter with the estimated mount yaw."""
-        return np.array([e.mount_yaw_selected for e in self.epochs])
+    mount_yaw: np.ndarray  # (N,) the estimate after each epoch (rad; the configured value when not estimated)
+    mount_yaw_sigma: np.ndarray  # (N,) its standard deviation (rad; 0 when not estimated)
+    mount_yaw_selected: np.ndarray  # (N,) bool: the epoch's pose is the estimated model's
 
 
 def run_filter(T_ecef_cam0: np.ndarray, motions: Iterable[Motion], config: Config | None = None,
@@ -287,12 +269,9 @@ def run_filter(T_ecef_cam0: np.ndarray, motions: Iterable[Motion], config: Confi
     epochs = [f.step(m) for m in motions]
     if not epochs:
         raise StereoVOError("run_filter: no motions given")
-    return FilterRun(
-        index=np.array([e.index for e in epochs]),
-        t=np.array([e.t for e in epochs]),
-        T_ecef_cam0_vo=accumulate(T_ecef_cam0, motions)[1:],
-        T_ecef_cam0_vo_nhc=np.array([e.T_ecef_cam0 for e in epochs]),
-        nhc_applied=np.array([e.nhc_applied for e in epochs]),
-        P_diag=np.array([np.diag(e.P) for e in epochs]),
-        epochs=epochs,
-    )
+    def column(field: str) -> np.ndarray:
+        return np.array([getattr(e, field) for e in epochs])
+
+    return FilterRun(column("index"), column("t"), accumulate(T_ecef_cam0, motions)[1:], column("T_ecef_cam0"),
+                     column("nhc_applied"), np.array([np.diag(e.P) for e in epochs]), epochs, column("mount_yaw"),
+                     column("mount_yaw_sigma"), column("mount_yaw_selected"))  # fmt: skip
