@@ -16,7 +16,7 @@ lateral velocity plus sigma_nhc^2 (S_0), unless VO errs more than R_pnp says. In
 covariance matching (Mehra 1970, "On the identification of variances and adaptive Kalman filtering"):
 
     sigma_v^2 = (1.4826 MAD(y))^2 - median(S_0)      over the last ``window`` NHC epochs,
-                0 where that spread is under SIGNIFICANT_EXCESS * median(S_0)
+                0 where that spread is under significant_excess(n) * median(S_0)
 
 with MAD the median absolute deviation from the median, so that a few bad epochs do not decide. The
 spread is taken about the innovations' own centre: a steady lateral bias is not counted. A bias
@@ -38,11 +38,22 @@ import numpy as np
 
 #: sigma of a Gaussian over its median absolute deviation
 MAD_TO_SIGMA = 1.4826
-#: the spread must exceed R_pnp's prediction by this factor (in variance) to count: the MAD of n
-#: Gaussian samples estimates sigma^2 with a relative standard error of about 2.5 / sqrt(n), 0.25 at
-#: n = 100, so below 1.5 S_0 the excess is not told from the estimate's own noise (2 standard
-#: errors); a chance excess would otherwise dilute an R_pnp that is right
-SIGNIFICANT_EXCESS = 1.5
+#: the MAD of n Gaussian samples estimates sigma^2 with a relative standard error of about
+#: 2.5 / sqrt(n) (0.25 at n = 100, 0.8 at the first n = 10)
+MAD_VARIANCE_RELATIVE_SE = 2.5
+#: standard errors the spread must exceed R_pnp's prediction by to count. The estimate is tested on
+#: every epoch of a drive, over a sliding window, so a chance excess gets many tries: on 48 clean
+#: synthetic straights of 400 m (80 s; R_pnp exact, rho -0.77 / 0 / +0.8), a fixed 1.5 x S_0 (about
+#: 2 standard errors at n = 100) fired at some epoch on 32 of them, 2 standard errors of n on 26,
+#: 3 on 7, 4 on 2. A false excess dilutes an R_pnp that is right and can turn NHC's gain into a loss
+#: (hypothesis found VO+NHC 4 % above VO on one such straight). On raw 0039 the spread is about 9 x
+#: S_0, far above any of these thresholds.
+SIGNIFICANCE_Z = 4.0
+
+
+def significant_excess(n: int) -> float:
+    """The factor over S_0 below which the spread of ``n`` innovations counts as R_pnp's own."""
+    return 1.0 + SIGNIFICANCE_Z * MAD_VARIANCE_RELATIVE_SE / np.sqrt(n)
 
 
 class ModelErrorEstimate:
@@ -61,7 +72,7 @@ class ModelErrorEstimate:
         y = np.asarray(self._y)
         spread2 = (MAD_TO_SIGMA * float(np.median(np.abs(y - np.median(y))))) ** 2
         S0 = float(np.median(self._S0))
-        if spread2 < SIGNIFICANT_EXCESS * S0:  # as R_pnp predicts, within the estimate's own noise
+        if spread2 < significant_excess(len(y)) * S0:  # as R_pnp predicts, within the estimate's own noise
             return 0.0
         return float(np.sqrt(spread2 - S0))
 

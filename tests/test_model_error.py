@@ -94,3 +94,28 @@ def test_a_drive_whose_vo_errs_as_r_pnp_says_keeps_the_papers_filter(seed):
     drive = make_drive([straight(300, 8)], VONoise(seed=seed, sigma_px=0.2))
     paper, adaptive = (_nhc_over_vo(drive, drive.motions, a) for a in (False, True))
     assert adaptive == pytest.approx(paper, rel=0.02)
+
+
+def _drives_with_a_false_excess() -> int:
+    """Of 12 clean synthetic straights (R_pnp exact: any excess is the estimate's own noise), how many
+    see a model-error floor at some epoch."""
+    from stereovo.filter import VONHCFilter
+
+    fired = 0
+    for seed in range(4):
+        for rho in (-0.77, 0.0, 0.8):
+            d = make_drive([straight(400, 5.0)], VONoise(sigma_px=1.5, rho=rho, seed=seed))
+            f = VONHCFilter(d.T_ecef_cam0[0], Config())
+            fired += any(f.step(m) is not None and f.model_error.lateral_velocity_sigma > 0 for m in d.motions)
+    return fired
+
+
+def test_the_estimate_is_not_fooled_by_its_own_noise_on_clean_drives(monkeypatch):
+    """The estimate is tested at every epoch over a sliding window: a threshold fixed at 1.5 x S_0 (2
+    standard errors at n = 100, the former default) sees an excess on most clean drives at some
+    epoch (the mutant); the threshold that follows the number of samples on at most one of 12."""
+    import stereovo.model_error as me
+
+    assert _drives_with_a_false_excess() <= 1
+    monkeypatch.setattr(me, "significant_excess", lambda n: 1.5)
+    assert _drives_with_a_false_excess() >= 6
