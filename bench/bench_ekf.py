@@ -5,7 +5,7 @@
 Prints the per-epoch cost of ``VONHCFilter.step`` (VO update + NHC, median and 95th percentile
 over a few thousand epochs; target < 0.5 ms) and three ablations on synthetic straights:
 heading-RMS gain of NHC with the full R_pnp against its block-diagonal (no v-omega correlation),
-the epoch order of PAPER-NOTES note 6, and a pure lateral-velocity bias that R_pnp does not explain
+the epoch order of docs/PAPER-NOTES.md note 6, and a pure lateral-velocity bias that R_pnp does not explain
 (the mechanism by which a camera-mount yaw hurts NHC). Writes section ``ekf`` of
 results/performance.md.
 """

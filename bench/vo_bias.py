@@ -12,7 +12,7 @@ velocities, whose frame-to-frame noise is far below that of differenced OXTS pos
    standard error: a bias that the model introduces shows here;
 3. VO's real per-epoch error (yaw angle beta and lateral translation tx) against the sigmas R_pnp
    claims, and the measured correlation of the two against the one R_pnp claims (NHC reaches the
-   heading only through it, PAPER-NOTES note 6).
+   heading only through it, docs/PAPER-NOTES.md note 6).
 
 The clean simulated scenario drives the suite rendered (``$STEREOVO_CACHE`` or ~/.cache/stereovo)
 are measured beside them where present, against their exact OXTS truth.

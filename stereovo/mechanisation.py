@@ -4,7 +4,7 @@ Conventions (docs/filter.md has the derivations):
 
 * ``Motion`` holds eq. 1: ``C_c = R_p_c @ C_p + T`` with ``R_p_c = Rx(alpha) Ry(beta) Rz(gamma)``.
 * The camera displacement between the epochs, expressed in the CURRENT frame, is ``-T``; so the
-  velocity of eq. 6 is ``v_c = -T / dt`` (PAPER-NOTES note 1), not ``+T / dt`` as printed.
+  velocity of eq. 6 is ``v_c = -T / dt`` (docs/PAPER-NOTES.md note 1), not ``+T / dt`` as printed.
 * ``omega_ec_c`` is eq. 9 exactly as printed (its signs agree with the SO(3) log of ``R_p_c.T``).
 * The attitude update is the exact discrete form of eq. 5, ``R_c_e(k+1) = R_c_e(k) @ R_p_c.T``
   (note 5), times ``Exp(domega * dt)`` where ``domega`` is the filter's correction of the epoch's

@@ -42,7 +42,7 @@ from stereovo.reference import Reference
 
 #: The paper's results (Liu et al. 2021, section 4), copied from its text: Tables 1-3 (RMS and MAX of
 #: the east/north/horizontal errors, m) and Table 4 (distance, relative horizontal error %), keyed by
-#: the KITTI raw drive each dataset is (identified in PAPER-NOTES from frame counts and lengths).
+#: the KITTI raw drive each dataset is (identified in docs/PAPER-NOTES.md from frame counts and lengths).
 PAPER_RESULTS: dict[str, dict[str, Any]] = {
     "2011_09_30_drive_0018": {
         "dataset": 1,

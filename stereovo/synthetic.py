@@ -218,7 +218,7 @@ class VONoise:
     regression of R_pnp on tx (E[d | d_tx = -b dt]), as a bias of the lateral-translation/yaw
     ambiguity would; with ``rho=0`` that is a pure v_x bias. ``"lateral"`` puts it on tx alone
     whatever R_pnp says: a model mismatch that a correlation-exploiting NHC turns into a yaw-rate
-    error (the same mechanism as a camera-mount yaw, PAPER-NOTES note 8).
+    error (the same mechanism as a camera-mount yaw, docs/PAPER-NOTES.md note 8).
     """
 
     sigma_px: float = 1.0  # pixel noise of the fit; scales R_pnp

@@ -45,7 +45,7 @@ def numerical_jacobian(f, x0: np.ndarray, h: float) -> np.ndarray:
 
 
 def test_forward_motion_gives_positive_forward_velocity():
-    # Camera 1 m ahead of camera 0 along its Z axis: eq. 1 gives T_z = -1, so v_c = -T/dt (note 1).
+    # Camera 1 m ahead of camera 0 along its Z axis: eq. 1 gives T_z = -1, so v_c = -T/dt (docs/PAPER-NOTES.md note 1).
     T_w_c0 = np.eye(4)
     T_w_c1 = make_T(np.eye(3), np.array([0.0, 0.0, 1.0]))
     T_c_p = inv_T(T_w_c1) @ T_w_c0

@@ -22,7 +22,7 @@ def scene(rng: np.random.Generator, n: int = 400) -> np.ndarray:
 
 
 def random_motion(rng: np.random.Generator) -> np.ndarray:
-    """[alpha, beta, gamma, tx, ty, tz]: about 1 m forward (T_z < 0, PAPER-NOTES note 1) and small rotations."""
+    """[alpha, beta, gamma, tx, ty, tz]: about 1 m forward (T_z < 0, docs/PAPER-NOTES.md note 1) and small rotations."""
     return np.concatenate([rng.normal(0, 0.01, 3), [rng.normal(0, 0.05), rng.normal(0, 0.02), -rng.uniform(0.5, 1.5)]])
 
 
