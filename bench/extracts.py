@@ -11,7 +11,7 @@ import json
 import os
 from pathlib import Path
 
-from stereovo.bench import write_text_atomic
+from stereovo.io import write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
 #: the shared extracts, by the name the tables use -> path under the KITTI root

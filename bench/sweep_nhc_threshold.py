@@ -64,7 +64,7 @@ def load_stream(path: Path) -> Stream:
         import json
 
         from stereovo.datasets import open_dataset
-        from stereovo.pipeline import load_motions
+        from stereovo.io import load_motions
 
         try:
             drive = json.loads((path / "metrics.json").read_text())["meta"]["drive"]

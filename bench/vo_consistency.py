@@ -25,9 +25,9 @@ import numpy as np
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
 from stereovo.datasets import open_dataset
-from stereovo.evaluation import motion_errors
+from stereovo.diagnostics import motion_errors
 from stereovo.motion import MotionEstimator, predict
-from stereovo.pipeline import load_motions
+from stereovo.io import load_motions, write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = ["alpha", "beta", "gamma", "tx", "ty", "tz"]
@@ -128,8 +128,7 @@ def main() -> None:
             print(f"{kind:28s} {weighting:13s} beta {1e6 * m[1]:+.1f} +- {1e6 * s[1]:.1f}  tx {1e6 * m[3]:+.0f} +- {1e6 * s[3]:.0f}")
             lines.append(f"| {kind} | {weighting} | {1e6 * m[1]:+.1f} +- {1e6 * s[1]:.1f} | {1e6 * m[3]:+.0f} +- {1e6 * s[3]:.0f} | "
                          f"{1e6 * np.sqrt(np.mean(e[:, 1] ** 2)):.1f} |")  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")
 
 

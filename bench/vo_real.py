@@ -26,18 +26,17 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import tempfile
 from pathlib import Path
 
 import numpy as np
 
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
-from stereovo.evaluation import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.diagnostics import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
 from stereovo.geometry import inv_T
+from stereovo.io import read_pose_file, write_atomic, write_text_atomic
 from stereovo.pipeline import run_vo
 from stereovo.reference import OXTS_FIELDS
-from stereovo.scoring import read_pose_file
 
 REPO = Path(__file__).resolve().parents[1]
 EXTRACTS = {  # label -> (drive under the KITTI root, libviso2's poses)
@@ -101,22 +100,6 @@ def extract_statistics(ds, motions, libviso2_poses: np.ndarray) -> dict[str, dic
 
 def _plain(stats: dict) -> dict:
     return {k: v for k, v in stats.items() if not isinstance(v, np.ndarray)}
-
-
-def _write_atomic(path: Path, write) -> None:
-    """``write(tmp_path)`` into a temporary file beside ``path``, then rename it over ``path``."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=path.suffix)
-    os.close(fd)
-    try:
-        write(Path(tmp))
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp's 0600 would survive the rename
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
 
 
 def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
@@ -186,7 +169,7 @@ def figure(path: Path, results: dict[str, dict]) -> None:
             ax.grid(True, alpha=0.3)
             ax.legend(loc="best", fontsize="small")
     FigureCanvasAgg(fig)
-    _write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
+    write_atomic(path, lambda tmp: fig.savefig(tmp, dpi=80, format="png"))
 
 
 def main() -> None:
@@ -218,8 +201,8 @@ def main() -> None:
     payload = {"written_by": "python -m bench.vo_real", "units": "SI: m/s and rad/s", "quantities": {q: UNITS[q][:2] for q in MOTION_QUANTITIES},
                "nees_band_6dof": NEES_BAND_6DOF, "frames": frames,
                "extracts": {label: {name: _plain(s) for name, s in comps.items()} for label, comps in results.items()}}  # fmt: skip
-    _write_atomic(md, lambda tmp: tmp.write_text(text))
-    _write_atomic(js, lambda tmp: tmp.write_text(json.dumps(payload, indent=2, allow_nan=False) + "\n"))
+    write_text_atomic(md, text)
+    write_text_atomic(js, json.dumps(payload, indent=2, allow_nan=False) + "\n")
     figure(png, results)
     print(f"wrote {md}, {js.name}, {png.name}")
 

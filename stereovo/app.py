@@ -44,8 +44,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     reference, whose metrics that need one are then None; a drive with a reference starts from it.
     """
     from stereovo.datasets import open_dataset
-    from stereovo.pipeline import load_motions, run, save_motions
-    from stereovo.report import check_out_folder, image_folders, print_results_table, read_metrics_json, replacing_folder, write_run_report
+    from stereovo.io import load_motions, read_metrics_json, replacing_folder, save_motions
+    from stereovo.pipeline import run
+    from stereovo.report import check_out_folder, image_folders, print_results_table, write_run_report
 
     config = load_config(config_path)
     ds = open_dataset(drive)

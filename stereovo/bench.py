@@ -19,6 +19,7 @@ from rich.markup import escape
 
 from stereovo.errors import StereoVOError
 from stereovo.evaluation import KITTI_SEGMENT_LENGTHS, KITTI_STEP_FRAMES
+from stereovo.io import copy_atomic, json_text, write_text_atomic
 
 PAPER_DRIVES = ("2011_09_30_drive_0018", "2011_09_30_drive_0028", "2011_10_03_drive_0034")
 REPO = Path(__file__).resolve().parents[1]
@@ -47,7 +48,7 @@ def _keep_small(run_dir: Path, dest: Path) -> None:
         data = json.loads(metrics.read_text())
         if isinstance(data.get("meta"), dict) and data["meta"].get("drive"):
             data["meta"]["drive"] = portable_path(data["meta"]["drive"])
-            write_text_atomic(metrics, json.dumps(data, indent=2) + "\n")
+            write_text_atomic(metrics, json_text(data))
 
 
 def find_raw_drives(root: Path) -> dict[str, Path]:
@@ -61,7 +62,7 @@ def bench_kitti(root: Path, out: Path, config: Path | None = None, console: Cons
                 scratch: Path = Path("runs") / "bench-kitti", reuse_motions: bool = False) -> dict[str, Path]:
     """Run the paper's three drives where present under ``root`` (and any other raw drive found)."""
     from stereovo.app import run_drive
-    from stereovo.report import paper_key_for, write_bench_report
+    from stereovo.paper_tables import paper_key_for, write_bench_report
 
     console = console or Console()
     if not root.is_dir():
@@ -92,8 +93,9 @@ def rate_diagnostics(drive: Path, run_dir: Path, config: Path | None) -> dict:
     the exact truth, on the epochs where NHC was applied, and the heading error at the end."""
     from stereovo.app import load_config as _load_config
     from stereovo.datasets import open_dataset
-    from stereovo.evaluation import rate_errors
-    from stereovo.pipeline import load_motions, run
+    from stereovo.diagnostics import rate_errors
+    from stereovo.io import load_motions
+    from stereovo.pipeline import run
 
     ds = open_dataset(drive)
     r = run(ds, _load_config(config), progress=False, motions=load_motions(run_dir / "motions.npz"))
@@ -180,8 +182,6 @@ def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
 
 
 def _complete(drive: Path) -> bool:
-    import json
-
     try:
         return bool(json.loads((drive / "sim_meta.json").read_text()).get("complete"))
     except (OSError, ValueError):
@@ -200,7 +200,7 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     from sim import simulate as sim_simulate
 
     from stereovo.app import run_drive
-    from stereovo.report import paper_key_for, write_bench_report
+    from stereovo.paper_tables import paper_key_for, write_bench_report
 
     console = console or Console()
     runs, keys, missing, diagnostics = {}, {}, [], {}
@@ -240,23 +240,6 @@ ODOMETRY_ESTIMATORS = {"vo": "VO", "vo_nhc": "VO+NHC"}
 SHORT_SEQUENCE = f"n/a: shorter than {min(KITTI_SEGMENT_LENGTHS):.0f} m"
 
 
-def write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` to a temporary file beside ``path`` and rename it over ``path`` (never half written)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    tmp.replace(path)
-    return path
-
-
-def _copy_atomic(src: Path, dest: Path) -> Path:
-    dest.parent.mkdir(parents=True, exist_ok=True)
-    tmp = dest.with_name(f".{dest.name}.tmp")
-    shutil.copyfile(src, tmp)
-    tmp.replace(dest)
-    return dest
-
-
 def find_odometry_sequences(root: Path) -> tuple[dict[str, Path], dict[str, str]]:
     """The sequences ROOT/sequences/XX that have ROOT/poses/XX.txt, and the others with why they are skipped.
 
@@ -288,7 +271,8 @@ def odometry_sequence_errors(seq: Path, poses_file: Path, run_dir: Path) -> tupl
     the devkit's input) against the ground-truth rows of the images' frames; the frames, the path
     length along the ground truth, and each estimator's segment errors."""
     from stereovo.datasets import open_dataset
-    from stereovo.datasets.kitti_odometry import frame_numbers, read_kitti_poses
+    from stereovo.datasets.kitti_odometry import frame_numbers
+    from stereovo.io import read_kitti_poses
     from stereovo.evaluation import kitti_segment_errors, trajectory_distances
 
     gt = read_kitti_poses(poses_file)[frame_numbers(open_dataset(seq).left_paths)]
@@ -347,11 +331,8 @@ def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, cons
     """Every sequence ROOT/sequences/XX with ROOT/poses/XX.txt through ``stereovo run`` (one front-end run,
     both estimators), scored as the KITTI devkit does; writes OUT/results.md, OUT/summary.json and
     OUT/poses/<estimator>/XX.txt. The run folders (motions, figures, CSV) stay in ``scratch``."""
-    import json
-
     from stereovo.app import load_config as _load_config, run_drive
     from stereovo.evaluation import kitti_overall_error
-    from stereovo.report import _json_default
 
     console = console or Console()
     cfg = _load_config(config)  # a bad configuration fails before any sequence runs
@@ -373,7 +354,7 @@ def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, cons
             all_segments[est].append(segments[est])
             row[est] = {**_seg_stats(segments[est]), "relative_horizontal_error_pct": metrics[est].relative_horizontal_error_pct,
                         "metrics": metrics[est].to_dict()}  # fmt: skip
-            _copy_atomic(scratch / name / f"poses_{est}.txt", out / "poses" / est / f"{name}.txt")
+            copy_atomic(scratch / name / f"poses_{est}.txt", out / "poses" / est / f"{name}.txt")
         sequences[name] = row
     overall = {"frames": sum(s["frames"] for s in sequences.values()), "length_m": sum(s["length_m"] for s in sequences.values()),
                "segments": sum(s["segments"] for s in sequences.values())}  # fmt: skip
@@ -392,5 +373,5 @@ def bench_kitti_odometry(root: Path, out: Path, config: Path | None = None, cons
         "skipped": skipped,
     }
     md = write_text_atomic(out / "results.md", odometry_markdown(summary))
-    js = write_text_atomic(out / "summary.json", json.dumps(summary, indent=2, default=_json_default, allow_nan=False) + "\n")
+    js = write_text_atomic(out / "summary.json", json_text(summary))
     return {"markdown": md, "json": js}

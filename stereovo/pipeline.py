@@ -5,14 +5,13 @@
 
 Both outputs are camera-0 poses in the local ENU frame of the dataset's reference (origin: camera 0
 at the first epoch). The motion stream can be saved and re-filtered with another configuration
-without running the front end again (``save_motions`` / ``load_motions``).
+without running the front end again (:func:`stereovo.io.save_motions` / :func:`stereovo.io.load_motions`).
 """
 
 from __future__ import annotations
 
 import time
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -176,34 +175,3 @@ def run(dataset: StereoDataset, config: Config | None = None, progress: bool = T
     filter_seconds = time.perf_counter() - t0
     return RunResult(name or dataset.root.name, np.asarray(dataset.timestamps), motions, T_vo, T_nhc, applied,
                      v_nhc, w_nhc, ref.lla0, vo_seconds, filter_seconds)  # fmt: skip
-
-
-# -- motion streams on disk ----------------------------------------------------------------------
-def save_motions(path: Path, motions: list[Motion]) -> None:
-    """The motion stream as a compressed .npz (the front end's whole output)."""
-    n = len(motions)
-    R = np.full((n, 6, 6), np.nan)
-    for i, m in enumerate(motions):
-        if m.R_pnp is not None:
-            R[i] = m.R_pnp
-    np.savez_compressed(
-        path,
-        index=np.array([m.index for m in motions]), t=np.array([m.t for m in motions]), dt=np.array([m.dt for m in motions]),
-        angles=np.array([m.angles for m in motions]), T=np.array([m.T for m in motions]), R_pnp=R,
-        inliers=np.array([m.inliers for m in motions]), tracks=np.array([m.tracks for m in motions]),
-        residual_rms=np.array([m.residual_rms for m in motions]),
-        status=np.array([m.status.value for m in motions]), message=np.array([m.message for m in motions]),
-    )  # fmt: skip
-
-
-def load_motions(path: Path) -> list[Motion]:
-    try:
-        z = np.load(path, allow_pickle=False)
-        return [
-            Motion(int(z["index"][i]), float(z["t"][i]), float(z["dt"][i]), z["angles"][i].copy(), z["T"][i].copy(),
-                   None if np.isnan(z["R_pnp"][i]).any() else z["R_pnp"][i].copy(), int(z["inliers"][i]),
-                   int(z["tracks"][i]), float(z["residual_rms"][i]), MotionStatus(str(z["status"][i])), str(z["message"][i]))
-            for i in range(len(z["index"]))
-        ]  # fmt: skip
-    except (OSError, KeyError, ValueError) as exc:
-        raise StereoVOError(f"motion file {path} cannot be read: {exc}") from exc

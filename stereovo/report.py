@@ -1,4 +1,4 @@
-"""Reports of a run and of a benchmark: files, the terminal table and the paper's own numbers.
+"""The report of a run: the files of its folder, and the terminal table.
 
 What ``write_run_report`` puts into a run folder (``stereovo run DIR --out OUT``):
 
@@ -12,6 +12,9 @@ What ``write_run_report`` puts into a run folder (``stereovo run DIR --out OUT``
   z up; origin camera 0 at epoch 0), the frame the paper's errors are measured in;
 - ``errors.csv``: epoch, t and the east/north/horizontal error of each estimator;
 - ``trajectories.png`` (Figures 2, 4, 6) and ``errors.png`` (Figures 3, 5, 7).
+
+The file formats are :mod:`stereovo.io`'s; the paper's tables beside ours (``stereovo bench``) are
+:mod:`stereovo.paper_tables`'.
 """
 
 from __future__ import annotations
@@ -19,93 +22,22 @@ from __future__ import annotations
 import csv
 import dataclasses
 import fnmatch
-import json
 import math
-import os
 import secrets
-import shutil
-from collections.abc import Iterable, Iterator
-from contextlib import contextmanager
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from rich.console import Console
 from rich.table import Table
-from scipy.spatial.transform import Rotation
 
 from stereovo.errors import StereoVOError
-from stereovo.evaluation import DriveMetrics, EpochErrors, drive_metrics, epoch_errors
+from stereovo.evaluation import DriveMetrics, EpochErrors, drive_metrics, epoch_errors, horizontal_distance
 from stereovo.geometry import inv_T
+from stereovo.io import write_kitti_poses, write_metrics_json, write_tum_poses
 from stereovo.plotting import plot_errors, plot_trajectories, style
 from stereovo.reference import Reference
-
-#: The paper's results (Liu et al. 2021, section 4), copied from its text: Tables 1-3 (RMS and MAX of
-#: the east/north/horizontal errors, m) and Table 4 (distance, relative horizontal error %), keyed by
-#: the KITTI raw drive each dataset is (identified in docs/PAPER-NOTES.md from frame counts and lengths).
-PAPER_RESULTS: dict[str, dict[str, Any]] = {
-    "2011_09_30_drive_0018": {
-        "dataset": 1,
-        "table": 1,
-        "frames": 2762,
-        "distance_m": 2205.0,
-        "vo": {
-            "east_rms_m": 6.08, "east_max_m": 21.27,
-            "north_rms_m": 8.33, "north_max_m": 19.93,
-            "horizontal_rms_m": 10.32, "horizontal_max_m": 21.89,
-            "relative_horizontal_error_pct": 0.47,
-        },
-        "vo_nhc": {
-            "east_rms_m": 3.11, "east_max_m": 5.70,
-            "north_rms_m": 3.81, "north_max_m": 7.38,
-            "horizontal_rms_m": 4.92, "horizontal_max_m": 8.16,
-            "relative_horizontal_error_pct": 0.22,
-        },
-    },
-    "2011_09_30_drive_0028": {
-        "dataset": 2,
-        "table": 2,
-        "frames": 5177,
-        "distance_m": 4129.0,
-        "vo": {
-            "east_rms_m": 17.30, "east_max_m": 41.25,
-            "north_rms_m": 16.36, "north_max_m": 39.77,
-            "horizontal_rms_m": 23.81, "horizontal_max_m": 57.00,
-            "relative_horizontal_error_pct": 0.58,
-        },
-        "vo_nhc": {
-            "east_rms_m": 6.38, "east_max_m": 20.86,
-            "north_rms_m": 3.28, "north_max_m": 19.47,
-            "horizontal_rms_m": 7.18, "horizontal_max_m": 28.54,
-            "relative_horizontal_error_pct": 0.17,
-        },
-    },
-    "2011_10_03_drive_0034": {
-        "dataset": 3,
-        "table": 3,
-        "frames": 4663,
-        "distance_m": 5060.0,
-        "vo": {
-            "east_rms_m": 31.13, "east_max_m": 80.19,
-            "north_rms_m": 29.91, "north_max_m": 75.77,
-            "horizontal_rms_m": 43.17, "horizontal_max_m": 83.48,
-            "relative_horizontal_error_pct": 0.85,
-        },
-        "vo_nhc": {
-            "east_rms_m": 8.44, "east_max_m": 17.53,
-            "north_rms_m": 10.20, "north_max_m": 19.99,
-            "horizontal_rms_m": 13.24, "horizontal_max_m": 23.88,
-            "relative_horizontal_error_pct": 0.26,
-        },
-    },
-}  # fmt: skip
-
-#: The simulated long routes shaped like the paper's drives (scenarios residential_1/2/3).
-SIM_ROUTE_PAPER_KEYS = {
-    "residential_1": "2011_09_30_drive_0018",
-    "residential_2": "2011_09_30_drive_0028",
-    "residential_3": "2011_10_03_drive_0034",
-}
 
 #: Rows of the terminal table: (DriveMetrics field, label, format).
 TABLE_ROWS: tuple[tuple[str, str, str], ...] = (
@@ -133,26 +65,6 @@ def fmt(value: Any, spec: str = "{:.2f}") -> str:
     return spec.format(int(value) if spec == "{:d}" else value)
 
 
-# --- poses -----------------------------------------------------------------------------------------
-
-
-def write_kitti_poses(path: Path, T: np.ndarray) -> Path:
-    """KITTI odometry pose file: the top 3x4 of each pose, row-major, 12 numbers a row."""
-    T = np.asarray(T, dtype=float)
-    np.savetxt(path, T[:, :3, :4].reshape(len(T), 12), fmt="%.9e")
-    return Path(path)
-
-
-def write_tum_poses(path: Path, timestamps: np.ndarray, T: np.ndarray) -> Path:
-    """TUM trajectory file: ``t x y z qx qy qz qw`` a row (scipy's quaternion order is x, y, z, w)."""
-    T = np.asarray(T, dtype=float)
-    q = Rotation.from_matrix(T[:, :3, :3]).as_quat()
-    rows = np.column_stack([np.asarray(timestamps, float), T[:, :3, 3], q])
-    header = "timestamp tx ty tz qx qy qz qw"
-    np.savetxt(path, rows, fmt=["%.6f"] + ["%.9f"] * 7, header=header)
-    return Path(path)
-
-
 # --- errors and metrics ----------------------------------------------------------------------------
 
 
@@ -170,36 +82,6 @@ def write_errors_csv(path: Path, timestamps: np.ndarray, errors: dict[str, Epoch
                 row += [f"{e.east[k]:.4f}", f"{e.north[k]:.4f}", f"{e.horizontal[k]:.4f}"]
             w.writerow(row)
     return Path(path)
-
-
-def _json_default(obj: Any) -> Any:
-    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
-        return obj.to_dict() if hasattr(obj, "to_dict") else dataclasses.asdict(obj)
-    if isinstance(obj, np.ndarray):
-        return obj.tolist()
-    if isinstance(obj, np.generic):
-        return obj.item()
-    if isinstance(obj, Path):
-        return str(obj)
-    raise TypeError(f"{type(obj).__name__} is not JSON serialisable")
-
-
-def write_metrics_json(path: Path, metrics: dict[str, DriveMetrics], meta: dict[str, Any]) -> Path:
-    """``{"meta": meta, <estimator>: DriveMetrics.to_dict(), ...}`` as JSON (NaN never written)."""
-    data: dict[str, Any] = {"meta": meta}
-    data.update({name: m.to_dict() for name, m in metrics.items()})
-    Path(path).write_text(json.dumps(data, indent=2, default=_json_default, allow_nan=False) + "\n")
-    return Path(path)
-
-
-def read_metrics_json(path: Path) -> tuple[dict[str, DriveMetrics], dict[str, Any]]:
-    """The estimators' metrics and the metadata of a run's ``metrics.json``."""
-    try:
-        data = json.loads(Path(path).read_text())
-        meta = data.pop("meta", {})
-        return {name: DriveMetrics.from_dict(d) for name, d in data.items()}, meta
-    except (OSError, ValueError, TypeError, KeyError, AttributeError) as exc:
-        raise StereoVOError(f"{path}: not a readable metrics.json of a run ({exc})") from exc
 
 
 # --- the terminal table ----------------------------------------------------------------------------
@@ -299,8 +181,6 @@ def write_run_report(
 
 def _write_unreferenced_report(out_dir: Path, dataset_name: str, estimates: dict[str, np.ndarray], timestamps: np.ndarray | None,
                                extra: dict[str, Any] | None, frames_per_second: dict[str, float] | float | None) -> dict[str, DriveMetrics]:
-    from stereovo.evaluation import horizontal_distance
-
     first = np.asarray(next(iter(estimates.values())), dtype=float)
     n = len(first)
     t = np.arange(n) * 0.1 if timestamps is None else np.asarray(timestamps, dtype=float)
@@ -385,142 +265,3 @@ def check_out_folder(out: Path, inside_forbidden: Iterable[Path] = (), inputs: I
         raise StereoVOError(f"--out {out}: cannot create a folder in {parent} ({exc.strerror or exc})") from None
 
 
-@contextmanager
-def replacing_folder(out: Path) -> Iterator[Path]:
-    """A new hidden folder beside ``out`` to write the results into; it replaces ``out`` (an earlier
-    run's folder included) only when the block ends normally. On any exception, Ctrl-C included, it
-    is deleted and ``out`` is left exactly as it was (or absent), so no metrics.json ever stands
-    beside missing, truncated or older files. (A SIGKILL can leave the hidden ``.NAME.partial-*``.)"""
-    out = Path(out).resolve()
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tag = f"{os.getpid()}-{secrets.token_hex(3)}"
-    tmp = out.with_name(f".{out.name}.partial-{tag}")
-    tmp.mkdir()
-    try:
-        yield tmp
-        old = out.with_name(f".{out.name}.old-{tag}") if out.exists() else None
-        if old is not None:
-            os.rename(out, old)
-        try:
-            os.rename(tmp, out)
-        except BaseException:
-            if old is not None:
-                os.rename(old, out)
-            raise
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if old is not None:
-        shutil.rmtree(old, ignore_errors=True)
-
-
-# --- a benchmark -----------------------------------------------------------------------------------
-
-
-def paper_key_for(drive_name: str) -> str | None:
-    """The paper drive a run compares with: a KITTI drive named in it, or a simulated long route."""
-    for key in PAPER_RESULTS:
-        if key in drive_name:
-            return key
-    for route, key in SIM_ROUTE_PAPER_KEYS.items():
-        if route in drive_name:
-            return key
-    return None
-
-
-def _paired(ours: DriveMetrics | None, paper: dict[str, Any] | None, key: str, spec: str) -> tuple[str, str]:
-    return (
-        fmt(None if ours is None else getattr(ours, key), spec),
-        fmt(None if paper is None else paper.get(key), spec),
-    )
-
-
-def bench_markdown(
-    runs: dict[str, dict[str, DriveMetrics]],
-    title: str,
-    paper_keys: dict[str, str | None] | None = None,
-    missing: list[str] | None = None,
-) -> str:
-    """Markdown with the paper-style tables, ours beside the paper's, for each run (drive name -> metrics)."""
-    keys = {name: (paper_keys or {}).get(name, paper_key_for(name)) for name in runs}
-    out = [f"# {title}", ""]
-    out.append(
-        "Errors are estimate minus reference in the local ENU frame at the first epoch; "
-        "relative horizontal error = horizontal RMS / horizontal distance (the paper's Table 4). "
-        "`paper` columns are copied from Liu et al. (2021), Tables 1-4."
-    )
-    out.append("")
-    if missing:
-        out += [f"Not run (data not present): {', '.join(missing)}.", ""]
-    for name, metrics in runs.items():
-        paper = PAPER_RESULTS.get(keys[name] or "")
-        vo, nhc = metrics.get("vo"), metrics.get("vo_nhc")
-        heading = f"## {name}"
-        if paper:
-            heading += f" (paper dataset {paper['dataset']}, Table {paper['table']})"
-        any_m = vo or nhc or next(iter(metrics.values()), None)
-        line = f"Frames: {fmt(any_m and any_m.frames, '{:d}')}"
-        line += f" (paper {paper['frames']})" if paper else ""
-        line += f"; horizontal distance {fmt(any_m and any_m.distance_m, '{:.0f}')} m"
-        line += f" (paper {paper['distance_m']:.0f} m)." if paper else "."
-        out += [heading, "", line]
-        out += ["", "| | VO ours | VO paper | VO+NHC ours | VO+NHC paper |", "| --- | ---: | ---: | ---: | ---: |"]
-        for key, label, spec in TABLE_ROWS[:6]:
-            cells = _paired(vo, paper and paper["vo"], key, spec) + _paired(nhc, paper and paper["vo_nhc"], key, spec)
-            out.append(f"| {label} | " + " | ".join(cells) + " |")
-        out.append("")
-
-    out += ["## Relative horizontal error (Table 4)", ""]
-    out += [
-        "| Drive | Distance ours (m) | Distance paper (m) | VO ours (%) | VO paper (%) "
-        "| VO+NHC ours (%) | VO+NHC paper (%) |"
-    ]
-    out += ["| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
-    for name, metrics in runs.items():
-        paper = PAPER_RESULTS.get(keys[name] or "")
-        vo, nhc = metrics.get("vo"), metrics.get("vo_nhc")
-        any_m = vo or nhc
-        cells = [fmt(any_m.distance_m if any_m else None, "{:.0f}"), fmt(paper and paper["distance_m"], "{:.0f}")]
-        cells += _paired(vo, paper and paper["vo"], "relative_horizontal_error_pct", "{:.2f}")
-        cells += _paired(nhc, paper and paper["vo_nhc"], "relative_horizontal_error_pct", "{:.2f}")
-        out.append(f"| {name} | " + " | ".join(cells) + " |")
-    out.append("")
-
-    out += ["## KITTI odometry metric (not reported by the paper)", ""]
-    out += ["| Drive | Estimator | t_err (%) | r_err (deg/100 m) | Frames per second |"]
-    out += ["| --- | --- | ---: | ---: | ---: |"]
-    for name, metrics in runs.items():
-        for i, (est, m) in enumerate(metrics.items()):
-            cells = [
-                fmt(m.kitti_t_err_pct, "{:.2f}"),
-                fmt(m.kitti_r_err_deg_per_100m, "{:.3f}"),
-                fmt(m.frames_per_second, "{:.1f}"),
-            ]
-            out.append(f"| {name} | {style(est, i)[1]} | " + " | ".join(cells) + " |")
-    return "\n".join(out) + "\n"
-
-
-def write_bench_report(
-    out_dir: Path,
-    runs: dict[str, dict[str, DriveMetrics]],
-    title: str,
-    paper_keys: dict[str, str | None] | None = None,
-    missing: list[str] | None = None,
-    extra: dict[str, Any] | None = None,
-) -> dict[str, Path]:
-    """Write ``results.md`` (tables beside the paper's) and ``summary.json`` into a bench folder."""
-    out_dir = Path(out_dir)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    md = out_dir / "results.md"
-    md.write_text(bench_markdown(runs, title, paper_keys, missing))
-    summary: dict[str, Any] = {"title": title, "missing": list(missing or []), **(extra or {}), "drives": {}}
-    for name, metrics in runs.items():
-        key = (paper_keys or {}).get(name, paper_key_for(name))
-        summary["drives"][name] = {
-            "paper_drive": key,
-            "ours": {est: m.to_dict() for est, m in metrics.items()},
-            "paper": PAPER_RESULTS.get(key or ""),
-        }
-    js = out_dir / "summary.json"
-    js.write_text(json.dumps(summary, indent=2, default=_json_default, allow_nan=False) + "\n")
-    return {"markdown": md, "json": js}

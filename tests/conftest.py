@@ -68,10 +68,9 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     if not target:  # a default pytest writes nothing into the tracked tree
         tr.write_line("(STEREOVO_SUITE_SUMMARY=results/suite/summary.json pytest writes this table as JSON)")
         return
+    from stereovo.io import write_text_atomic
+
     out = Path(target)
-    out.parent.mkdir(parents=True, exist_ok=True)
     payload = {"written": datetime.datetime.now().isoformat(timespec="seconds"), "exit_status": int(exitstatus), "scenarios": rows}
-    tmp = out.with_name(f".{out.name}.tmp")
-    tmp.write_text(json.dumps(payload, indent=2, default=float) + "\n")
-    tmp.replace(out)
+    write_text_atomic(out, json.dumps(payload, indent=2, default=float) + "\n")
     tr.write_line(f"written to {out}")

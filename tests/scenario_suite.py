@@ -140,8 +140,8 @@ def segment_rms(sr: ScenarioRun, seg: Segment, filter_cls: type | None = None) -
 
 
 def rate_errors(sr: ScenarioRun) -> dict[str, np.ndarray]:
-    """Per-epoch v_x and omega_y errors of VO alone and of the filter (stereovo.evaluation.rate_errors)."""
-    from stereovo.evaluation import rate_errors as _rate_errors
+    """Per-epoch v_x and omega_y errors of VO alone and of the filter (stereovo.diagnostics.rate_errors)."""
+    from stereovo.diagnostics import rate_errors as _rate_errors
 
     r = sr.result
     return _rate_errors(r.motions, r.v_c_nhc, r.omega_nhc, sr.reference.T_enu_cam0, r.timestamps)

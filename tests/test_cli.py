@@ -197,7 +197,8 @@ def test_eval_of_the_libviso2_anchor_on_raw_0039(kitti, tmp_path):
     assert (tmp_path / "trajectories.png").stat().st_size > 0
 
     from stereovo.evaluation import drive_metrics
-    from stereovo.scoring import place_in_reference, read_pose_file
+    from stereovo.io import read_pose_file
+    from stereovo.scoring import place_in_reference
 
     T_ref = mercator_reference(open_dataset(drive))
     readme = drive_metrics(place_in_reference(read_pose_file(poses)[0], T_ref), T_ref)
@@ -255,7 +256,7 @@ def test_eval_bad_pose_files_are_one_line_errors(case, fmt, line, words, kitti_o
 
 
 def test_eval_of_a_missing_pose_file_is_a_clear_error(tmp_path):
-    from stereovo.scoring import read_pose_file
+    from stereovo.io import read_pose_file
 
     with pytest.raises(Exception, match="pose file .*nothing.txt: cannot be read"):
         read_pose_file(tmp_path / "nothing.txt")
@@ -686,7 +687,7 @@ def test_run_on_a_drive_without_ground_truth_writes_poses_and_says_there_is_no_r
 
 
 def load_motions_npz(out: Path):
-    from stereovo.pipeline import load_motions
+    from stereovo.io import load_motions
 
     return load_motions(out / "motions.npz")
 

@@ -272,7 +272,7 @@ def test_mutation_absolute_pose_errors_break_the_invariance():
 
 
 def test_motion_errors_are_zero_for_exact_motions_and_chi_square_for_noisy_ones():
-    from stereovo.evaluation import motion_errors
+    from stereovo.diagnostics import motion_errors
     from stereovo.geometry import R_to_euler, inv_T
     from stereovo.types import Motion, MotionStatus
 
@@ -302,7 +302,7 @@ def test_motion_error_statistics_recover_a_known_bias_and_correlation():
     angle per epoch, Gaussian noise drawn from R_pnp with a lateral/yaw correlation of -0.8. The
     statistics must recover the biases (as rates), the noise, the correlation both ways and a NEES
     band fraction near 0.95."""
-    from stereovo.evaluation import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
+    from stereovo.diagnostics import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
     from stereovo.geometry import R_to_euler, inv_T
     from stereovo.types import Motion, MotionStatus
 

@@ -12,18 +12,12 @@ from rich.console import Console
 from scipy.spatial.transform import Rotation
 
 from stereovo.config import Config
-from stereovo.datasets.kitti_odometry import read_kitti_poses
 from stereovo.evaluation import DriveMetrics
 from stereovo.geometry import inv_T
+from stereovo.io import read_kitti_poses, read_metrics_json
+from stereovo.paper_tables import PAPER_RESULTS, paper_key_for, write_bench_report
 from stereovo.reference import Reference
-from stereovo.report import (
-    PAPER_RESULTS,
-    paper_key_for,
-    read_metrics_json,
-    results_table,
-    write_bench_report,
-    write_run_report,
-)
+from stereovo.report import results_table, write_run_report
 
 METRICS_JSON_KEYS = {
     "east_rms_m", "north_rms_m", "horizontal_rms_m", "east_max_m", "north_max_m", "horizontal_max_m",
@@ -233,7 +227,6 @@ def test_bench_report(tmp_path, run):
 
 def test_an_unreadable_metrics_json_is_one_error_naming_the_file(tmp_path):
     from stereovo.errors import StereoVOError
-    from stereovo.report import read_metrics_json
 
     for text in (None, "{not json", '{"vo": {"east_rms_m": 1}}'):
         p = tmp_path / "metrics.json"

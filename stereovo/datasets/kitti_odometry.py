@@ -10,30 +10,13 @@ from stereovo.calibration import read_calib_file, require
 from stereovo.camera import StereoRig
 from stereovo.datasets.base import StereoDataset, list_pair, load_grey, read_seconds
 from stereovo.errors import DatasetError
+from stereovo.io import read_kitti_poses
 from stereovo.reference import Reference
 
 
 def is_odometry_sequence(path: Path) -> bool:
     """A sequence folder holds ``image_0/``; its calib.txt is checked (and a missing one named) on opening."""
     return (path / "image_0").is_dir()
-
-
-def read_kitti_poses(path: Path) -> np.ndarray:
-    """KITTI pose file (12 numbers a row, 3x4 row-major) as (N, 4, 4)."""
-    try:
-        if not path.read_text().strip():
-            raise DatasetError(f"pose file {path} is empty")
-        rows = np.loadtxt(path, ndmin=2)
-    except (OSError, ValueError) as exc:
-        raise DatasetError(f"pose file {path} does not parse: {exc}") from exc
-    if rows.shape[1] != 12:
-        raise DatasetError(f"pose file {path} has {rows.shape[1]} columns, expected 12")
-    bad = ~np.isfinite(rows).all(axis=1)
-    if bad.any():
-        raise DatasetError(f"pose file {path}: row {int(np.argmax(bad))} holds a non-finite number (nan or inf)")
-    T = np.tile(np.eye(4), (len(rows), 1, 1))
-    T[:, :3, :4] = rows.reshape(-1, 3, 4)
-    return T
 
 
 def frame_numbers(images: list[Path]) -> np.ndarray:
