@@ -33,7 +33,7 @@ from bench.extracts import EXTRACTS, argument_parser, scenario_drives, write_res
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.kitti_raw import read_T_cam0_imu
-from stereovo.geometry import R_to_euler, euler_to_R, inv_T
+from stereovo.geometry import R_to_euler, euler_rotation, inv_T, relative_motion
 from stereovo.motion import MotionEstimator
 from stereovo.odometry import StereoOdometry
 from stereovo.reference import read_oxts_folder
@@ -42,7 +42,7 @@ def oxts_camera_velocity(drive: Path) -> np.ndarray:
     """Camera-0 velocity (N, 3) in camera 0's frame from the OXTS velocities and gyros (lever arm included)."""
     packets = read_oxts_folder(drive / "oxts")
     T_cam_imu = read_T_cam0_imu(drive.parent)
-    R_ci, r_cam_in_imu = T_cam_imu[:3, :3], -T_cam_imu[:3, :3].T @ T_cam_imu[:3, 3]
+    R_ci, r_cam_in_imu = T_cam_imu[:3, :3], inv_T(T_cam_imu)[:3, 3]
     out = []
     for p in packets:
         R_enu_imu = Rotation.from_euler("xyz", p[3:6]).as_matrix()  # Rz(yaw) Ry(pitch) Rx(roll)
@@ -62,7 +62,7 @@ def track_extract(path: Path) -> dict:
         m = vo.step(ds[i])
         if i == 0 or vo.last_tracks is None or not len(vo.last_tracks):
             continue
-        rel = inv_T(ref[i]) @ ref[i - 1]  # T_c_p of the reference
+        rel = relative_motion(ref[i - 1], ref[i])  # T_c_p of the reference
         p_ref = np.concatenate([R_to_euler(rel[:3, :3]), rel[:3, 3]])
         if v_oxts is not None:  # lateral displacement from the OXTS velocity (T = -v dt, note 1)
             p_ref[3] = -0.5 * (v_oxts[i - 1, 0] + v_oxts[i, 0]) * m.dt
@@ -95,7 +95,7 @@ def reestimate(data: dict, stereo_rows: str) -> dict:
             last = None
             continue
         last = r.params
-        R_vo = euler_to_R(*r.params[:3])
+        R_vo = euler_rotation(r.params[:3])
         # rotation rate of the camera (rad/s) about its own axes: -log(R_c_p) / dt
         w_vo = -Rotation.from_matrix(R_vo).as_rotvec() / e["dt"]
         w_ref = -Rotation.from_matrix(e["rel"][:3, :3]).as_rotvec() / e["dt"]

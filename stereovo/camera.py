@@ -55,6 +55,25 @@ class StereoRig:
         inv_z = 1.0 / X[..., 2]
         return np.stack([self.fx * x * inv_z + self.u0, self.fy * X[..., 1] * inv_z + self.v0], axis=-1)
 
+    def projection_jacobian(self, Xc: np.ndarray) -> np.ndarray:
+        """d(uL, vL, uR, vR) / d(X, Y, Z) of eq. 2 for points Xc (..., 3) in the left camera frame: (..., 4, 3).
+
+        The one implementation of the stereo projection's Jacobian: the VO's design matrix H of eq. 3
+        (:func:`stereovo.motion.predict`), its triangulation weighting and the synthetic R_pnp use it.
+        """
+        Xc = np.asarray(Xc, dtype=float)
+        x, y, z = Xc[..., 0], Xc[..., 1], Xc[..., 2]
+        iz = 1.0 / z
+        iz2 = iz * iz
+        fx, fy, b = self.fx, self.fy, self.baseline
+        dP = np.zeros(z.shape + (4, 3))
+        dP[..., 0, 0] = dP[..., 2, 0] = fx * iz
+        dP[..., 1, 1] = dP[..., 3, 1] = fy * iz
+        dP[..., 0, 2] = -fx * x * iz2
+        dP[..., 2, 2] = -fx * (x - b) * iz2
+        dP[..., 1, 2] = dP[..., 3, 2] = -fy * y * iz2
+        return dP
+
     def triangulate(self, uv_left: np.ndarray, u_right: np.ndarray) -> np.ndarray:
         """Points (N, 3) in the left camera frame from left pixels and the right column (rectified)."""
         uv_left = np.asarray(uv_left, dtype=float)

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from stereovo.geometry import R_to_euler, inv_T
-from stereovo.mechanisation import omega_from_euler, velocity_from_translation, vo_rate_covariance
+from stereovo.geometry import R_to_euler, relative_motion
+from stereovo.mechanisation import omega_from_euler, rates_of_relative_pose, velocity_from_translation, vo_rate_covariance
 
 
 def rate_errors(motions: list, v_c_nhc: np.ndarray, omega_nhc: np.ndarray, T_ref: np.ndarray,
@@ -29,9 +29,7 @@ def rate_errors(motions: list, v_c_nhc: np.ndarray, omega_nhc: np.ndarray, T_ref
         if not m.ok:
             continue
         dt = timestamps[k] - timestamps[k - 1]
-        rel = inv_T(T_ref[k]) @ T_ref[k - 1]
-        v_true = velocity_from_translation(rel[:3, 3], dt)
-        w_true = omega_from_euler(R_to_euler(rel[:3, :3]), dt)
+        v_true, w_true = rates_of_relative_pose(relative_motion(T_ref[k - 1], T_ref[k]), dt)
         out["vx_vo"][k] = velocity_from_translation(m.T, m.dt)[0] - v_true[0]
         out["wy_vo"][k] = omega_from_euler(m.angles, m.dt)[1] - w_true[1]
         out["vx_nhc"][k] = v_c_nhc[k, 0] - v_true[0]
@@ -52,7 +50,7 @@ def motion_errors(motions: list, T_ref: np.ndarray) -> dict[str, np.ndarray]:
         m = motions[k]
         if not m.ok or m.R_pnp is None:
             continue
-        rel = inv_T(T_ref[k]) @ T_ref[k - 1]
+        rel = relative_motion(T_ref[k - 1], T_ref[k])
         e = np.concatenate([m.angles, m.T]) - np.concatenate([R_to_euler(rel[:3, :3]), rel[:3, 3]])
         errors.append(e)
         sigmas.append(np.sqrt(np.diag(m.R_pnp)))
@@ -80,7 +78,7 @@ def relative_pose_rates(T_c_p: np.ndarray, dt: np.ndarray) -> np.ndarray:
     by eq. 6 (note 1's sign) and eq. 9 applied to their Euler angles: exactly what VO's motions give."""
     out = np.empty((len(T_c_p), 6))
     for k, (M, h) in enumerate(zip(np.asarray(T_c_p, float), np.broadcast_to(dt, (len(T_c_p),)))):
-        out[k] = np.concatenate([velocity_from_translation(M[:3, 3], h), omega_from_euler(R_to_euler(M[:3, :3]), h)])
+        out[k] = np.concatenate(rates_of_relative_pose(M, h))
     return out
 
 
@@ -89,7 +87,7 @@ def pose_increment_rates(T_w_c: np.ndarray, timestamps: np.ndarray) -> np.ndarra
     T_w_c, t = np.asarray(T_w_c, float), np.asarray(timestamps, float)
     out = np.full((len(T_w_c), 6), np.nan)
     if len(T_w_c) > 1:
-        rel = np.stack([inv_T(T_w_c[k]) @ T_w_c[k - 1] for k in range(1, len(T_w_c))])
+        rel = np.stack([relative_motion(T_w_c[k - 1], T_w_c[k]) for k in range(1, len(T_w_c))])
         out[1:] = relative_pose_rates(rel, np.diff(t))
     return out
 

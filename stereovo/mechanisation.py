@@ -19,8 +19,9 @@ from collections.abc import Iterable
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from stereovo.geometry import skew
-from stereovo.types import PNP_PARAM_ORDER, Motion, MotionStatus
+from stereovo.geometry import R_to_euler, skew
+from stereovo.geometry import euler_rotation  # noqa: F401  (re-exported: filter.py and tests/test_ekf.py import it from here)
+from stereovo.types import PNP_PARAM_ORDER, Motion
 
 #: Permutation taking ``R_pnp`` from PNP_PARAM_ORDER (alpha, beta, gamma, tx, ty, tz) to the
 #: (tx, ty, tz, alpha, beta, gamma) order in which A = diag(dv/dT, domega/dangles) acts (note 2).
@@ -41,6 +42,14 @@ def omega_from_euler(angles: np.ndarray, dt: float) -> np.ndarray:
         -b * cg + a * cb * sg,
         -g - a * sb,
     ]) / dt  # fmt: skip
+
+
+def rates_of_relative_pose(T_c_p: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """(v_c, omega_ec_c) of eq. 6 (note 1's sign) and eq. 9 over ``dt`` for a relative pose T_c_p
+    (previous -> current camera, :func:`stereovo.geometry.relative_motion`): what VO's motion of
+    that interval gives when it is exact."""
+    T_c_p = np.asarray(T_c_p, dtype=float)
+    return velocity_from_translation(T_c_p[:3, 3], dt), omega_from_euler(R_to_euler(T_c_p[:3, :3]), dt)
 
 
 def omega_jacobian_B(angles: np.ndarray, dt: float) -> np.ndarray:
@@ -108,19 +117,6 @@ def so3_log(R: np.ndarray) -> np.ndarray:
     return Rotation.from_matrix(R).as_rotvec()
 
 
-def euler_rotation(angles: np.ndarray) -> np.ndarray:
-    """R_p_c = Rx(alpha) Ry(beta) Rz(gamma) of eq. 1, as stereovo.geometry.euler_to_R.
-
-    Written out because scipy's from_euler costs ~40 us per call; tests check the two agree.
-    """
-    a, b, g = angles
-    ca, sa, cb, sb, cg, sg = np.cos(a), np.sin(a), np.cos(b), np.sin(b), np.cos(g), np.sin(g)
-    Rx = np.array([[1.0, 0.0, 0.0], [0.0, ca, -sa], [0.0, sa, ca]])
-    Ry = np.array([[cb, 0.0, sb], [0.0, 1.0, 0.0], [-sb, 0.0, cb]])
-    Rz = np.array([[cg, -sg, 0.0], [sg, cg, 0.0], [0.0, 0.0, 1.0]])
-    return Rx @ Ry @ Rz
-
-
 def attitude_increment(R_p_c: np.ndarray, domega: np.ndarray | None = None, dt: float = 0.0) -> np.ndarray:
     """R_c(k+1)^c(k): the VO rotation R_p_c.T (note 5), corrected by Exp(domega * dt) on the right."""
     dR = np.asarray(R_p_c, dtype=float).T
@@ -143,21 +139,9 @@ def mechanise(
 
 
 def accumulate(T0: np.ndarray, motions: Iterable[Motion], include_start: bool = False) -> np.ndarray:
-    """VO alone: T_w_c(k) = T_w_c(k-1) @ inv(T_c_p(k)) over ``motions``.
+    """:func:`stereovo.odometry.accumulate` (VO alone), one pose per motion, ``T0`` first only when
+    ``include_start``. Kept for tests/test_ekf.py until it imports stereovo.odometry.accumulate."""
+    from stereovo.odometry import accumulate as vo_accumulate
 
-    Returns one pose per motion (the pose at that motion's epoch), with ``T0`` first when
-    ``include_start``. A motion whose status is not OK is the identity (the pose holds), as the
-    ``Motion`` contract says; a FIRST motion yields ``T0`` itself.
-    """
-    T = np.asarray(T0, dtype=float).copy()
-    out = [T.copy()] if include_start else []
-    for m in motions:
-        if m.status is MotionStatus.OK:
-            # closed-form inverse of [R T; 0 1]: [R^T, -R^T T] (cheaper and exact vs np.linalg.inv)
-            R = euler_rotation(m.angles)
-            step = np.eye(4)
-            step[:3, :3] = R.T
-            step[:3, 3] = -R.T @ np.asarray(m.T, dtype=float)
-            T = T @ step
-        out.append(T.copy())
-    return np.array(out).reshape(-1, 4, 4)
+    T = vo_accumulate(T0, list(motions))
+    return T if include_start else T[1:]

@@ -27,35 +27,8 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
+from stereovo.geometry import euler_rotation
 from stereovo.types import Motion, MotionStatus
-
-
-def rotation_and_derivatives(angles: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """R = Rx(a) Ry(b) Rz(g) (eq. 1) and dR/d[a, b, g], for angles of shape (..., 3).
-
-    Returns R (..., 3, 3) and dR (..., 3, 3, 3) with the derivative index first.
-    """
-    shape = angles.shape[:-1]
-    c, s = np.cos(angles), np.sin(angles)
-
-    def axis_mats(k: int, i: int, j: int):
-        """Rotation about axis k and its derivative; (i, j) the other two axes in right-hand order."""
-        R = np.zeros(shape + (3, 3))
-        dR = np.zeros(shape + (3, 3))
-        R[..., k, k] = 1.0
-        R[..., i, i] = R[..., j, j] = c[..., k]
-        R[..., i, j], R[..., j, i] = -s[..., k], s[..., k]
-        dR[..., i, i] = dR[..., j, j] = -s[..., k]
-        dR[..., i, j], dR[..., j, i] = -c[..., k], c[..., k]
-        return R, dR
-
-    Rx, dRx = axis_mats(0, 1, 2)
-    Ry, dRy = axis_mats(1, 2, 0)
-    Rz, dRz = axis_mats(2, 0, 1)
-    RyRz = Ry @ Rz
-    R = Rx @ RyRz
-    dR = np.stack([dRx @ RyRz, Rx @ dRy @ Rz, Rx @ Ry @ dRz], axis=-3)
-    return R, dR
 
 
 #: rows of (uL, vL, uR, vR) each observation model keeps (see the module docstring)
@@ -68,7 +41,7 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     params (..., 6); X_p (..., n, 3). Returns pred (..., n, 4) and H (..., n, 4, 6) (or None);
     ``rows`` selects rows of (uL, vL, uR, vR) (``STEREO_ROWS``), all four by default.
     """
-    R, dR = rotation_and_derivatives(params[..., :3])
+    R, dR = euler_rotation(params[..., :3], derivatives=True)
     Xc = X_p @ np.swapaxes(R, -1, -2) + params[..., None, 3:]
     x, y, z = Xc[..., 0], Xc[..., 1], Xc[..., 2]
     iz = 1.0 / z
@@ -80,14 +53,7 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
     pred = np.stack([uL, v, uR, v], axis=-1)[..., rows]
     if not jacobian:
         return pred, None
-    # d(pred)/d(Xc): rows uL, v, uR, v (eq. 2, left and right camera)
-    iz2 = iz * iz
-    dP = np.zeros(z.shape + (4, 3))
-    dP[..., 0, 0] = dP[..., 2, 0] = fx * iz
-    dP[..., 1, 1] = dP[..., 3, 1] = fy * iz
-    dP[..., 0, 2] = -fx * x * iz2
-    dP[..., 2, 2] = -fx * (x - b) * iz2
-    dP[..., 1, 2] = dP[..., 3, 2] = -fy * y * iz2
+    dP = rig.projection_jacobian(Xc)  # d(pred)/d(Xc): rows uL, v, uR, v (eq. 2, left and right camera)
     dXc = np.empty(z.shape + (3, 6))
     dXc[..., :3] = np.moveaxis(X_p[..., None, :, :] @ np.swapaxes(dR, -1, -2), -3, -1)  # d Xc_i / d angle_k
     dXc[..., 3:] = np.eye(3)
@@ -133,7 +99,7 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     predicted current pixels carry the triangulation error too: Sigma = s^2 (I + G G^T), with
     G = d pred / d prev_obs = (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
     """
-    uL, vL, uR = prev_obs[:, 0], prev_obs[:, 1], prev_obs[:, 2]
+    uL, uR = prev_obs[:, 0], prev_obs[:, 2]
     b, fx, fy = rig.baseline, rig.fx, rig.fy
     d = uL - uR
     X_p = rig.triangulate(prev_obs[:, :2], uR)
@@ -146,20 +112,19 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     J_tri[:, 1, 2] = Y / d
     J_tri[:, 2, 0] = -Z / d
     J_tri[:, 2, 2] = Z / d
-    R, _ = rotation_and_derivatives(params[:3])
-    Xc = X_p @ R.T + params[3:]
-    x, y, z = Xc[:, 0], Xc[:, 1], Xc[:, 2]
-    dP = np.zeros((len(d), 4, 3))
-    dP[:, 0, 0] = dP[:, 2, 0] = fx / z
-    dP[:, 1, 1] = dP[:, 3, 1] = fy / z
-    dP[:, 0, 2] = -fx * x / z**2
-    dP[:, 2, 2] = -fx * (x - b) / z**2
-    dP[:, 1, 2] = dP[:, 3, 2] = -fy * y / z**2
+    R = euler_rotation(params[:3])
+    dP = rig.projection_jacobian(X_p @ R.T + params[3:])
     rows = STEREO_ROWS[stereo_rows]
     G = dP[:, rows] @ R @ J_tri
     Sigma = np.eye(len(rows)) + G @ np.swapaxes(G, 1, 2)
     # W = L^-1 with Sigma = L L^T gives W^T W = Sigma^-1
     return np.linalg.inv(np.linalg.cholesky(Sigma))
+
+
+def pnp_covariance(H: np.ndarray, sigma2: float) -> np.ndarray:
+    """Eq. 4: R_pnp = sigma^2 (H^T P H)^-1 for the design matrix H (n*r, 6) of eq. 3, whitened so that
+    H^T H = H^T P H (P = I or the triangulation weighting); ``sigma2`` the unit-weight variance."""
+    return sigma2 * np.linalg.inv(H.T @ H)
 
 
 @dataclass
@@ -247,7 +212,7 @@ class MotionEstimator:
         sigma2 = float(L @ L) / dof
         h = 0.5 * (threshold / max(sigma_robust, 1e-12)) ** 2
         sigma2 /= 1.0 - h * np.exp(-h) / max(-np.expm1(-h), 1e-12)
-        R_pnp = sigma2 * np.linalg.inv(H.T @ H)  # eq. 4: (H^T P H)^-1, P = I or the weighting
+        R_pnp = pnp_covariance(H, sigma2)
         return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))))
 
 

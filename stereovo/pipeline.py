@@ -20,7 +20,7 @@ from stereovo.config import Config
 from stereovo.datasets.base import StereoDataset, stream
 from stereovo.errors import ImageError, StereoVOError
 from stereovo.geodesy import T_ecef_enu
-from stereovo.geometry import inv_T, make_T
+from stereovo.geometry import inv_T, make_T, relative_motion
 from stereovo.odometry import StereoOdometry, accumulate
 from stereovo.reference import R_ENU_CAM_ODOMETRY, DEFAULT_LLA0, Reference
 from stereovo.types import Motion, MotionStatus
@@ -56,12 +56,10 @@ def start_velocity(ref: Reference, timestamps: np.ndarray) -> tuple[np.ndarray, 
     """Initial v_c and omega_ec_c from the reference's first interval (eq. 6, 9 applied to the truth)."""
     if len(ref) < 2:
         return np.zeros(3), np.zeros(3)
-    from stereovo.geometry import R_to_euler
-    from stereovo.mechanisation import omega_from_euler, velocity_from_translation
+    from stereovo.mechanisation import rates_of_relative_pose
 
     dt = float(timestamps[1] - timestamps[0])
-    rel = inv_T(ref.T_enu_cam0[1]) @ ref.T_enu_cam0[0]  # T_c_p of the first interval
-    return velocity_from_translation(rel[:3, 3], dt), omega_from_euler(R_to_euler(rel[:3, :3]), dt)
+    return rates_of_relative_pose(relative_motion(ref.T_enu_cam0[0], ref.T_enu_cam0[1]), dt)
 
 
 def start_state(dataset: StereoDataset, initial_speed: float = 0.0) -> tuple[Reference, np.ndarray, np.ndarray]:

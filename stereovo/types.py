@@ -61,9 +61,9 @@ class Motion:
 
     @property
     def R_p_c(self) -> np.ndarray:
-        from stereovo.geometry import euler_to_R
+        from stereovo.geometry import euler_rotation
 
-        return euler_to_R(*self.angles)
+        return euler_rotation(self.angles)
 
     @property
     def T_c_p(self) -> np.ndarray:

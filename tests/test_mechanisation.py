@@ -9,7 +9,7 @@ from scipy.spatial.transform import Rotation
 from stereovo.config import NHCConfig
 from stereovo.ekf import transition_matrix
 from stereovo.geodesy import lla_to_ecef
-from stereovo.geometry import euler_to_R, inv_T, make_T
+from stereovo.geometry import inv_T, make_T
 from stereovo.mechanisation import (
     accumulate,
     attitude_increment,
@@ -28,6 +28,11 @@ from stereovo.synthetic import VONoise, make_drive, straight, turn
 from stereovo.types import Motion
 
 RNG = np.random.default_rng(20210330)
+
+
+def scipy_R(angles) -> np.ndarray:
+    """The oracle of eq. 1's rotation: scipy's intrinsic XYZ, Rx(alpha) Ry(beta) Rz(gamma)."""
+    return Rotation.from_euler("XYZ", angles).as_matrix()
 
 
 def random_angles(scale: float = 0.05) -> np.ndarray:
@@ -57,7 +62,7 @@ def test_forward_motion_gives_positive_forward_velocity():
 def test_eq9_agrees_with_so3_log_to_first_order(trial):
     angles = random_angles(0.03)
     dt = 0.1
-    exact = so3_log(euler_to_R(*angles).T) / dt  # R_c^p = (R_p^c)^T
+    exact = so3_log(scipy_R(angles).T) / dt  # R_c^p = (R_p^c)^T
     approx = omega_from_euler(angles, dt)
     # eq. 9 is the first-order form: the difference is second order in the angles
     assert np.max(np.abs(exact - approx)) * dt < 2 * np.max(np.abs(angles)) ** 2
@@ -65,7 +70,7 @@ def test_eq9_agrees_with_so3_log_to_first_order(trial):
 
 def test_pure_yaw_eq9_matches_log_map():
     angles = np.array([0.0, 0.05, 0.0])
-    assert omega_from_euler(angles, 0.1) == pytest.approx(so3_log(euler_to_R(*angles).T) / 0.1, abs=1e-12)
+    assert omega_from_euler(angles, 0.1) == pytest.approx(so3_log(scipy_R(angles).T) / 0.1, abs=1e-12)
 
 
 @pytest.mark.parametrize("trial", range(10))
@@ -119,7 +124,9 @@ def test_block_diagonal_rate_covariance_has_no_v_omega_coupling():
 @pytest.mark.parametrize("trial", range(5))
 def test_hand_written_rotations_agree_with_scipy(trial):
     angles = random_angles(1.0)
-    assert euler_rotation(angles) == pytest.approx(euler_to_R(*angles), abs=1e-14)
+    assert euler_rotation(angles) == pytest.approx(scipy_R(angles), abs=1e-14)
+    batch = np.stack([angles, random_angles(1.0)])
+    assert euler_rotation(batch) == pytest.approx(np.stack([scipy_R(a) for a in batch]), abs=1e-14)
     phi = RNG.normal(0, 0.5, 3) * (10.0 ** -RNG.integers(0, 8))
     assert so3_exp(phi) == pytest.approx(Rotation.from_rotvec(phi).as_matrix(), abs=1e-14)
 

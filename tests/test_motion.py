@@ -5,12 +5,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scipy import stats
+from scipy.spatial.transform import Rotation
 
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
-from stereovo.geometry import euler_to_R
-from stereovo.motion import MotionEstimator, predict, rotation_and_derivatives, triangulation_whitening
+from stereovo.geometry import euler_rotation
+from stereovo.motion import MotionEstimator, predict, triangulation_whitening
 from stereovo.types import PNP_PARAM_ORDER
+
+
+def scipy_R(angles) -> np.ndarray:
+    """The oracle of eq. 1's rotation: scipy's intrinsic XYZ, Rx(alpha) Ry(beta) Rz(gamma)."""
+    return Rotation.from_euler("XYZ", angles).as_matrix()
 
 RIG = StereoRig(fx=718.856, fy=718.856, u0=607.19, v0=185.22, baseline=0.5372, width=1241, height=376)
 
@@ -28,7 +34,7 @@ def random_motion(rng: np.random.Generator) -> np.ndarray:
 
 def observe(X_p: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Exact current observations (uL, vL, uR, vR) by independent code (not motion.predict), inside both images."""
-    C = X_p @ euler_to_R(*p[:3]).T + p[3:]
+    C = X_p @ scipy_R(p[:3]).T + p[3:]
     obs = np.column_stack([
         RIG.fx * C[:, 0] / C[:, 2] + RIG.u0,
         RIG.fy * C[:, 1] / C[:, 2] + RIG.v0,
@@ -42,11 +48,12 @@ def observe(X_p: np.ndarray, p: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def test_rotation_derivatives_match_finite_differences():
     a = np.array([0.3, -0.2, 0.1])
-    _, dR = rotation_and_derivatives(a)
+    R, dR = euler_rotation(a, derivatives=True)
+    np.testing.assert_allclose(R, scipy_R(a), atol=1e-15)
     for k in range(3):
         e = np.zeros(3)
         e[k] = 1e-6
-        num = (euler_to_R(*(a + e)) - euler_to_R(*(a - e))) / 2e-6
+        num = (scipy_R(a + e) - scipy_R(a - e)) / 2e-6
         np.testing.assert_allclose(dR[k], num, atol=1e-8)
 
 
@@ -192,7 +199,7 @@ def _tracks_with_vertical_disparity(rng, p, offset, slope=0.0):
 
     X_p = scene(rng, 300)
     X_p, _ = observe(X_p, p)
-    X_c = X_p @ euler_to_R(*p[:3]).T + p[3:]
+    X_c = X_p @ scipy_R(p[:3]).T + p[3:]
 
     def pair(X):
         left = RIG.project(X)
@@ -229,3 +236,19 @@ def test_left_rows_are_immune_to_residual_vertical_disparity(offset, slope):
     axis, expected = (0, abs(offset) / (2 * RIG.fy)) if slope == 0 else (2, abs(slope) / 2)
     assert 0.5 * expected < abs(errors["separate"][axis]) < 2 * expected, (errors, expected)
     np.testing.assert_allclose(errors["left"], 0.0, atol=1e-6)  # pixels are float32, as the tracker's
+
+
+def test_projection_jacobian_matches_finite_differences_of_eq_2():
+    """StereoRig.projection_jacobian, the one Jacobian of eq. 2 (VO's H, its weighting, the synthetic R_pnp)."""
+    rig = StereoRig(718.0, 718.0, 607.0, 185.0, 0.54, 1242, 375)
+    X = np.array([[1.5, -0.4, 12.0], [-3.0, 1.2, 30.0], [0.2, 0.9, 6.0]])
+    J = rig.projection_jacobian(X)
+
+    def pixels(P):
+        return np.concatenate([rig.project(P), rig.project(P, right=True)], axis=-1)[..., [0, 1, 2, 3]]
+
+    for k in range(3):
+        e = np.zeros(3)
+        e[k] = 1e-5
+        num = (pixels(X + e) - pixels(X - e)) / 2e-5
+        np.testing.assert_allclose(J[:, :, k], num, rtol=1e-6, atol=1e-6)
