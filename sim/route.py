@@ -58,9 +58,6 @@ class Route:
     def index_at(self, s: float | np.ndarray) -> np.ndarray:
         return np.clip(np.searchsorted(self.s, s), 0, len(self.s) - 1)
 
-    def label_at(self, s: float) -> str:
-        return LABELS[int(self.label[self.index_at(s)])]
-
 
 class RouteBuilder:
     """Appends segments to a path starting at ``start`` (x, y) heading ``heading`` (radians)."""

@@ -324,10 +324,6 @@ FACADE_WALLS: dict[str, Callable[[np.random.Generator], np.ndarray]] = {
 FACADE_TILE_M = (2.6, 2.9)
 
 
-def texture_names() -> list[str]:
-    return list(GENERATORS) + list(FACADE_WALLS)
-
-
 def ensure_textures(cache_dir: Path, seed: int = 0) -> dict[str, TextureSpec]:
     """Generate every texture into ``cache_dir`` once (kept if already there); return name -> spec."""
     cache_dir = Path(cache_dir)

@@ -20,7 +20,8 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.geodesy import T_ecef_enu
-from stereovo.geometry import R_to_euler, inv_T, make_T
+from stereovo.geometry import R_to_euler, inv_T, make_T, relative_motion
+from stereovo.motion import pnp_covariance, predict
 from stereovo.reference import DEFAULT_LLA0, Reference
 from stereovo.types import PNP_PARAM_ORDER, Motion, MotionStatus
 
@@ -157,31 +158,12 @@ def street_points(rng: np.random.Generator, n: int, rig: StereoRig = KITTI_LIKE_
     return np.concatenate(out)[:n]
 
 
-def stereo_jacobian(points: np.ndarray, rig: StereoRig = KITTI_LIKE_RIG) -> np.ndarray:
-    """(4n, 6) Jacobian of the left and right pixels of eq. 2 w.r.t. (alpha, beta, gamma, tx, ty, tz)
-    of eq. 1, at the identity motion (C_c = C_p): the design matrix H of eq. 3."""
-    X = np.asarray(points, dtype=float)
-    n = len(X)
-    dC = np.zeros((n, 3, 6))  # d C_c / d params
-    for j, axis in enumerate(np.eye(3)):  # d(R C)/d angle_j = e_j x C at the identity
-        dC[:, :, j] = np.cross(axis, X)
-    dC[:, :, 3:] = np.eye(3)
-    rows = []
-    for xb in (X[:, 0], X[:, 0] - rig.baseline):
-        z = X[:, 2]
-        J = np.zeros((n, 2, 3))
-        J[:, 0, 0] = rig.fx / z
-        J[:, 0, 2] = -rig.fx * xb / z**2
-        J[:, 1, 1] = rig.fy / z
-        J[:, 1, 2] = -rig.fy * X[:, 1] / z**2
-        rows.append(J @ dC)
-    return np.concatenate(rows, axis=1).reshape(-1, 6)
-
-
-def pnp_covariance(points: np.ndarray, sigma_px: float, rig: StereoRig = KITTI_LIKE_RIG) -> np.ndarray:
-    """Eq. 4 with P = I / sigma_px^2: R_pnp = (H^T H)^-1 sigma_px^2, in PNP_PARAM_ORDER."""
-    H = stereo_jacobian(points, rig)
-    R = np.linalg.inv(H.T @ H) * sigma_px**2
+def street_R_pnp(points: np.ndarray, sigma_px: float, rig: StereoRig = KITTI_LIKE_RIG) -> np.ndarray:
+    """Eq. 4 with P = I / sigma_px^2 over a scene's points: R_pnp = (H^T H)^-1 sigma_px^2, in
+    PNP_PARAM_ORDER, H the design matrix of eq. 3 (the left and right pixels of eq. 2 w.r.t. the
+    motion of eq. 1) at the identity motion (C_c = C_p)."""
+    H = predict(np.zeros(6), np.asarray(points, dtype=float), rig)[1].reshape(-1, 6)
+    R = pnp_covariance(H, sigma_px**2)
     return 0.5 * (R + R.T)
 
 
@@ -201,11 +183,6 @@ def impose_correlation(R_pnp: np.ndarray, rho: float) -> np.ndarray:
         R[i, i] = d
     R[I_TX, I_BETA] = R[I_BETA, I_TX] = rho * np.sqrt(R[I_TX, I_TX] * R[I_BETA, I_BETA])
     return R
-
-
-def correlation_vx_wy(R_pnp: np.ndarray) -> float:
-    """corr(tx, beta) of an R_pnp, i.e. (to first order) corr(v_x, omega_y)."""
-    return float(R_pnp[I_TX, I_BETA] / np.sqrt(R_pnp[I_TX, I_TX] * R_pnp[I_BETA, I_BETA]))
 
 
 @dataclass(frozen=True)
@@ -236,7 +213,7 @@ class VONoise:
     flip_rest: bool = False
 
     def R_pnp(self, rng: np.random.Generator, rig: StereoRig = KITTI_LIKE_RIG) -> np.ndarray:
-        R = pnp_covariance(street_points(rng, self.n_points, rig), self.sigma_px, rig)
+        R = street_R_pnp(street_points(rng, self.n_points, rig), self.sigma_px, rig)
         return R if self.rho is None else impose_correlation(R, self.rho)
 
     def bias(self, R_pnp: np.ndarray, dt: float) -> np.ndarray:
@@ -302,7 +279,7 @@ def motions_from_poses(
             R_pnp = noise.R_pnp(rng, rig)
             L = np.linalg.cholesky(R_pnp)
             mu = noise.bias(R_pnp, dt)
-        T_c_p = inv_T(T_w_c[k]) @ T_w_c[k - 1]  # C_c = R_p_c C_p + T
+        T_c_p = relative_motion(T_w_c[k - 1], T_w_c[k])  # C_c = R_p_c C_p + T
         angles, T = R_to_euler(T_c_p[:3, :3]), T_c_p[:3, 3].copy()
         d = mu + noise.perturbation(R_pnp, L, z[k])
         kw = dict(index=k, t=k * dt, dt=dt, R_pnp=R_pnp, inliers=noise.n_points, tracks=noise.n_points)
