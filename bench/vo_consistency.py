@@ -27,6 +27,7 @@ from stereovo.config import MotionConfig
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_errors
 from stereovo.motion import MotionEstimator, predict
+from stereovo.simulated import complete_drive
 from stereovo.io import load_motions, write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
@@ -37,7 +38,7 @@ ROUTES = ["residential_1", "residential_2", "residential_3"]
 def route_rows(drives_dir: Path, runs_dir: Path) -> list[str]:
     rows = []
     for name in ROUTES:
-        drive = next(iter(sorted((drives_dir / name).glob("*/*_sync"))), None)
+        drive = complete_drive(drives_dir / name)
         motions_file = runs_dir / name / "motions.npz"
         if drive is None or not motions_file.exists():
             print(f"{name}: no drive under {drives_dir / name} or no {motions_file}; skipped")

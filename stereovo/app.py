@@ -1,8 +1,9 @@
 """The application layer: what a command does, between the CLI's parsing and the estimator core.
 
 ``stereovo/cli.py`` only parses and prints through these functions; the benchmark entry points
-(``stereovo/bench.py``) call them too. The estimator core (every other module of ``stereovo``)
-imports neither this module nor the CLI nor the simulator (``tests/test_architecture.py``).
+(``stereovo/bench.py``) call them too. The estimator core (every module of ``stereovo`` but these,
+the bridge to the simulator ``stereovo/simulated.py`` and the CLI) imports neither this module nor
+the CLI nor the simulator (``tests/test_architecture.py``).
 """
 
 from __future__ import annotations

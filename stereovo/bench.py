@@ -181,13 +181,6 @@ def targets_markdown(runs: dict, diagnostics: dict[str, dict]) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _complete(drive: Path) -> bool:
-    try:
-        return bool(json.loads((drive / "sim_meta.json").read_text()).get("complete"))
-    except (OSError, ValueError):
-        return False
-
-
 def sim_scenarios(scenario_dir: Path = REPO / "scenarios") -> list[Path]:
     """The long simulated routes and the replays of the paper's drives."""
     return sorted(scenario_dir.glob("residential_*.toml")) + sorted(scenario_dir.glob("replay_*.toml"))
@@ -197,10 +190,9 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
               console: Console | None = None, scratch: Path = Path("runs") / "bench-sim",
               scenarios: list[Path] | None = None, reuse_motions: bool = False) -> dict[str, Path]:
     """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables."""
-    from sim import simulate as sim_simulate
-
     from stereovo.app import run_drive
     from stereovo.paper_tables import paper_key_for, write_bench_report
+    from stereovo.simulated import complete_drive, simulated_drive
 
     console = console or Console()
     runs, keys, missing, diagnostics = {}, {}, [], {}
@@ -208,11 +200,11 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
         name = scenario.stem
         console.rule(name)
         try:
-            done = [p for p in (drives_dir / name).glob("*/*_drive_*_sync") if _complete(p)]
-            if reuse_motions and done and (scratch / name / "motions.npz").exists():
-                drive = done[0]  # the filter alone runs again: no need to re-check the drive
+            done = complete_drive(drives_dir / name)
+            if reuse_motions and done is not None and (scratch / name / "motions.npz").exists():
+                drive = done  # the filter alone runs again: no need to re-check the drive
             else:
-                drive = sim_simulate(scenario, drives_dir / name, progress=True, kitti_root=kitti_root)
+                drive = simulated_drive(scenario, drives_dir / name, kitti_root, progress=True)
         except (FileNotFoundError, StereoVOError, ValueError) as exc:
             console.print(f"[yellow]skipped {name}:[/] {escape(str(exc))}")
             missing.append(f"{name} ({exc})")

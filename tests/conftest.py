@@ -43,17 +43,37 @@ def kitti_odometry_seq(kitti) -> Path:
     return d
 
 
+#: The scenario suite's rows (stereovo.simulated.run_summary), one per scenario run in this session,
+#: printed and written by the terminal summary below.
+SCENARIO_SUMMARY: dict[str, dict] = {}
+
+
+@pytest.fixture(scope="session")
+def scenario_run_of():
+    """``scenario_run_of(path)``: the scenario simulated (cached on disk) and run through both
+    estimators, once per session (stereovo.simulated.run_scenario); each run is a row of the summary."""
+    runs = {}
+
+    def get(path: Path):
+        if path.stem not in runs:
+            pytest.importorskip("sim.gl", reason="the scenario suite simulates its drives with MuJoCo")
+            from stereovo.simulated import run_scenario, run_summary
+
+            runs[path.stem] = run_scenario(path)
+            SCENARIO_SUMMARY[path.stem] = run_summary(runs[path.stem])
+        return runs[path.stem]
+
+    return get
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """The scenario suite's table (scenario x estimator x metric), and results/suite/summary.json."""
-    import sys
-
-    suite = sys.modules.get("scenario_suite")
-    if suite is None or not suite.SUMMARY:
+    if not SCENARIO_SUMMARY:
         return
     import datetime
     import json
 
-    rows = suite.SUMMARY
+    rows = SCENARIO_SUMMARY
     tr = terminalreporter
     tr.section("scenario suite")
     head = f"{'scenario':20s} {'frames':>6s} {'dist m':>7s} {'VO hRMS':>8s} {'NHC hRMS':>8s} {'VO %':>7s} {'NHC %':>7s} {'gain':>5s} {'NHC on':>6s}"

@@ -12,7 +12,7 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-OUTER = {"stereovo.cli", "stereovo.app", "stereovo.bench"}  # the layers above the core
+OUTER = {"stereovo.cli", "stereovo.app", "stereovo.bench", "stereovo.simulated"}  # the layers above the core
 
 
 def module_name(path: Path) -> str:
@@ -107,3 +107,37 @@ def test_the_checks_can_fail():
     assert "stereovo.cli" in deps
     assert find_cycle({"stereovo.cli": {"stereovo.bench"}, "stereovo.bench": {"stereovo.cli"}}) is not None
     assert find_cycle({"stereovo.cli": {"stereovo.bench"}, "stereovo.bench": set()}) is None
+
+
+#: Test files that still import another test file, each to go (the filter's mutants and the mount-yaw
+#: test are the lead's: FlippedNHCFilter belongs in a conftest fixture, scenario_suite is a shim).
+KNOWN_TEST_IMPORTS = {("test_scenarios", "test_nhc_properties"), ("test_mount_yaw", "scenario_suite")}
+
+
+def python_files_in(directory: Path = REPO / "tests") -> set[str]:
+    return {p.stem for p in directory.glob("*.py") if p.stem != "conftest"}
+
+
+def imports_between_test_files(directory: Path = REPO / "tests") -> set[tuple[str, str]]:
+    """(importer, imported) pairs of the top-level test files (their shared code lives in conftest.py
+    fixtures or in the package, e.g. stereovo/simulated.py)."""
+    names = python_files_in(directory)
+    out = set()
+    for p in sorted(directory.glob("*.py")):
+        for d in imports_of(p.read_text(), "tests"):
+            top = d.split(".")[-1] if d.startswith("tests.") else d.split(".")[0]
+            if top in names and top != p.stem:
+                out.add((p.stem, top))
+    return out
+
+
+def test_no_test_file_imports_another():
+    assert not imports_between_test_files() - KNOWN_TEST_IMPORTS
+
+
+def test_the_test_import_check_can_fail(tmp_path):
+    """Mutant: a test file importing another (as tests/scenario_suite.py was imported) is seen."""
+    (tmp_path / "test_a.py").write_text("import helper_suite as suite\n")
+    (tmp_path / "helper_suite.py").write_text("X = 1\n")
+    (tmp_path / "conftest.py").write_text("import pytest\n")
+    assert imports_between_test_files(tmp_path) == {("test_a", "helper_suite")}

@@ -20,28 +20,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-import scenario_suite as suite
+from stereovo import simulated
 
 pytestmark = pytest.mark.render
 
-SHORT = suite.suite_scenarios(slow=False)
-LONG = suite.suite_scenarios(slow=True)
+SHORT = simulated.suite_scenarios(slow=False)
+LONG = simulated.suite_scenarios(slow=True)
 PARAMS = [pytest.param(p, id=p.stem) for p in SHORT] + [pytest.param(p, id=p.stem, marks=pytest.mark.slow) for p in LONG]
-
-_RUNS: dict[str, suite.ScenarioRun] = {}
 
 #: shortest straight segment the property is checked on (frames; 3 s at 10 Hz)
 MIN_SEGMENT = 30
 
 
 @pytest.fixture(params=PARAMS)
-def scenario_run(request) -> suite.ScenarioRun:
-    path = request.param
-    if path.stem not in _RUNS:
-        pytest.importorskip("sim.gl", reason="the scenario suite simulates its drives with MuJoCo")
-        _RUNS[path.stem] = suite.run_scenario(path)
-        suite.record(_RUNS[path.stem])
-    return _RUNS[path.stem]
+def scenario_run(request, scenario_run_of) -> simulated.ScenarioRun:
+    return scenario_run_of(request.param)
 
 
 def test_no_epoch_is_flagged(scenario_run):
@@ -77,14 +70,14 @@ def test_accuracy_expectations(scenario_run):
 STRAIGHT_MARGIN = 0.25
 
 
-def straight_segments(sr: suite.ScenarioRun) -> list[suite.Segment]:
+def straight_segments(sr: simulated.ScenarioRun) -> list[simulated.Segment]:
     return [s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT]
 
 
-def straight_violations(sr: suite.ScenarioRun, filter_cls=None) -> list[str]:
+def straight_violations(sr: simulated.ScenarioRun, filter_cls=None) -> list[str]:
     out = []
     for seg in straight_segments(sr):
-        rms_vo, rms_nhc = suite.segment_rms(sr, seg, filter_cls)
+        rms_vo, rms_nhc = simulated.segment_rms(sr, seg, filter_cls)
         if rms_nhc > (1 + STRAIGHT_MARGIN) * rms_vo:
             out.append(f"frames {seg.first}-{seg.last}: VO+NHC {rms_nhc:.4f} m > {1 + STRAIGHT_MARGIN:.2f} x VO {rms_vo:.4f} m")
     return out
@@ -101,18 +94,14 @@ def test_nhc_does_not_make_straight_segments_worse(scenario_run, request):
     assert not straight_violations(sr)
 
 
-def test_mutation_flipped_nhc_breaks_the_straight_property():
+def test_mutation_flipped_nhc_breaks_the_straight_property(scenario_run_of):
     """The property above can fail: with the NHC innovation's sign flipped it does, on a plain straight."""
     from test_nhc_properties import FlippedNHCFilter
 
     path = next((p for p in SHORT if p.stem == "straight_200m"), None)
     if path is None:
         pytest.skip("scenarios/straight_200m.toml has no [expectations]")
-    pytest.importorskip("sim.gl", reason="the scenario suite simulates its drives with MuJoCo")
-    if path.stem not in _RUNS:
-        _RUNS[path.stem] = suite.run_scenario(path)
-        suite.record(_RUNS[path.stem])
-    assert straight_violations(_RUNS[path.stem], FlippedNHCFilter)
+    assert straight_violations(scenario_run_of(path), FlippedNHCFilter)
 
 
 def test_nhc_corrects_lateral_velocity_and_yaw_rate_on_straight_segments(scenario_run):
@@ -122,7 +111,7 @@ def test_nhc_corrects_lateral_velocity_and_yaw_rate_on_straight_segments(scenari
     sr = scenario_run
     if not sr.expectations.get("nhc_valid", True):
         pytest.skip(f"{sr.name}: NHC's assumption is broken on purpose")
-    err = suite.rate_errors(sr)
+    err = sr.rate_errors()
     for seg in (s for s in sr.segments() if s.label == "straight" and s.last - s.first >= MIN_SEGMENT):
         sel = np.zeros(len(err["vx_vo"]), bool)
         sel[seg.first + 1 : seg.last + 1] = True
