@@ -19,6 +19,7 @@ from typing import Literal
 import numpy as np
 
 from stereovo.camera import StereoRig
+from stereovo.evaluation import rms  # noqa: F401  (re-exported: the filter's tests and benches score with it)
 from stereovo.geodesy import T_ecef_enu
 from stereovo.geometry import R_to_euler, inv_T, make_T, relative_motion
 from stereovo.motion import pnp_covariance, predict
@@ -326,7 +327,3 @@ def heading_errors(T_ecef_est: np.ndarray, reference: Reference) -> np.ndarray:
     f_ref = reference.T_enu_cam0[:, :3, 2]
     d = np.arctan2(f_est[:, 1], f_est[:, 0]) - np.arctan2(f_ref[:, 1], f_ref[:, 0])
     return np.angle(np.exp(1j * d))
-
-
-def rms(x: np.ndarray) -> float:
-    return float(np.sqrt(np.mean(np.square(x))))
