@@ -15,11 +15,16 @@ from stereovo.tracking import StereoTracker, StereoTracks
 from stereovo.types import Motion, MotionStatus, StereoFrame
 
 
+def next_pose(T_w_p: np.ndarray, motion: Motion) -> np.ndarray:
+    """One step of VO alone: T_w_c = T_w_p @ inv(T_c_p) (eq. 1's motion undone); a non-OK motion keeps the pose."""
+    return T_w_p @ inv_T(motion.T_c_p) if motion.ok else T_w_p.copy()
+
+
 def accumulate(T_w_c0: np.ndarray, motions: list[Motion]) -> np.ndarray:
-    """VO-only poses (N+1, 4, 4): the start pose, then one per motion (non-OK motions keep the pose)."""
+    """VO-only poses (N+1, 4, 4): the start pose, then one per motion (:func:`next_pose`)."""
     out = [np.asarray(T_w_c0, dtype=float)]
     for m in motions:
-        out.append(out[-1] @ inv_T(m.T_c_p) if m.ok else out[-1].copy())
+        out.append(next_pose(out[-1], m))
     return np.stack(out)
 
 
