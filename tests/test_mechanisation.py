@@ -11,7 +11,6 @@ from stereovo.ekf import transition_matrix
 from stereovo.geodesy import lla_to_ecef
 from stereovo.geometry import inv_T, make_T
 from stereovo.mechanisation import (
-    accumulate,
     attitude_increment,
     euler_rotation,
     jacobian_A,
@@ -24,6 +23,7 @@ from stereovo.mechanisation import (
     vo_rate_covariance,
 )
 from stereovo.nhc import constrained_velocity
+from stereovo.odometry import accumulate
 from stereovo.synthetic import VONoise, make_drive, straight, turn
 from stereovo.types import Motion
 
@@ -133,7 +133,7 @@ def test_hand_written_rotations_agree_with_scipy(trial):
 
 def test_accumulate_reproduces_the_poses_the_motions_came_from():
     d = make_drive([straight(30), turn(np.pi / 2, 0.3, 8.0), straight(20)], VONoise(seed=5), wobble=0.02)
-    T = accumulate(d.T_ecef_cam0[0], d.true_motions)
+    T = accumulate(d.T_ecef_cam0[0], d.true_motions[1:])
     # ECEF magnitude 6.4e6 m: agreement to a few micrometres is the float64 limit over ~100 steps
     assert np.max(np.abs(T[:, :3, 3] - d.T_ecef_cam0[:, :3, 3])) < 1e-5
     assert np.max(np.abs(T[:, :3, :3] - d.T_ecef_cam0[:, :3, :3])) < 1e-9
