@@ -25,9 +25,10 @@ import numpy as np
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
 from stereovo.datasets import open_dataset
-from stereovo.evaluation import motion_errors
+from stereovo.diagnostics import motion_errors
 from stereovo.motion import MotionEstimator, predict
-from stereovo.pipeline import load_motions
+from stereovo.simulated import complete_drive
+from stereovo.io import load_motions, write_text_atomic
 
 REPO = Path(__file__).resolve().parents[1]
 PARAMS = ["alpha", "beta", "gamma", "tx", "ty", "tz"]
@@ -37,7 +38,7 @@ ROUTES = ["residential_1", "residential_2", "residential_3"]
 def route_rows(drives_dir: Path, runs_dir: Path) -> list[str]:
     rows = []
     for name in ROUTES:
-        drive = next(iter(sorted((drives_dir / name).glob("*/*_sync"))), None)
+        drive = complete_drive(drives_dir / name)
         motions_file = runs_dir / name / "motions.npz"
         if drive is None or not motions_file.exists():
             print(f"{name}: no drive under {drives_dir / name} or no {motions_file}; skipped")
@@ -128,8 +129,7 @@ def main() -> None:
             print(f"{kind:28s} {weighting:13s} beta {1e6 * m[1]:+.1f} +- {1e6 * s[1]:.1f}  tx {1e6 * m[3]:+.0f} +- {1e6 * s[3]:.0f}")
             lines.append(f"| {kind} | {weighting} | {1e6 * m[1]:+.1f} +- {1e6 * s[1]:.1f} | {1e6 * m[3]:+.0f} +- {1e6 * s[3]:.0f} | "
                          f"{1e6 * np.sqrt(np.mean(e[:, 1] ** 2)):.1f} |")  # fmt: skip
-    args.out.parent.mkdir(parents=True, exist_ok=True)
-    args.out.write_text("\n".join(lines) + "\n")
+    write_text_atomic(args.out, "\n".join(lines) + "\n")
     print(f"wrote {args.out}")
 
 

@@ -1,8 +1,9 @@
 """The application layer: what a command does, between the CLI's parsing and the estimator core.
 
 ``stereovo/cli.py`` only parses and prints through these functions; the benchmark entry points
-(``stereovo/bench.py``) call them too. The estimator core (every other module of ``stereovo``)
-imports neither this module nor the CLI nor the simulator (``tests/test_architecture.py``).
+(``stereovo/bench.py``) call them too. The estimator core (every module of ``stereovo`` but these,
+the bridge to the simulator ``stereovo/simulated.py`` and the CLI) imports neither this module nor
+the CLI nor the simulator (``tests/test_architecture.py``).
 """
 
 from __future__ import annotations
@@ -44,8 +45,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     reference, whose metrics that need one are then None; a drive with a reference starts from it.
     """
     from stereovo.datasets import open_dataset
-    from stereovo.pipeline import load_motions, run, save_motions
-    from stereovo.report import check_out_folder, image_folders, print_results_table, read_metrics_json, replacing_folder, write_run_report
+    from stereovo.io import load_motions, read_metrics_json, replacing_folder, save_motions
+    from stereovo.pipeline import run
+    from stereovo.report import check_out_folder, image_folders, print_results_table, write_run_report
 
     config = load_config(config_path)
     ds = open_dataset(drive)
