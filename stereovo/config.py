@@ -149,7 +149,7 @@ class ZUPTConfig:
 
 @dataclass
 class MountYawConfig:
-    """Beyond the paper, off by default: the camera-to-vehicle mount yaw delta (PAPER-NOTES note 8).
+    """Beyond the paper, off by default: the camera-to-vehicle mount yaw delta (docs/PAPER-NOTES.md note 8).
 
     delta > 0: the camera points LEFT of the vehicle's forward axis (a yaw about the vehicle's up
     axis; the simulator's mount_rpy_deg[2] in radians). NHC then constrains the vehicle's lateral

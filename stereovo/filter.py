@@ -1,6 +1,6 @@
 """The epoch of the VO+NHC filter over a stream of ``Motion`` (paper section 3).
 
-Order of one OK epoch (PAPER-NOTES note 6: the correction must reach v_c and omega_ec_c BEFORE
+Order of one OK epoch (docs/PAPER-NOTES.md note 6: the correction must reach v_c and omega_ec_c BEFORE
 they move position and attitude, or NHC does nothing):
 
 1. v_c, omega_ec_c from the motion (eq. 6 with note 1's sign, eq. 9);

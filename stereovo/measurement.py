@@ -13,7 +13,7 @@ name       class                       stage    equation
 ``gnss``   stereovo.gnss                pose     beyond the paper: the antenna position
 =========  ==========================  =======  ==================================================
 
-``stage`` decides where in the epoch a model acts (PAPER-NOTES note 6): a ``"rates"`` update
+``stage`` decides where in the epoch a model acts (docs/PAPER-NOTES.md note 6): a ``"rates"`` update
 corrects v_c and omega_ec_c BEFORE they move the pose (the paper's VO and NHC: applied after
 mechanising, they could no longer reach the pose); a ``"pose"`` update observes the pose at the
 epoch's end, after mechanisation and propagation (a position fix at t_k).

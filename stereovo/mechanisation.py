@@ -14,7 +14,6 @@ Conventions (docs/filter.md has the derivations):
 
 from __future__ import annotations
 
-from collections.abc import Iterable
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -136,12 +135,3 @@ def mechanise(
     R_next = R_c_e @ dR
     r_next = r_e + R_next @ (np.asarray(v_c) * dt)
     return r_next, R_next
-
-
-def accumulate(T0: np.ndarray, motions: Iterable[Motion], include_start: bool = False) -> np.ndarray:
-    """:func:`stereovo.odometry.accumulate` (VO alone), one pose per motion, ``T0`` first only when
-    ``include_start``. Kept for tests/test_ekf.py until it imports stereovo.odometry.accumulate."""
-    from stereovo.odometry import accumulate as vo_accumulate
-
-    T = vo_accumulate(T0, list(motions))
-    return T if include_start else T[1:]

@@ -43,6 +43,25 @@ def kitti_odometry_seq(kitti) -> Path:
     return d
 
 
+@pytest.fixture(scope="session")
+def flipped_nhc_filter():
+    """A mutant of the filter: the NHC innovation with the wrong sign (z = +v_x instead of 0 - v_x).
+    The properties that NHC helps must fail with it (tests/test_nhc_properties.py, test_scenarios.py)."""
+    from stereovo.ekf import Measurement
+    from stereovo.filter import VONHCFilter
+    from stereovo.nhc import NHCUpdate
+
+    class FlippedNHC(NHCUpdate):
+        def measurement(self, ctx):
+            m = super().measurement(ctx)
+            return None if m is None else Measurement(-m.z, m.H, m.R, m.name)
+
+    class FlippedNHCFilter(VONHCFilter):
+        nhc_model = FlippedNHC
+
+    return FlippedNHCFilter
+
+
 #: The scenario suite's rows (stereovo.simulated.run_summary), one per scenario run in this session,
 #: printed and written by the terminal summary below.
 SCENARIO_SUMMARY: dict[str, dict] = {}

@@ -109,9 +109,6 @@ def test_the_checks_can_fail():
     assert find_cycle({"stereovo.cli": {"stereovo.bench"}, "stereovo.bench": set()}) is None
 
 
-#: Test files that still import another test file, each to go (the filter's mutants and the mount-yaw
-#: test are the lead's: FlippedNHCFilter belongs in a conftest fixture, scenario_suite is a shim).
-KNOWN_TEST_IMPORTS = {("test_scenarios", "test_nhc_properties"), ("test_mount_yaw", "scenario_suite")}
 
 
 def python_files_in(directory: Path = REPO / "tests") -> set[str]:
@@ -132,7 +129,7 @@ def imports_between_test_files(directory: Path = REPO / "tests") -> set[tuple[st
 
 
 def test_no_test_file_imports_another():
-    assert not imports_between_test_files() - KNOWN_TEST_IMPORTS
+    assert not imports_between_test_files()
 
 
 def test_the_test_import_check_can_fail(tmp_path):

@@ -1,5 +1,5 @@
 """The error-state EKF and its epoch: VO-alone equivalence, VO update, consistency (NEES), failed
-epochs, bad input, the epoch order of PAPER-NOTES note 6 and the correlation ablation."""
+epochs, bad input, the epoch order of docs/PAPER-NOTES.md note 6 and the correlation ablation."""
 
 from __future__ import annotations
 
@@ -14,7 +14,7 @@ from stereovo.ekf import ErrorStateEKF, H_VO, process_noise, vo_measurement
 from stereovo.errors import StereoVOError
 from stereovo.filter import VONHCFilter, run_filter
 from stereovo.odometry import accumulate as accumulate_vo
-from stereovo.mechanisation import accumulate, euler_rotation, so3_exp, so3_log
+from stereovo.mechanisation import euler_rotation, so3_exp, so3_log
 from stereovo.synthetic import (
     VONoise,
     heading_errors,
@@ -43,7 +43,7 @@ def mixed_drive(seed: int = 0, **kw):
 def test_nhc_disabled_filter_equals_accumulated_vo():
     d = mixed_drive(1)
     run = run_filter(d.T_ecef_cam0[0], d.motions, config(enabled=False))
-    acc = accumulate(d.T_ecef_cam0[0], d.motions)
+    acc = accumulate_vo(d.T_ecef_cam0[0], d.motions)[1:]
     assert np.max(np.abs(run.T_ecef_cam0_vo_nhc[:, :3, 3] - acc[:, :3, 3])) < 1e-6
     assert np.max(np.abs(run.T_ecef_cam0_vo_nhc[:, :3, :3] - acc[:, :3, :3])) < 1e-12
     assert not run.nhc_applied.any()
@@ -54,7 +54,7 @@ def test_nhc_disabled_filter_equals_accumulated_vo():
 def test_vo_alone_output_is_unchanged_by_nhc():
     d = mixed_drive(2)
     on = run_filter(d.T_ecef_cam0[0], d.motions, config(enabled=True))
-    acc = accumulate(d.T_ecef_cam0[0], d.motions)
+    acc = accumulate_vo(d.T_ecef_cam0[0], d.motions)[1:]
     assert np.max(np.abs(on.T_ecef_cam0_vo - acc)) < 1e-6
     assert on.nhc_applied.any()
     assert np.max(np.abs(on.T_ecef_cam0_vo_nhc[:, :3, 3] - acc[:, :3, 3])) > 1e-3
@@ -316,7 +316,7 @@ def _ensemble_ratio(cfg: Config, rho: float, seeds: range, length=600.0, speed=1
 
 
 def test_epoch_order_decides_whether_nhc_reaches_the_pose():
-    """PAPER-NOTES note 6 on the real filter (20 seeds, 450 m straight at 15 m/s, rho = +0.9)."""
+    """docs/PAPER-NOTES.md note 6 on the real filter (20 seeds, 450 m straight at 15 m/s, rho = +0.9)."""
     seeds = range(100, 120)
     update_first = _ensemble_ratio(Config(), 0.9, seeds, 450.0, 15.0)
     literal = Config()

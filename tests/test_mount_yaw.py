@@ -1,4 +1,4 @@
-"""Online estimation of the camera-to-vehicle mount yaw for NHC (beyond the paper; PAPER-NOTES note 8).
+"""Online estimation of the camera-to-vehicle mount yaw for NHC (beyond the paper; docs/PAPER-NOTES.md note 8).
 
 Convention: delta > 0 is a camera pointing LEFT of the vehicle's forward axis (a yaw about the
 vehicle's up axis, the simulator's ``mount_rpy_deg[2]``). The synthetic drives here put the camera
@@ -354,14 +354,14 @@ def test_rendered_misaligned_mount():
     """scenarios/misaligned_mount.toml (camera yawed 1 degree left, mount_rpy_deg = [0, 0, 1]):
     the estimate is within 0.2 degree of the truth, and with the option NHC no longer hurts."""
     pytest.importorskip("sim.gl", reason="the scenario is simulated with MuJoCo")
-    import scenario_suite as suite
+    from stereovo.simulated import SCENARIOS, simulated_drive
 
     from stereovo.datasets import KittiRaw
     from stereovo.evaluation import drive_metrics
     from stereovo.geodesy import T_ecef_enu
     from stereovo.pipeline import run, start_state
 
-    drive = suite.simulated_drive(suite.SCENARIOS / "misaligned_mount.toml")
+    drive = simulated_drive(SCENARIOS / "misaligned_mount.toml")
     ds = KittiRaw(drive)
     meta = json.loads(next(drive.rglob("sim_meta.json")).read_text())
     true_delta = meta["mount_rpy_deg"][2] * DEG  # yaw about the vehicle's up axis, > 0 = left: ours

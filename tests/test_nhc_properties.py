@@ -19,26 +19,12 @@ from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 
 from stereovo.config import Config
-from stereovo.ekf import Measurement
 from stereovo.filter import VONHCFilter, run_filter
-from stereovo.nhc import NHCUpdate
 from stereovo.geometry import inv_T
 from stereovo.synthetic import VONoise, antithetic_quadruple, horizontal_errors, make_drive, rms, straight, turn
 
 SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
 SEARCH = settings(max_examples=40, deadline=None, database=None, phases=[Phase.generate])
-
-
-class FlippedNHC(NHCUpdate):
-    """Mutant: the NHC innovation with the wrong sign (z = +v_x instead of 0 - v_x)."""
-
-    def measurement(self, ctx) -> Measurement | None:
-        m = super().measurement(ctx)
-        return None if m is None else Measurement(-m.z, m.H, m.R, m.name)
-
-
-class FlippedNHCFilter(VONHCFilter):
-    nhc_model = FlippedNHC
 
 
 def signed(lo: float, hi: float) -> st.SearchStrategy[float]:
@@ -106,9 +92,9 @@ def test_nhc_cuts_horizontal_rms_by_a_third_under_a_lateral_bias(p):
 
 
 # ------------------------------------------------------------------ mutants: the properties can fail
-def test_mutation_flipped_innovation_breaks_never_increases():
-    counterexample = find(ANY_SEGMENT, lambda p: not never_increases(p, FlippedNHCFilter), settings=SEARCH)
-    assert not never_increases(counterexample, FlippedNHCFilter)
+def test_mutation_flipped_innovation_breaks_never_increases(flipped_nhc_filter):
+    counterexample = find(ANY_SEGMENT, lambda p: not never_increases(p, flipped_nhc_filter), settings=SEARCH)
+    assert not never_increases(counterexample, flipped_nhc_filter)
     assert never_increases(counterexample)  # the real filter passes on the same example
 
 

@@ -94,14 +94,13 @@ def test_nhc_does_not_make_straight_segments_worse(scenario_run, request):
     assert not straight_violations(sr)
 
 
-def test_mutation_flipped_nhc_breaks_the_straight_property(scenario_run_of):
+def test_mutation_flipped_nhc_breaks_the_straight_property(scenario_run_of, flipped_nhc_filter):
     """The property above can fail: with the NHC innovation's sign flipped it does, on a plain straight."""
-    from test_nhc_properties import FlippedNHCFilter
 
     path = next((p for p in SHORT if p.stem == "straight_200m"), None)
     if path is None:
         pytest.skip("scenarios/straight_200m.toml has no [expectations]")
-    assert straight_violations(scenario_run_of(path), FlippedNHCFilter)
+    assert straight_violations(scenario_run_of(path), flipped_nhc_filter)
 
 
 def test_nhc_corrects_lateral_velocity_and_yaw_rate_on_straight_segments(scenario_run):
