@@ -174,6 +174,38 @@ def bench(
 
 
 @app.command()
+def campaign(
+    file: Path = typer.Argument(..., help="campaign file (TOML), e.g. campaigns/nhc_gain.toml"),
+    out: Path = typer.Option(..., "--out", "-o", help="campaign folder: records/, records.parquet, report.md, figures/ (a rerun skips the records done)"),
+    workers: int = typer.Option(2, help="worker processes of the local cluster (one thread each)"),
+    scheduler: Optional[str] = typer.Option(None, metavar="ADDRESS", help="a running Dask scheduler (tcp://host:8786) instead of a local cluster"),
+    seeds: Optional[int] = typer.Option(None, help="world seeds 0..N-1 per scenario, instead of the file's"),
+    frames: Optional[int] = typer.Option(None, help="frames per drive, instead of the file's"),
+    size: Optional[str] = typer.Option(None, metavar="WxH", help="image size, instead of the file's"),
+    keep_drives: bool = typer.Option(False, "--keep-drives", help="keep the simulated drives in OUT/drives (default: deleted after use)"),
+    limit: Optional[int] = typer.Option(None, help="run at most this many drives now (the rest on a later run)"),
+    memory_limit: str = typer.Option("3GiB", help="memory per local worker (Dask's format)"),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Run a campaign of drives (scenario x seed x realism profile) through every configuration on Dask; write the records and the verdict report."""
+    from stereovo.campaign import load_campaign, run_campaign
+
+    wh = None if size is None else _parse_size(size)
+    try:
+        spec = load_campaign(file, seeds=seeds, frames=frames, size=wh)
+        s = run_campaign(spec, out, workers=workers, scheduler=scheduler, keep_drives=keep_drives, limit=limit,
+                         memory_limit=memory_limit, console=console, progress=progress)  # fmt: skip
+    except StereoVOError as exc:
+        _fail(exc)
+    console.print(f"{s.ok} records ok, {s.failed} failed, {s.skipped} skipped (done before), {s.planned} planned; "
+                  f"{s.drives_run} drive(s) in {s.seconds:.0f} s")  # fmt: skip
+    for line in s.failures[:10]:
+        console.print(Text(f"failed: {line}", style="yellow"))
+    if s.report is not None:
+        console.print(f"report: {escape(str(s.report))}")
+
+
+@app.command()
 def version() -> None:
     """Print the version."""
     from stereovo import __version__

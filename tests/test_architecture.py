@@ -12,7 +12,8 @@ import ast
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[1]
-OUTER = {"stereovo.cli", "stereovo.app", "stereovo.bench"}  # the layers above the core
+OUTER = {"stereovo.cli", "stereovo.app", "stereovo.bench",  # the layers above the core
+         "stereovo.campaign"}  # campaigns simulate their drives (sim) on Dask: the application layer
 
 
 def module_name(path: Path) -> str:
