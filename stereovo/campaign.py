@@ -222,7 +222,12 @@ def load_campaign(path: Path | str, seeds: Optional[int] = None, frames: Optiona
     configs_table = data["configurations"]
     if not isinstance(configs_table, dict) or not configs_table or not all(isinstance(v, str) for v in configs_table.values()):
         raise _err(path, '[configurations] must map names to TOML files or "default"')
-    configs = [config_spec(name, src, path.parent) for name, src in configs_table.items()]
+    configs = []
+    for name, src in configs_table.items():
+        try:
+            configs.append(config_spec(name, src, path.parent))
+        except StereoVOError as exc:
+            raise _err(path, f"[configurations] {name}: {exc}") from exc
     drives = []
     for f in _scenario_files(path, data["scenarios"]):
         try:
