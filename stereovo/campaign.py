@@ -290,7 +290,7 @@ def record_schema():
         ("vo_rel_pct", f64), ("vo_nhc_rel_pct", f64), ("vo_h_rms_m", f64), ("vo_nhc_h_rms_m", f64),
         ("vo_final_pct", f64), ("vo_nhc_final_pct", f64), ("ratio", f64),
         ("nhc_applied_fraction", f64), ("flagged_epochs", i64),
-        ("sim_seconds", f64), ("vo_seconds", f64), ("filter_seconds", f64), ("task_seconds", f64),
+        ("sim_seconds", f64), ("vo_seconds", f64), ("filter_seconds", f64), ("task_seconds", f64), ("task_cpu_seconds", f64),
         ("worker", s), ("finished_utc", s),
     ])  # fmt: skip
 
@@ -375,7 +375,7 @@ def drive_task(drive: DriveSpec, configs: list[ConfigSpec], version: str, campai
     from stereovo.evaluation import drive_metrics
     from stereovo.pipeline import run, run_vo
 
-    t_task = time.perf_counter()
+    t_task, cpu_task = time.perf_counter(), time.process_time()  # CPU: every thread of the process (Mesa's too)
     pin_threads()
     if (mine := code_version()) != version:
         raise StereoVOError(f"worker {socket.gethostname()} runs code {mine}, the campaign {version}: install the same checkout there")
@@ -408,9 +408,9 @@ def drive_task(drive: DriveSpec, configs: list[ConfigSpec], version: str, campai
                     "sim_seconds": sim_seconds, "vo_seconds": vo_seconds, "filter_seconds": r.filter_seconds,
                     "worker": f"{socket.gethostname()}:{os.getpid()}", "finished_utc": _utc(),
                 })  # fmt: skip
-        task_seconds = time.perf_counter() - t_task
+        task_seconds, task_cpu = time.perf_counter() - t_task, time.process_time() - cpu_task
         for rec in records:
-            rec["task_seconds"] = task_seconds
+            rec["task_seconds"], rec["task_cpu_seconds"] = task_seconds, task_cpu
         return records
     finally:
         if not keep_drive:
