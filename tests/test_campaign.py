@@ -60,6 +60,19 @@ def test_the_campaign_file_is_checked_before_any_drive(tmp_path):
         load_campaign(tmp_path / "bad.toml")
 
 
+def test_the_repository_campaigns_load():
+    from stereovo.campaign import load_campaign
+    from stereovo.verdict import MIN_PAIRS
+
+    gain = load_campaign(REPO / "campaigns" / "nhc_gain.toml")
+    suite = {"straight_200m", "turn_90", "s_curve", "roundabout", "stop_and_go", "u_turn", "hill", "misaligned_mount"}
+    assert {d.scenario for d in gain.drives} == suite and len(gain.drives) == len(suite) * MIN_PAIRS
+    assert [c.name for c in gain.configs] == ["default", "rear_axle"]
+    long = load_campaign(REPO / "campaigns" / "long_routes.toml")
+    assert {d.scenario for d in long.drives} == {"residential_1", "residential_2", "residential_3"}
+    assert len({d.seed for d in long.drives}) >= MIN_PAIRS
+
+
 def test_the_record_key_changes_with_what_shapes_the_result(tmp_path):
     from stereovo.campaign import load_campaign, record_id
 
@@ -212,3 +225,30 @@ def test_too_few_drives_give_no_verdict():
     assert verdict(r) == TOO_FEW and "0.0625" in verdict_line(r)
     empty = paired_ratio([0.1, math.nan], [math.nan, 0.2])
     assert empty.n == 0 and "no pair" in verdict_line(empty)
+
+
+def test_the_realism_profile_is_passed_to_the_simulator(tmp_path, monkeypatch):
+    """Today's simulator knows "clean" only; one whose simulate takes ``realism`` and lists its
+    profiles (sim.realism.PROFILES) gets the profile's name, and "clean" stays today's call."""
+    import sys
+    import types
+
+    import sim.drive
+    from stereovo.campaign import known_profiles, load_campaign, simulate_drive
+
+    calls = []
+
+    def fake_simulate(scenario, out, frames=None, size=None, seed=None, progress=True, kitti_root=None, on_frame=None, realism="clean"):
+        calls.append({"seed": seed, "realism": realism, "frames": frames, "size": size})
+        return Path(out)
+
+    monkeypatch.setattr(sim.drive, "simulate", fake_simulate)
+    monkeypatch.setitem(sys.modules, "sim.realism", types.SimpleNamespace(PROFILES={"clean": None, "kitti": None}))
+    assert known_profiles() == ("clean", "kitti")
+    spec = load_campaign(tiny_campaign(tmp_path, scenarios=("turn_90",), seeds=1, profiles=["clean", "kitti"]))
+    for d in spec.drives:
+        simulate_drive(d, tmp_path / d.drive_id)
+    assert calls == [{"seed": 0, "realism": "clean", "frames": 20, "size": (320, 240)},
+                     {"seed": 0, "realism": "kitti", "frames": 20, "size": (320, 240)}]
+    with pytest.raises(StereoVOError, match=r"'foggy'.*it knows: clean, kitti"):
+        load_campaign(tiny_campaign(tmp_path, profiles=["foggy"]))
