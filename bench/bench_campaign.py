@@ -41,6 +41,14 @@ def loadavg() -> str:
         return "n/a"
 
 
+def children_cpu() -> float:
+    """CPU seconds of this process's ended children and theirs (the nannies, and the workers they waited for)."""
+    import resource
+
+    ru = resource.getrusage(resource.RUSAGE_CHILDREN)
+    return ru.ru_utime + ru.ru_stime
+
+
 def campaign_file(tmp: Path, scenarios: list[str], seeds: int, frames: int, size: tuple[int, int]) -> Path:
     files = ", ".join(f'"{REPO / "scenarios" / s}.toml"' for s in scenarios)
     path = tmp / "bench_campaign.toml"
@@ -88,14 +96,16 @@ def main(argv: list[str] | None = None) -> int:
         rows.append(("plain loop (this process)", 0, t_loop, cpu_loop, la0, loadavg(), t_loop))
         print(f"loop: {t_loop:.1f} s wall, {cpu_loop:.1f} s CPU")
         startup = {}
+        engine_cpu = {}
         for workers in (1, 2):
-            t0 = time.perf_counter()
+            t0, cpu0 = time.perf_counter(), time.process_time() + children_cpu()
             with make_cluster(workers, dashboard=False) as cluster:
                 t_cluster = time.perf_counter() - t0
                 # warm-up: one drive per worker (imports, GL context, first render), other seeds than the timed ones
                 warm = load_campaign(campaign_file(tmp, args.scenarios[:1], workers, args.frames, size))
                 warm.drives = [dataclasses.replace(d, seed=1000 + i) for i, d in enumerate(warm.drives)]
                 run_campaign(warm, tmp / f"warm{workers}", scheduler=cluster.scheduler_address, progress=False, report=False)
+                warm_cpu = sum({r["drive_id"]: r["task_cpu_seconds"] for r in pq.read_table(tmp / f"warm{workers}" / "records.parquet").to_pylist()}.values())
                 startup[workers] = (t_cluster, time.perf_counter() - t0 - t_cluster)
                 la0 = loadavg()
                 out = tmp / f"w{workers}"
@@ -108,6 +118,8 @@ def main(argv: list[str] | None = None) -> int:
                 write_report(pq.read_table(out / "records.parquet"), out, "bench")
                 t_report = time.perf_counter() - t0
             cpu = sum({r["drive_id"]: r["task_cpu_seconds"] for r in recs}.values())
+            # everything but the tasks: cluster, scheduler, client, nannies, workers' idle and start-up
+            engine_cpu[workers] = time.process_time() + children_cpu() - cpu0 - warm_cpu - cpu
             task = sum({r["drive_id"]: r["task_seconds"] for r in recs}.values())
             rows.append((f"campaign, {workers} worker(s), warm cluster", workers, s.seconds, cpu, la0, loadavg(), task))
             print(f"{workers} worker(s): {s.seconds:.1f} s wall (tasks {task:.1f} s), workers' CPU {cpu:.1f} s; "
@@ -147,6 +159,11 @@ def main(argv: list[str] | None = None) -> int:
         f"each worker's first drive, which loads MuJoCo, OpenCV and the estimator and makes its GL context: "
         f"{startup[1][1]:.1f} s / {startup[2][1]:.1f} s for the warm-up drive(s), against {t_loop / n_drives:.1f} s for a "
         f"drive in the warm loop.",
+        f"- CPU outside the tasks (cluster, scheduler, client, nannies, the workers' start and heartbeats), over the "
+        f"cluster's whole life: {engine_cpu[1]:.1f} s with 1 worker, {engine_cpu[2]:.1f} s with 2: "
+        f"{100 * engine_cpu[1] / cpu_loop:.1f} % / {100 * engine_cpu[2] / cpu_loop:.1f} % of the loop's CPU for these drives "
+        f"({cpu_loop:.1f} s); the tasks' own CPU {100 * (rows[1][3] / cpu_loop - 1):+.1f} % / {100 * (rows[2][3] / cpu_loop - 1):+.1f} % "
+        f"against the loop. Under contention CPU seconds are the steadier measure.",
         f"- Speed-up with 2 workers: {t1 / t2:.2f}x over 1 worker, {t_loop / t2:.2f}x over the loop (2 cores, shared).",
         "- Every stage runs OpenCV on one thread (drive_task pins it, in the loop too); BLAS is pinned in the workers only. "
         "CPU: the loop's is this process's (all threads, Mesa's included); the campaigns' the sum of the workers' task CPU "

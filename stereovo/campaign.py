@@ -245,12 +245,19 @@ def load_campaign(path: Path | str, seeds: Optional[int] = None, frames: Optiona
 
 
 # -- code version ------------------------------------------------------------------------------
+#: modules that present results but never change a record's numbers: editing them keeps the records
+PRESENTATION_ONLY = {"stereovo/cli.py", "stereovo/campaign_report.py", "stereovo/verdict.py", "stereovo/plotting.py"}
+
+
 def source_hash(root: Path = REPO) -> str:
-    """A hash of the estimator's and the simulator's sources (stereovo/ and sim/, *.py)."""
+    """A hash of the estimator's and the simulator's sources (stereovo/ and sim/, *.py), less the
+    modules that only present results (``PRESENTATION_ONLY``)."""
     h = hashlib.sha256()
     for pkg in ("stereovo", "sim"):
         for p in sorted((root / pkg).rglob("*.py")):
-            h.update(p.relative_to(root).as_posix().encode() + b"\0" + p.read_bytes() + b"\0")
+            rel = p.relative_to(root).as_posix()
+            if rel not in PRESENTATION_ONLY:
+                h.update(rel.encode() + b"\0" + p.read_bytes() + b"\0")
     return h.hexdigest()[:12]
 
 
@@ -521,7 +528,12 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int = 2, scheduler: Opt
         if scheduler is None:
             _warm_textures(out)
             cluster = make_cluster(workers, memory_limit)
-        client = Client(scheduler or cluster, set_as_default=False)
+        try:
+            client = Client(scheduler or cluster, set_as_default=False, timeout="30s")
+        except (OSError, TimeoutError) as exc:
+            if cluster is not None:
+                cluster.close()
+            raise StereoVOError(f"no Dask scheduler at {scheduler or cluster.scheduler_address}: {exc}") from exc
         try:
             summary.dashboard = client.dashboard_link
             console.print(f"Dask dashboard: {summary.dashboard}" + ("" if _has_bokeh() else " (pip install bokeh to serve it)"))
@@ -534,7 +546,7 @@ def run_campaign(spec: CampaignSpec, out: Path, workers: int = 2, scheduler: Opt
                 job = bar.add_task(spec.name, total=len(futures), failed=0)
                 failed_drives = 0
                 for fut in as_completed(futures, loop=client.loop):
-                    d, cfgs = futures[fut]
+                    d, cfgs = futures.pop(fut)  # its result is released once written
                     try:
                         records = fut.result()
                     except Exception as exc:  # noqa: BLE001  (a failed drive is recorded; the campaign goes on)

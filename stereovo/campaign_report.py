@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
+from matplotlib.ticker import FixedFormatter, FixedLocator, NullFormatter
 
 from stereovo.plotting import style
 from stereovo.verdict import HELPS, HURTS, PairedRatio, paired_ratio, verdict, verdict_line
@@ -86,8 +87,13 @@ def ratio_forest(by_group: dict[Group, list[dict]], ratios: dict[Group, PairedRa
         ax.plot([pr.geometric_mean], [y], "o", color=colour)
     ax.axvline(1.0, color="k", lw=0.8, ls="--")
     ax.set_xscale("log")
+    lo, hi = ax.get_xlim()
+    ticks = [t for t in (0.1, 0.2, 0.3, 0.5, 0.7, 1.0, 1.4, 2.0, 3.0, 5.0, 10.0) if lo <= t <= hi]
+    ax.xaxis.set_major_locator(FixedLocator(ticks))
+    ax.xaxis.set_major_formatter(FixedFormatter([f"{t:g}" for t in ticks]))
+    ax.xaxis.set_minor_formatter(NullFormatter())
     ax.set_yticks(range(len(keys)), [f"{g[0]} / {g[1]} / {g[2]}" for g in reversed(keys)], fontsize=8)
-    ax.set_xlabel("VO+NHC / VO (relative horizontal error); bar: geometric mean, bootstrap 95 % interval")
+    ax.set_xlabel("VO+NHC / VO, relative horizontal error (dots: drives;\nbar: geometric mean and bootstrap 95 % interval)")
     ax.grid(axis="x", alpha=0.3, which="both")
     return _save(fig, path)
 

@@ -93,5 +93,11 @@ def verdict_line(r: PairedRatio) -> str:
     if head == TOO_FEW:
         return (f"{TOO_FEW} ({r.n} < {MIN_PAIRS}: the signed-rank test cannot reach p < {1 - r.confidence:g} "
                 f"with {r.n}, its floor is {smallest_signed_rank_p(r.n):.3g}); geometric mean {r.geometric_mean:.3f}")
-    return (f"{head} at {100 * r.confidence:g} %: VO+NHC / VO = {r.geometric_mean:.3f} "
+    line = (f"{head} at {100 * r.confidence:g} %: VO+NHC / VO = {r.geometric_mean:.3f} "
             f"[{r.ci_low:.3f}, {r.ci_high:.3f}], Wilcoxon p = {r.p_value:.3g}, n = {r.n}")
+    alpha = 1.0 - r.confidence
+    if head == NO_EFFECT and (r.ci_high < 1.0 or r.ci_low > 1.0):
+        line += f" (the interval excludes 1, the signed-rank test does not confirm it: p >= {alpha:g}; more drives decide)"
+    elif head == NO_EFFECT and r.p_value < alpha:
+        line += " (the signed-rank test rejects no effect, the interval of the geometric mean does not exclude 1)"
+    return line

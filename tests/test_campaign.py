@@ -143,8 +143,11 @@ def test_a_failing_task_is_recorded_and_the_others_finish(tmp_path):
     assert {r["seed"] for r in failed} == {1} and all("fails on purpose" in r["error"] for r in failed)
     assert "## Failures" in (out / "report.md").read_text()
     assert any((out / "drives").iterdir())  # --keep-drives
-    # the next run retries the failed drive only
-    again = run_campaign(spec, out, workers=1, progress=False)
+    # the next run retries the failed drive only, on a running scheduler (--scheduler ADDRESS)
+    from stereovo.campaign import make_cluster
+
+    with make_cluster(1, dashboard=False) as cluster:
+        again = run_campaign(spec, out, scheduler=cluster.scheduler_address, progress=False)
     assert (again.skipped, again.ok, again.failed, again.drives_run) == (2, 2, 0, 1)
     assert {r["status"] for r in pq.read_table(out / "records.parquet").to_pylist()} == {"ok"}
 
@@ -252,3 +255,21 @@ def test_the_realism_profile_is_passed_to_the_simulator(tmp_path, monkeypatch):
                      {"seed": 0, "realism": "kitti", "frames": 20, "size": (320, 240)}]
     with pytest.raises(StereoVOError, match=r"'foggy'.*it knows: clean, kitti"):
         load_campaign(tiny_campaign(tmp_path, profiles=["foggy"]))
+
+
+def test_the_code_version_follows_the_code_that_makes_the_numbers(tmp_path):
+    """Editing the estimator or the simulator changes the records' code version (they run again);
+    editing a module that only presents them (the CLI, the report) does not."""
+    from stereovo.campaign import source_hash
+
+    for rel in ("stereovo/filter.py", "stereovo/cli.py", "stereovo/campaign_report.py", "sim/drive.py"):
+        (tmp_path / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp_path / rel).write_text("x = 1\n")
+    h0 = source_hash(tmp_path)
+    for rel in ("stereovo/cli.py", "stereovo/campaign_report.py"):
+        (tmp_path / rel).write_text("x = 2\n")
+        assert source_hash(tmp_path) == h0, rel
+    for rel in ("stereovo/filter.py", "sim/drive.py"):
+        (tmp_path / rel).write_text("x = 3\n")
+        assert source_hash(tmp_path) != h0, rel
+        h0 = source_hash(tmp_path)
