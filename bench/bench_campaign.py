@@ -49,6 +49,32 @@ def children_cpu() -> float:
     return ru.ru_utime + ru.ru_stime
 
 
+def idle_engine_cpu(workers: int, seconds: float) -> float:
+    """CPU seconds per second that a started, idle LocalCluster costs (scheduler and client in this
+    process, nannies and workers: heartbeats, monitors), read with psutil while the processes live."""
+    import psutil
+
+    from stereovo.campaign import make_cluster
+
+    me = psutil.Process()
+
+    def cpu() -> float:
+        total = 0.0
+        for p in [me, *me.children(recursive=True)]:
+            try:
+                t = p.cpu_times()
+                total += t.user + t.system
+            except psutil.NoSuchProcess:
+                pass
+        return total
+
+    with make_cluster(workers, dashboard=False):
+        time.sleep(3.0)  # let the workers finish starting
+        c0 = cpu()
+        time.sleep(seconds)
+        return (cpu() - c0) / seconds
+
+
 def campaign_file(tmp: Path, scenarios: list[str], seeds: int, frames: int, size: tuple[int, int]) -> Path:
     files = ", ".join(f'"{REPO / "scenarios" / s}.toml"' for s in scenarios)
     path = tmp / "bench_campaign.toml"
@@ -75,6 +101,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--frames", type=int, default=60)
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--full-frames", type=int, default=60, help="frames of the full-size drive (0: skip)")
+    ap.add_argument("--idle-seconds", type=float, default=30.0, help="how long to watch an idle 2-worker cluster")
     ap.add_argument("--no-write", action="store_true")
     args = ap.parse_args(argv)
     size = tuple(int(x) for x in args.size.split("x"))
@@ -124,6 +151,8 @@ def main(argv: list[str] | None = None) -> int:
             rows.append((f"campaign, {workers} worker(s), warm cluster", workers, s.seconds, cpu, la0, loadavg(), task))
             print(f"{workers} worker(s): {s.seconds:.1f} s wall (tasks {task:.1f} s), workers' CPU {cpu:.1f} s; "
                   f"start-up {startup[workers][0]:.1f} s + warm-up {startup[workers][1]:.1f} s")
+        idle = idle_engine_cpu(2, args.idle_seconds)
+        print(f"idle 2-worker cluster: {idle:.4f} CPU s per s")
         full = None
         if args.full_frames:
             fspec = load_campaign(campaign_file(tmp, args.scenarios[:1], 1, args.full_frames, (1384, 1032)))
@@ -164,6 +193,8 @@ def main(argv: list[str] | None = None) -> int:
         f"{100 * engine_cpu[1] / cpu_loop:.1f} % / {100 * engine_cpu[2] / cpu_loop:.1f} % of the loop's CPU for these drives "
         f"({cpu_loop:.1f} s); the tasks' own CPU {100 * (rows[1][3] / cpu_loop - 1):+.1f} % / {100 * (rows[2][3] / cpu_loop - 1):+.1f} % "
         f"against the loop. Under contention CPU seconds are the steadier measure.",
+        f"- An idle, started 2-worker cluster costs {1e3 * idle:.1f} ms of CPU per second ({100 * idle / 2:.2f} % of the two "
+        f"cores; watched for {args.idle_seconds:g} s): the engine's running cost on a long campaign, beside its start-up above.",
         f"- Speed-up with 2 workers: {t1 / t2:.2f}x over 1 worker, {t_loop / t2:.2f}x over the loop (2 cores, shared).",
         "- Every stage runs OpenCV on one thread (drive_task pins it, in the loop too); BLAS is pinned in the workers only. "
         "CPU: the loop's is this process's (all threads, Mesa's included); the campaigns' the sum of the workers' task CPU "

@@ -61,6 +61,12 @@ CLEAN = "clean"
 #: before numpy and OpenCV load): one BLAS/OpenMP thread, since the parallelism is the processes
 WORKER_ENV = {"OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1", "MKL_NUM_THREADS": "1",
               "VECLIB_MAXIMUM_THREADS": "1", "NUMEXPR_NUM_THREADS": "1", "MALLOC_TRIM_THRESHOLD_": "65536"}  # fmt: skip
+#: Dask settings that cut what an idle cluster costs (bench/bench_campaign.py measures it): no
+#: statistical profiler sampling every worker thread every 10 ms (our tasks are minutes long), and
+#: slower system monitors and event-loop ticks (the defaults, 0.5 s and 20 ms, are tuned for
+#: millisecond tasks)
+QUIET_ENGINE = {"distributed.worker.profile.enabled": False, "distributed.admin.system-monitor.interval": "2s",
+                "distributed.admin.tick.interval": "200ms"}  # fmt: skip
 DEFAULT_MEMORY_LIMIT = "3GiB"  # per worker: a 1384x1032 drive peaks near 0.7 GiB (render + VO)
 
 
@@ -474,7 +480,7 @@ def make_cluster(workers: int, memory_limit: str = DEFAULT_MEMORY_LIMIT, dashboa
     env = dict(dask.config.get("distributed.nanny.pre-spawn-environ", {})) | WORKER_ENV
     if os.environ.get("MUJOCO_GL"):
         env["MUJOCO_GL"] = os.environ["MUJOCO_GL"]
-    with dask.config.set({"distributed.nanny.pre-spawn-environ": env}):
+    with dask.config.set({"distributed.nanny.pre-spawn-environ": env, **QUIET_ENGINE}):
         return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, memory_limit=memory_limit,
                             dashboard_address=":0" if dashboard else None, worker_dashboard_address=None,
                             silence_logs=40)  # fmt: skip
