@@ -273,3 +273,13 @@ def test_the_code_version_follows_the_code_that_makes_the_numbers(tmp_path):
         (tmp_path / rel).write_text("x = 3\n")
         assert source_hash(tmp_path) != h0, rel
         h0 = source_hash(tmp_path)
+
+
+def test_the_command_refuses_an_unknown_profile_before_any_drive(tmp_path):
+    from typer.testing import CliRunner
+
+    from stereovo.cli import app
+
+    res = CliRunner().invoke(app, ["campaign", str(tiny_campaign(tmp_path, profiles=["foggy"])), "--out", str(tmp_path / "out")])
+    assert res.exit_code == 2 and "realism profile(s) ['foggy'] unknown to the simulator (it knows: clean" in res.output
+    assert not (tmp_path / "out").exists()
