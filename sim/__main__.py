@@ -1,4 +1,4 @@
-"""``python -m sim SCENARIO --out DIR [--frames N] [--size WxH] [--seed S] [--kitti-root DIR]``"""
+"""``python -m sim SCENARIO --out DIR [--frames N] [--size WxH] [--seed S] [--kitti-root DIR] [--realism kitti]``"""
 
 from __future__ import annotations
 
@@ -23,6 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--size", type=parse_size, default=None, help="image size WxH (default 1384x1032)")
     ap.add_argument("--seed", type=int, default=None, help="world seed (default: the scenario's)")
     ap.add_argument("--kitti-root", type=Path, default=None, help="KITTI data for replay scenarios (default $STEREOVO_KITTI)")
+    ap.add_argument("--realism", default=None, help="realism profile: clean or kitti (default: the scenario's [realism], else clean)")
     ap.add_argument("--quiet", action="store_true", help="no progress bar")
     args = ap.parse_args(argv)
     from sim.drive import SimulationError, simulate
@@ -31,7 +32,7 @@ def main(argv: list[str] | None = None) -> int:
 
     try:
         drive = simulate(args.scenario, args.out, frames=args.frames, size=args.size, seed=args.seed,
-                         progress=not args.quiet, kitti_root=args.kitti_root)  # fmt: skip
+                         progress=not args.quiet, kitti_root=args.kitti_root, realism=args.realism)  # fmt: skip
     except (ScenarioError, ReplayError, SimulationError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -151,14 +151,27 @@ def simulate(
     progress: bool = True,
     kitti_root: Path | str | None = None,
     on_frame: Callable[[FrameInfo], None] | None = None,
+    realism: str | None = None,
 ) -> Path:
     """Simulate ``scenario`` into ``out`` (KITTI raw layout) and return the drive folder.
 
     ``frames`` limits the number of frames (default: the scenario's, or the whole route); ``size``
-    (width, height) overrides the image size; ``seed`` the scenario's seed. Frames already on disk
-    from an earlier run of the same scenario, seed and size are kept and not rendered again.
+    (width, height) overrides the image size; ``seed`` the scenario's seed; ``realism`` the scenario's
+    realism profile by name (``clean``, ``kitti``; its [realism] overrides still apply). Frames already
+    on disk from an earlier run of the same scenario, seed, size and realism are kept and not rendered again.
     """
+    from dataclasses import replace
+
+    from sim.sensor import SensorPipeline, describe, realism_from, render_rig
+
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
+    if realism is not None:
+        try:
+            sc = replace(sc, realism={**sc.realism, "profile": realism})
+            realism_from(sc.realism)
+        except ValueError as exc:
+            raise ScenarioError(f"--realism {realism!r}: {exc}") from exc
+    profile = realism_from(sc.realism)
     rig = sc.rig(size)
     run = physics_run(sc, seed, rig=rig)
     seed, route, timing, frame_times, georef, world = run.seed, run.route, run.timing, run.frame_times, run.georef, run.world
@@ -169,8 +182,12 @@ def simulate(
     out = Path(out)
     drive = drive_dir(out, sc.date, sc.drive)
     meta = _meta(sc, seed, rig, route, timing, georef)
+    if not profile.is_clean:
+        meta["realism"] = describe(profile)
     _check_meta(drive, meta)
     writer = DriveWriter(out, sc.date, sc.drive, rig)
+    sensor = SensorPipeline(profile, rig, seed, writer.dir / "sensor")
+    rig_true = render_rig(rig, profile)  # where the renderer puts the cameras (a baseline error unknown to the files)
     n_total = max(n_req, writer.count_existing_pairs())
     if frame_times is not None:
         n_total = min(n_total, len(frame_times))
@@ -200,14 +217,15 @@ def simulate(
                 if renderer is None:
                     from sim.render import StereoRenderer
 
-                    renderer = StereoRenderer(rig)
+                    renderer = StereoRenderer(rig_true)
                     textures = ensure_textures(texture_cache(out))
-                    windows = RenderWindows(world, textures, rig, SceneOptions(moving_cars=sc.traffic.moving_cars))
+                    windows = RenderWindows(world, textures, rig_true, SceneOptions(moving_cars=sc.traffic.moving_cars))
                 _render_frame(renderer, windows, tr, traffic, world, sc, k, t)
                 left, right = renderer.render_pair()
                 gain = 1.0 + sc.camera.exposure_variation * math.sin(2 * math.pi * t / 23.0) * math.sin(2 * math.pi * t / 61.0 + 0.7)
                 rng = np.random.default_rng([seed, k]) if sc.camera.noise_sigma > 0 else None
                 left, right = _post(left, gain, sc.camera.noise_sigma, rng), _post(right, gain, sc.camera.noise_sigma, rng)
+                left, right = sensor.process(k, left, right, rig.R_veh_cam0.T @ np.asarray(tr.w_body))
                 while pending and (pending[0].done() or len(pending) > 4):  # at most a few pairs wait for the disk
                     pending.pop(0).result()  # (re-raises a failed write)
                 pending.append(pool.submit(writer.write_pair, k, left, right))

@@ -51,7 +51,7 @@ class StereoRenderer:
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
         self.rgb = np.empty((2, self.H, self.W, 3), np.uint8)
         self.rect = mujoco.MjrRect(0, 0, self.W, self.H)
-        self.half_hfov = math.atan((self.W / 2.0) / rig.fx)
+        self.half_hfov = rig.half_hfov
         self.sky = self._sky_image()
         self.gl_renderer = ""
         if GL is not None:

@@ -8,6 +8,12 @@ length and resampled. The timing reference is each packet's position along that 
 time stamp, so the simulated car passes the same places at the same times, stops included, and
 the frames are taken at the real drive's time stamps (the same count as the real drive).
 Sharp turns of the real path get cross streets, as junction turns of scripted routes do.
+
+A second source: an odometry sequence's camera-0 poses (KITTI pose format, in the frame of the first
+camera: x right, y down, z forward) and its ``times.txt``. The camera path is turned into the
+rear-axle path (the lever arm taken off along the path's heading), laid out heading east (or the
+scenario's ``start_heading_deg``) at the scenario's georeference, and the speed is the path's own
+derivative (the pose file has no velocities).
 """
 
 from __future__ import annotations
@@ -62,6 +68,45 @@ def read_oxts(folder: Path) -> tuple[np.ndarray, np.ndarray]:
         k = int(np.argmax(np.diff(sec) <= 0)) + 1
         raise ReplayError(f"{ts}: time does not increase at frame {k}")
     return packets, sec
+
+
+def read_pose_record(poses: Path, times: Path) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 3, 4) camera-0 poses and their times (s from the first) of an odometry sequence."""
+    for f in (poses, times):
+        if not f.is_file():
+            raise ReplayError(f"{f} not found")
+    try:
+        P = np.loadtxt(poses, ndmin=2)
+        t = np.loadtxt(times, ndmin=1)
+    except ValueError as exc:
+        raise ReplayError(f"{poses} or {times} does not parse: {exc}") from exc
+    if P.shape[1] != 12:
+        raise ReplayError(f"{poses}: {P.shape[1]} numbers a row, expected 12 (a 3x4 pose)")
+    if len(t) < len(P):
+        raise ReplayError(f"{times} has {len(t)} time stamps for {len(P)} poses in {poses}")
+    t = t[: len(P)] - t[0]
+    if np.any(np.diff(t) <= 0):
+        raise ReplayError(f"{times}: time does not increase at frame {int(np.argmax(np.diff(t) <= 0)) + 1}")
+    return P.reshape(-1, 3, 4), t
+
+
+def pose_record_track(P: np.ndarray, t: np.ndarray, lever_arm, heading0: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Rear-axle (east, north) positions, altitude and speed (m/s) along a camera-0 pose record."""
+    c = P[:, :, 3]  # camera-0 positions in the first camera's frame (x right, y down, z forward)
+    fwd, left, up = c[:, 2], -c[:, 0], -c[:, 1]
+    d = np.gradient(np.c_[fwd, left], axis=0)
+    yaw = np.unwrap(np.arctan2(d[:, 1], d[:, 0]))
+    moving = np.hypot(*d.T) > 1e-3
+    if moving.any():  # standing: keep the heading of the nearest moving sample
+        idx = np.flatnonzero(moving)
+        yaw = np.interp(np.arange(len(yaw)), idx, yaw[idx])
+    ax, ay = float(lever_arm[0]), float(lever_arm[1])
+    x = fwd - ax * np.cos(yaw) + ay * np.sin(yaw)
+    y = left - ax * np.sin(yaw) - ay * np.cos(yaw)
+    ch, sh = math.cos(heading0), math.sin(heading0)
+    xy = np.c_[ch * x - sh * y, sh * x + ch * y]
+    speed = np.hypot(*np.gradient(xy, t, axis=0).T)
+    return xy, up, speed
 
 
 def replay_path(xy: np.ndarray, moving: np.ndarray, smooth: float) -> tuple[np.ndarray, np.ndarray]:
@@ -119,23 +164,36 @@ def _project_in_order(path: np.ndarray, xy: np.ndarray, back: int = 8, ahead: in
     return out
 
 
+def _window(sc, r: dict, n: int, where: Path) -> tuple[int, int]:
+    first = r["first"]
+    count = r["count"] or (n - first)
+    if first + count > n or count < 2:
+        raise ReplayError(f"scenario {sc.source}: packets {first}..{first + count} out of range for {n} in {where}")
+    return first, count
+
+
 def build_replay(sc, seed: int):
     """Route, timing, frame times and georeference of a replay scenario."""
     r = sc.route
-    folder = Path(sc.kitti_root) / r["oxts"]
-    if not folder.is_dir():
-        raise ReplayError(f"scenario {sc.source}: OXTS folder {folder} not found (KITTI root {sc.kitti_root})")
-    packets, times = read_oxts(folder)
-    first = r["first"]
-    count = r["count"] or (len(packets) - first)
-    if first + count > len(packets) or count < 2:
-        raise ReplayError(f"scenario {sc.source}: packets {first}..{first + count} out of range for {len(packets)} in {folder}")
-    packets, times = packets[first : first + count], times[first : first + count] - times[first]
-    lat, lon, alt = packets[:, 0], packets[:, 1], packets[:, 2]
-    georef = (float(lat[0]), float(lon[0]), float(alt[0]))
-    e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *georef)
-    xy = np.c_[e, n]
-    speed = np.hypot(packets[:, 8], packets[:, 9])
+    if "poses" in r:
+        P, times = read_pose_record(Path(sc.kitti_root) / r["poses"], Path(sc.kitti_root) / r["times"])
+        first, count = _window(sc, r, len(P), Path(sc.kitti_root) / r["poses"])
+        P, times = P[first : first + count], times[first : first + count] - times[first]
+        xy, u, speed = pose_record_track(P, times, sc.camera.lever_arm, math.radians(sc.start_heading_deg))
+        xy, u = xy - xy[0], u - u[0]
+        georef = sc.georef
+    else:
+        folder = Path(sc.kitti_root) / r["oxts"]
+        if not folder.is_dir():
+            raise ReplayError(f"scenario {sc.source}: OXTS folder {folder} not found (KITTI root {sc.kitti_root})")
+        packets, times = read_oxts(folder)
+        first, count = _window(sc, r, len(packets), folder)
+        packets, times = packets[first : first + count], times[first : first + count] - times[first]
+        lat, lon, alt = packets[:, 0], packets[:, 1], packets[:, 2]
+        georef = (float(lat[0]), float(lon[0]), float(alt[0]))
+        e, n, u = pymap3d.geodetic2enu(lat, lon, alt, *georef)
+        xy = np.c_[e, n]
+        speed = np.hypot(packets[:, 8], packets[:, 9])
     path, _ = replay_path(xy, speed > 0.15, r["smooth"])
     # run-out: the road (and the reference) go on straight beyond the end
     d_end = path[-1] - path[-2]

@@ -46,10 +46,17 @@ class RigSpec:
     #: camera mount error relative to "looking straight ahead", as roll, pitch, yaw about the
     #: vehicle's x, y, z axes (degrees); yaw > 0 turns the camera to the left.
     mount_rpy_deg: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    #: (u0, v0) of a rectified geometry whose principal point is off the image centre (KITTI's
+    #: 1242x375 pair: (609.5593, 172.854)); None: the centre, ((W - 1) / 2, (H - 1) / 2)
+    principal_point: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         if not (MIN_IMAGE_SIDE <= self.width <= MAX_IMAGE_SIDE and MIN_IMAGE_SIDE <= self.height <= MAX_IMAGE_SIDE):
             raise ValueError(f"image size {self.width}x{self.height}: each side must be {MIN_IMAGE_SIDE} to {MAX_IMAGE_SIDE} pixels")
+        if self.principal_point is not None and not (
+            0 <= self.principal_point[0] <= self.width - 1 and 0 <= self.principal_point[1] <= self.height - 1
+        ):
+            raise ValueError(f"principal point {self.principal_point} lies outside the {self.width}x{self.height} image")
         if self.fx <= 0 or self.baseline <= 0:
             raise ValueError(f"focal length {self.fx} and baseline {self.baseline} must be positive")
 
@@ -59,11 +66,23 @@ class RigSpec:
 
     @property
     def u0(self) -> float:
-        return (self.width - 1) / 2.0
+        return (self.width - 1) / 2.0 if self.principal_point is None else float(self.principal_point[0])
 
     @property
     def v0(self) -> float:
-        return (self.height - 1) / 2.0
+        return (self.height - 1) / 2.0 if self.principal_point is None else float(self.principal_point[1])
+
+    @property
+    def principal_offset_px(self) -> tuple[float, float]:
+        """MuJoCo's ``principalpixel`` for this principal point: the image centre minus (u0, v0) in
+        both axes (measured: an offset (20, 10) puts the optical axis at ((W-1)/2 - 20, (H-1)/2 - 10)
+        in the read-back image, rows top-down; the depth-buffer test pins it)."""
+        return ((self.width - 1) / 2.0 - self.u0, (self.height - 1) / 2.0 - self.v0)
+
+    @property
+    def half_hfov(self) -> float:
+        """Largest horizontal angle from the optical axis to an image edge (radians)."""
+        return math.atan(max(self.u0 + 0.5, self.width - 0.5 - self.u0) / self.fx)
 
     @property
     def fovy_deg(self) -> float:

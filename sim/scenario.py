@@ -41,6 +41,8 @@ class CameraOptions:
     fx: float = KITTI_FX
     baseline: float = KITTI_BASELINE
     lever_arm: tuple[float, float, float] = RigSpec.lever_arm
+    #: (u0, v0) off the image centre (KITTI's rectified geometry); None: the centre
+    principal_point: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -78,15 +80,23 @@ class Scenario:
     lighting: LightingOptions = field(default_factory=LightingOptions)
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     kitti_root: Path | None = None
+    #: the sensor/scene realism: a profile name and its overrides (sim.sensor; "clean": none)
+    realism: dict[str, Any] = field(default_factory=lambda: {"profile": "clean"})
 
     def rig(self, size: tuple[int, int] | None = None) -> RigSpec:
         w, h = size or self.size
         c = self.camera
-        return RigSpec(width=int(w), height=int(h), fx=c.fx, baseline=c.baseline, lever_arm=c.lever_arm, mount_rpy_deg=c.mount_rpy_deg)
+        return RigSpec(width=int(w), height=int(h), fx=c.fx, baseline=c.baseline, lever_arm=c.lever_arm, mount_rpy_deg=c.mount_rpy_deg,
+                       principal_point=c.principal_point)
 
     def fingerprint(self) -> str:
         """Hash of everything that shapes the drive (not the expectations, not the file's path)."""
         d = {k: v for k, v in asdict(self).items() if k not in ("source", "kitti_root")}
+        # options added later leave the hash of a scenario that does not use them as it was (cached drives stay valid)
+        if d["camera"]["principal_point"] is None:
+            del d["camera"]["principal_point"]
+        if d["realism"] == {"profile": "clean"}:
+            del d["realism"]
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def build(self, seed: int | None = None) -> tuple[Route, TimingProfile, np.ndarray | None, tuple[float, float, float]]:
@@ -110,7 +120,7 @@ def _table(data: dict[str, Any], key: str, path: Path, allowed: set[str]) -> dic
     t = data.get(key, {})
     if not isinstance(t, dict):
         raise _err(path, f"[{key}] must be a table")
-    unknown = set(t) - allowed
+    unknown = set(t) - allowed if allowed is not None else set()
     if unknown:
         raise _err(path, f"[{key}] has unknown keys {sorted(unknown)} (allowed: {sorted(allowed)})")
     return t
@@ -206,7 +216,7 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise _err(path, f"not valid TOML ({exc})") from exc
     top = {"name", "description", "seed", "date", "drive", "rate_hz", "size", "frames", "start_heading_deg",
-           "georef", "speed", "route", "world", "camera", "traffic", "lighting", "vehicle"}  # fmt: skip
+           "georef", "speed", "route", "world", "camera", "traffic", "lighting", "vehicle", "realism"}  # fmt: skip
     unknown = set(data) - top - IGNORED_TABLES
     if unknown:
         raise _err(path, f"unknown keys or tables {sorted(unknown)}")
@@ -251,13 +261,11 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
                     "lane_offset": _num(path, "route.lane_offset", r.get("lane_offset", 1.6), 0.5, 5.0),
                     "road_width": _num(path, "route.road_width", r.get("road_width", 10.0), 5.0, 20.0)}  # fmt: skip
     elif kind == "replay":
-        unknown = set(r) - {"type", "oxts", "first", "count", "smooth", "elevation", "lane_offset", "road_width", "real_time"}
+        unknown = set(r) - {"type", "oxts", "poses", "times", "first", "count", "smooth", "elevation", "lane_offset", "road_width", "real_time"}
         if unknown:
             raise _err(path, f"[route] has unknown keys {sorted(unknown)}")
-        oxts = r.get("oxts")
-        if not isinstance(oxts, str) or Path(oxts).is_absolute():
-            raise _err(path, "a replay needs oxts = a folder path relative to the KITTI root (not absolute)")
-        sc.route = {"type": "replay", "oxts": oxts, "first": int(_num(path, "route.first", r.get("first", 0), 0)),
+        source = _replay_source(path, r)
+        sc.route = {"type": "replay", **source, "first": int(_num(path, "route.first", r.get("first", 0), 0)),
                     "count": int(_num(path, "route.count", r["count"], 2)) if "count" in r else None,
                     "smooth": _num(path, "route.smooth", r.get("smooth", 2.0), 0.0, 20.0),
                     "elevation": bool(r.get("elevation", False)), "real_time": bool(r.get("real_time", True)),
@@ -276,8 +284,11 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
         lamp_spacing=_num(path, "world.lamp_spacing", w.get("lamp_spacing", w0.lamp_spacing), 5, 500),
         markings=bool(w.get("markings", w0.markings)),
     )
-    c = _table(data, "camera", path, {"mount_rpy_deg", "noise_sigma", "exposure_variation", "fx", "baseline", "lever_arm"})
+    c = _table(data, "camera", path, {"mount_rpy_deg", "noise_sigma", "exposure_variation", "fx", "baseline", "lever_arm",
+                                      "principal_point", "calib"})  # fmt: skip
     c0 = CameraOptions()
+    if "calib" in c:  # KITTI's rectified geometry from an extract's calibration file; keys given here win
+        c = {**_rectified_geometry(path, c["calib"], kitti_root, "size" not in data, sc), **c}
     mount = c.get("mount_rpy_deg", list(c0.mount_rpy_deg))
     lever = c.get("lever_arm", list(c0.lever_arm))
     for nm, vec in (("mount_rpy_deg", mount), ("lever_arm", lever)):
@@ -290,6 +301,7 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
         fx=_num(path, "camera.fx", c.get("fx", c0.fx), 50, 10000),
         baseline=_num(path, "camera.baseline", c.get("baseline", c0.baseline), 0.05, 5),
         lever_arm=tuple(_num(path, "camera.lever_arm", x, -5, 5) for x in lever),  # type: ignore[arg-type]
+        principal_point=_principal_point(path, c.get("principal_point"), sc.size),
     )
     t = _table(data, "traffic", path, {"moving_cars", "speed", "spacing"})
     sc.traffic = TrafficOptions(
@@ -302,7 +314,58 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
     v = _table(data, "vehicle", path, {"tyre_slip_time"})
     if "tyre_slip_time" in v:
         sc.vehicle = VehicleSpec(tyre_solreffriction=(_num(path, "vehicle.tyre_slip_time", v["tyre_slip_time"], 0.005, 0.5), 1.0))
+    if "realism" in data:
+        from sim.sensor import check_realism_table
+
+        try:
+            sc.realism = check_realism_table(_table(data, "realism", path, None))
+        except ValueError as exc:
+            raise _err(path, str(exc)) from exc
     return sc
+
+
+def _replay_source(path: Path, r: dict[str, Any]) -> dict[str, str]:
+    """A replay's record: ``oxts`` (a raw drive's OXTS folder) or ``poses`` and ``times`` (an odometry
+    sequence's camera-0 poses and time stamps), paths relative to the KITTI root."""
+    given = [k for k in ("oxts", "poses") if k in r]
+    if len(given) != 1 or ("times" in r) != ("poses" in r):
+        raise _err(path, "a replay needs either oxts = a folder, or poses = a pose file and times = its time stamps")
+    out = {}
+    for key in ("oxts", "poses", "times"):
+        if key in r:
+            if not isinstance(r[key], str) or Path(r[key]).is_absolute():
+                raise _err(path, f"[route] {key} must be a path relative to the KITTI root (not absolute), got {r[key]!r}")
+            out[key] = r[key]
+    return out
+
+
+def _principal_point(path: Path, value: Any, size: tuple[int, int]) -> tuple[float, float] | None:
+    if value is None:
+        return None
+    if not (isinstance(value, list) and len(value) == 2):
+        raise _err(path, "camera.principal_point must be [u0, v0] (pixels)")
+    return (_num(path, "camera.principal_point[0]", value[0], 0, size[0] - 1),
+            _num(path, "camera.principal_point[1]", value[1], 0, size[1] - 1))  # fmt: skip
+
+
+def _rectified_geometry(path: Path, calib: Any, kitti_root, size_from_calib: bool, sc: Scenario) -> dict[str, Any]:
+    """[camera] keys (fx, baseline, principal_point) from ``calib``, a KITTI calibration file relative to
+    the KITTI root; also the image size (``sc.size``) where the file holds one and the scenario does not."""
+    from sim.kitti_calib import CalibrationError, read_rectified_geometry
+
+    if not isinstance(calib, str) or Path(calib).is_absolute():
+        raise _err(path, f"camera.calib must be a path relative to the KITTI root, got {calib!r}")
+    try:
+        g = read_rectified_geometry(resolve_kitti_root(kitti_root, path) / calib)
+    except CalibrationError as exc:
+        raise _err(path, f"camera.calib: {exc}") from exc
+    if abs(g.fx - g.fy) > 1e-6 * g.fx:
+        raise _err(path, f"camera.calib {calib}: fx {g.fx} and fy {g.fy} differ (the rig has square pixels)")
+    if size_from_calib:
+        if g.size is None:
+            raise _err(path, f"camera.calib {calib} holds no image size: give size = [width, height]")
+        sc.size = g.size
+    return {"fx": g.fx, "baseline": g.baseline, "principal_point": [g.u0, g.v0]}
 
 
 def resolve_kitti_root(given: Path | str | None, scenario_path: Path) -> Path:

@@ -184,7 +184,12 @@ def _add_rig(spec: mujoco.MjSpec, rig: RigSpec) -> None:
     body = spec.worldbody.add_body(name="rig", mocap=True)
     quat = rig.mujoco_quat()
     for k, p in enumerate((rig.p_veh_cam0, rig.p_veh_cam1)):
-        body.add_camera(name=f"cam{k}", pos=list(p), quat=list(quat), fovy=rig.fovy_deg)
+        cam = body.add_camera(name=f"cam{k}", pos=list(p), quat=list(quat), fovy=rig.fovy_deg)
+        if rig.principal_point is not None:  # MuJoCo's intrinsic camera: focal length and principal point in pixels
+            cam.resolution = [rig.width, rig.height]
+            cam.sensor_size = [rig.width * 1e-5, rig.height * 1e-5]  # any size: focal_pixel and resolution fix K
+            cam.focal_pixel = [rig.fx, rig.fy]
+            cam.principal_pixel = list(rig.principal_offset_px)
 
 
 def build_render_world(

@@ -108,12 +108,13 @@ def simulate(
     seed: Optional[int] = typer.Option(None, help="world seed (default: the scenario's)"),
     kitti_root: Optional[Path] = typer.Option(None, envvar="STEREOVO_KITTI", help="KITTI root for replay scenarios"),
     progress: bool = typer.Option(True, help="show a progress bar"),
+    realism: Optional[str] = typer.Option(None, help="sensor realism profile: clean or kitti (default: the scenario's [realism], else clean)"),
 ) -> None:
     """Simulate a drive with the MuJoCo testbench, written in KITTI raw layout (resumable)."""
     wh = None if size is None else _parse_size(size)
     sim_simulate, SimulationError = _simulator("the simulator")
     try:
-        drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root)
+        drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root, realism=realism)
     except (StereoVOError, SimulationError, ValueError, FileNotFoundError) as exc:
         _fail(exc)
     console.print(f"drive written to {escape(str(drive))}")

@@ -105,8 +105,8 @@ def _backprojection_residuals(depth, rig, T_world_cam, u0, v0):
     return W[ground, 2], W[wall, 1] + 6.0, (v[ok][ground] > rig.v0).mean(), (u[ok][wall] > rig.u0).mean()
 
 
-def test_principal_point_and_pixel_centres(textures):
-    rig = RigSpec()
+@pytest.mark.parametrize("rig", [RigSpec(), RigSpec(1242, 375, principal_point=(609.5593, 172.854))], ids=["centred", "kitti_rectified"])
+def test_principal_point_and_pixel_centres(textures, rig):
     r = StereoRenderer(rig)
     try:
         r.load(_wall_scene(textures, rig))

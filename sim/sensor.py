@@ -1,0 +1,330 @@
+"""The realism profile: what a real camera pair does to the rendered images, one small effect each.
+
+The renderer gives a noise-free, sharp, perfectly calibrated pair. ``SensorPipeline`` turns it into
+what a KITTI-like camera records, in the physical order of the effects (each a function below,
+switched off by its strength 0, and named in ``EFFECTS``):
+
+1. calibration the estimator does not know (right image only): a small rotation of the right camera,
+   a focal-length error and a residual vertical disparity, as one homography;
+2. exposure-time motion blur from the camera's rotation rate during the exposure;
+3. optics: defocus / lens softness (a Gaussian PSF) and vignetting (cos^4-like fall-off);
+4. exposure: auto-exposure following the scene's brightness with a lag, a left/right gain mismatch;
+5. sensor: fixed-pattern noise (per-pixel gain and offset), shot and read noise;
+6. a tone curve (gamma), saturation at full scale and 8-bit quantisation.
+
+A baseline error (the true baseline differs from the written one) is done by the renderer: the
+cameras are placed ``baseline_error`` apart more than the calibration files say (``render_rig``).
+
+Profiles: ``clean`` (nothing: the world as it was, byte for byte) and ``kitti``, whose strengths come
+from the real extracts' statistics (``python -m bench.fidelity``; the figure each was set from is in
+the comment beside it). A scenario's ``[realism]`` table names a profile and may override any
+strength; unknown keys are errors naming the key. Everything is deterministic for a given seed:
+the fixed pattern from (seed, camera), the noise of frame k from (seed, k). The auto-exposure's state
+(a gain) is written beside each frame (``sensor/NNNNNNNNNN.txt``) so that a resumed drive continues
+it exactly.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields, replace
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from sim.rig import RigSpec
+
+
+@dataclass(frozen=True)
+class Realism:
+    """Strengths of the effects; 0 (or 1 for the ratios) switches an effect off."""
+
+    profile: str = "clean"
+    # calibration error unknown to the estimator (right camera)
+    right_rotation_mrad: tuple[float, float, float] = (0.0, 0.0, 0.0)  # about camera x, y, z
+    focal_error: float = 0.0  # relative focal error of the right camera
+    vertical_disparity_px: float = 0.0  # right row - left row of the same point
+    baseline_error: float = 0.0  # relative: true baseline = written baseline * (1 + error)
+    # exposure-time motion blur
+    exposure_s: float = 0.0
+    # optics
+    defocus_sigma_px: float = 0.0
+    vignetting: float = 0.0  # relative loss of light in the image corners
+    # exposure
+    auto_exposure_target: float = 0.0  # grey level the auto-exposure aims the image mean at (0: off)
+    auto_exposure_lag_frames: float = 0.0  # time constant of its response
+    auto_exposure_max_gain: float = 4.0
+    gain_mismatch: float = 0.0  # right gain / left gain - 1
+    # sensor
+    prnu: float = 0.0  # per-pixel relative gain spread (photo-response non-uniformity)
+    dsnu: float = 0.0  # per-pixel offset spread (grey levels)
+    shot_noise: float = 0.0  # variance per grey level of signal (grey levels)
+    read_noise: float = 0.0  # grey levels
+    # tone
+    gamma: float = 1.0  # output = 255 (input / 255) ** (1 / gamma)
+    contrast: float = 1.0  # scales deviations from mid-grey before the tone curve
+    black_level: float = 0.0  # grey levels added before the tone curve
+
+    @property
+    def is_clean(self) -> bool:
+        return self.without_name() == Realism().without_name()
+
+    def without_name(self) -> Realism:
+        return replace(self, profile="clean")
+
+
+PROFILES: dict[str, Realism] = {
+    "clean": Realism(),
+    # KITTI-like; each figure from the real extracts as bench.fidelity measured them (results/fidelity.md)
+    "kitti": Realism(
+        profile="kitti",
+        right_rotation_mrad=(0.1, 0.1, 0.1),  # rectification residual, a small fraction of a pixel at 721 px
+        focal_error=0.0,
+        vertical_disparity_px=-0.25,  # bench.vo_bias: KITTI's rectified pairs, right - left rows -0.15..-0.35 px
+        baseline_error=0.0,
+        exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur well under a pixel
+        defocus_sigma_px=0.7,  # set so the high-frequency power spectrum share of the twins meets the real one
+        vignetting=0.25,
+        auto_exposure_target=90.0,  # the real drives' grey mean (about 85-95)
+        auto_exposure_lag_frames=3.0,
+        gain_mismatch=0.02,
+        prnu=0.005,
+        dsnu=0.5,
+        shot_noise=0.08,  # with read_noise: the robust high-pass noise estimate of the real frames
+        read_noise=1.0,
+        gamma=1.0,
+        contrast=1.15,  # the real frames' grey spread and saturated share (burnt-out sky)
+        black_level=0.0,
+    ),
+}
+FIELDS = {f.name for f in fields(Realism)}
+
+
+def realism_from(table: dict[str, Any]) -> Realism:
+    """A profile by name with its overrides, e.g. ``{"profile": "kitti", "read_noise": 2.0}``."""
+    name = table.get("profile", "clean")
+    if name not in PROFILES:
+        raise ValueError(f"[realism] profile = {name!r} is not a profile (known: {sorted(PROFILES)})")
+    base = PROFILES[name]
+    over = {}
+    for key, value in table.items():
+        if key == "profile":
+            continue
+        if key not in FIELDS:
+            raise ValueError(f"[realism] has an unknown key {key!r} (allowed: {sorted(FIELDS)})")
+        default = getattr(base, key)
+        if isinstance(default, tuple):
+            if not (isinstance(value, (list, tuple)) and len(value) == len(default)):
+                raise ValueError(f"[realism] {key} must be a list of {len(default)} numbers, got {value!r}")
+            value = tuple(_number(key, x) for x in value)
+        else:
+            value = _number(key, value)
+        over[key] = value
+    r = replace(base, **over)
+    _check_ranges(r)
+    return r
+
+
+def _number(key: str, value: Any) -> float:
+    if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+        raise ValueError(f"[realism] {key} must be a number, got {value!r}")
+    return float(value)
+
+
+def _check_ranges(r: Realism) -> None:
+    limits = {"exposure_s": (0, 0.05), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
+              "auto_exposure_lag_frames": (0, 100), "auto_exposure_max_gain": (1, 16), "gain_mismatch": (-0.5, 0.5),
+              "prnu": (0, 0.2), "dsnu": (0, 20), "shot_noise": (0, 5), "read_noise": (0, 30), "gamma": (0.3, 3),
+              "contrast": (0.2, 3), "black_level": (-50, 50), "focal_error": (-0.05, 0.05), "vertical_disparity_px": (-5, 5),
+              "baseline_error": (-0.2, 0.2)}  # fmt: skip
+    for key, (lo, hi) in limits.items():
+        v = getattr(r, key)
+        if not lo <= v <= hi:
+            raise ValueError(f"[realism] {key} = {v} is outside [{lo}, {hi}]")
+    if any(abs(x) > 20 for x in r.right_rotation_mrad):
+        raise ValueError(f"[realism] right_rotation_mrad = {r.right_rotation_mrad}: each within 20 mrad")
+
+
+def check_realism_table(table: dict[str, Any]) -> dict[str, Any]:
+    """The scenario's [realism] table as it is kept in the scenario (checked, profile name first)."""
+    realism_from(table)
+    return {"profile": table.get("profile", "clean"), **{k: v for k, v in table.items() if k != "profile"}}
+
+
+def render_rig(rig: RigSpec, r: Realism) -> RigSpec:
+    """The rig the renderer places: the true baseline (``baseline_error``), the written one unchanged."""
+    return rig if r.baseline_error == 0.0 else replace(rig, baseline=rig.baseline * (1.0 + r.baseline_error))
+
+
+# ---- the effects, each a small function -------------------------------------------------------
+def calibration_homography(rig: RigSpec, r: Realism) -> np.ndarray | None:
+    """Right image: H = T(dv) K' R K^-1 (pixels of the perfect right camera -> the miscalibrated one).
+    R: the right camera's unknown rotation; K': its focal length off by ``focal_error``; T(dv): the
+    residual vertical disparity (right rows move by dv)."""
+    if not any(r.right_rotation_mrad) and r.focal_error == 0.0 and r.vertical_disparity_px == 0.0:
+        return None
+    from scipy.spatial.transform import Rotation
+
+    K = rig.K
+    Kp = K.copy()
+    Kp[0, 0] *= 1.0 + r.focal_error
+    Kp[1, 1] *= 1.0 + r.focal_error
+    R = Rotation.from_rotvec(np.asarray(r.right_rotation_mrad) * 1e-3).as_matrix()
+    T = np.array([[1.0, 0.0, 0.0], [0.0, 1.0, r.vertical_disparity_px], [0.0, 0.0, 1.0]])
+    return T @ Kp @ R @ np.linalg.inv(K)
+
+
+def warp_right(img: np.ndarray, H: np.ndarray | None) -> np.ndarray:
+    if H is None:
+        return img
+    return cv2.warpPerspective(img, H, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+
+
+def motion_blur(img: np.ndarray, rig: RigSpec, omega_cam: np.ndarray | None, exposure_s: float) -> np.ndarray:
+    """Blur along the image motion a rotation rate ``omega_cam`` (camera axes, rad/s) makes during the
+    exposure: (du, dv) = fx (omega_y, -omega_x) t (rotation moves the whole image alike; the radial flow
+    of forward motion is left out). Below half a pixel nothing is done."""
+    if exposure_s <= 0.0 or omega_cam is None:
+        return img
+    du, dv = rig.fx * omega_cam[1] * exposure_s, -rig.fy * omega_cam[0] * exposure_s
+    length = math.hypot(du, dv)
+    if length < 0.5:
+        return img
+    n = int(math.ceil(length)) * 2 + 1
+    k = np.zeros((n, n), np.float32)
+    c = n // 2
+    for s in np.linspace(-0.5, 0.5, 4 * n):
+        k[int(round(c + s * dv)), int(round(c + s * du))] += 1.0
+    return cv2.filter2D(img, -1, k / k.sum(), borderType=cv2.BORDER_REPLICATE)
+
+
+def defocus(img: np.ndarray, sigma_px: float) -> np.ndarray:
+    return img if sigma_px <= 0.0 else cv2.GaussianBlur(img, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+
+
+def vignetting_map(rig: RigSpec, strength: float) -> np.ndarray:
+    """Relative illumination 1 - strength r^4 / r_corner^4 (a cos^4-like fall-off, r from the principal point)."""
+    v, u = np.mgrid[0 : rig.height, 0 : rig.width].astype(np.float32)
+    r2 = (u - rig.u0) ** 2 + (v - rig.v0) ** 2
+    r2c = max((x - rig.u0) ** 2 + (y - rig.v0) ** 2 for x in (0, rig.width - 1) for y in (0, rig.height - 1))
+    return (1.0 - strength * (r2 / r2c) ** 2).astype(np.float32)
+
+
+def fixed_pattern(rig: RigSpec, r: Realism, seed: int, camera: int) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel gain (1 + prnu N(0,1)) and offset (dsnu N(0,1)) of one camera, fixed for the seed."""
+    rng = np.random.default_rng([seed, camera, 11])
+    shape = (rig.height, rig.width)
+    gain = 1.0 + r.prnu * rng.standard_normal(shape, dtype=np.float32) if r.prnu > 0 else np.ones(shape, np.float32)
+    offset = r.dsnu * rng.standard_normal(shape, dtype=np.float32) if r.dsnu > 0 else None
+    return gain.astype(np.float32), offset
+
+
+def sensor_noise(x: np.ndarray, r: Realism, rng: np.random.Generator) -> np.ndarray:
+    """Shot noise (variance ``shot_noise`` per grey level of signal) and read noise, in place."""
+    if r.shot_noise <= 0.0 and r.read_noise <= 0.0:
+        return x
+    sigma = cv2.sqrt(np.maximum(x, 0.0) * np.float32(r.shot_noise) + np.float32(r.read_noise**2))
+    x += rng.standard_normal(x.shape, dtype=np.float32) * sigma
+    return x
+
+
+def tone_and_quantise(x: np.ndarray, r: Realism) -> np.ndarray:
+    """Contrast about mid-grey, black level, gamma, saturation at 255 and rounding to 8 bits."""
+    if r.contrast != 1.0 or r.black_level != 0.0:
+        x = cv2.addWeighted(x, r.contrast, x, 0.0, 127.5 * (1.0 - r.contrast) + r.black_level)
+    if r.gamma != 1.0:
+        x = cv2.pow(np.clip(x, 0.0, 255.0) / 255.0, 1.0 / r.gamma) * 255.0
+    return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+
+
+def metered_brightness(img: np.ndarray) -> float:
+    """Mean grey level of a thumbnail (what the auto-exposure meters on)."""
+    return float(cv2.resize(img, (64, 24), interpolation=cv2.INTER_AREA).mean())
+
+
+class SensorPipeline:
+    """Applies a ``Realism`` to each rendered pair; ``state_dir`` keeps the auto-exposure state per frame."""
+
+    def __init__(self, r: Realism, rig: RigSpec, seed: int, state_dir: Path | None = None):
+        self.r, self.rig, self.seed = r, rig, int(seed)
+        self.state_dir = state_dir
+        self.H = calibration_homography(rig, r)
+        vig = vignetting_map(rig, r.vignetting) if r.vignetting > 0 else None
+        self.gain_map, self.offset = [], []
+        for cam in (0, 1):
+            g, o = fixed_pattern(rig, r, seed, cam)
+            self.gain_map.append(g * vig if vig is not None else g)
+            self.offset.append(o)
+        self.ae_gain = 1.0
+        self.last_k = -1
+
+    # ---- auto-exposure state (resumable) ------------------------------------------------------
+    def _state_path(self, k: int) -> Path | None:
+        return None if self.state_dir is None else self.state_dir / f"{k:010d}.txt"
+
+    def _restore(self, k: int) -> None:
+        """Before frame k: the gain after frame k-1 (from its file when the frames before were not run here)."""
+        if self.r.auto_exposure_target <= 0.0:
+            return
+        if k == 0:
+            self.ae_gain = 1.0
+        elif self.last_k != k - 1:
+            p = self._state_path(k - 1)
+            if p is None or not p.is_file():
+                raise FileNotFoundError(f"auto-exposure state of frame {k - 1} ({p}) is missing: the drive cannot be resumed at frame {k}")
+            self.ae_gain = float(p.read_text().split()[0])
+
+    def _save(self, k: int) -> None:
+        p = self._state_path(k)
+        if p is not None and self.r.auto_exposure_target > 0.0:
+            p.parent.mkdir(parents=True, exist_ok=True)
+            tmp = p.with_name(f".{p.name}.tmp")
+            tmp.write_text(f"{self.ae_gain:.17g}\n")
+            tmp.replace(p)
+
+    def _auto_exposure(self, radiance_mean: float) -> None:
+        """After a frame: the gain moves towards target / scene brightness with time constant ``lag``."""
+        r = self.r
+        if r.auto_exposure_target <= 0.0:
+            return
+        want = min(r.auto_exposure_max_gain, max(1.0 / r.auto_exposure_max_gain, r.auto_exposure_target / max(radiance_mean, 1.0)))
+        a = 1.0 if r.auto_exposure_lag_frames <= 0 else 1.0 - math.exp(-1.0 / r.auto_exposure_lag_frames)
+        self.ae_gain += a * (want - self.ae_gain)
+
+    # ---- one pair -----------------------------------------------------------------------------
+    def process(self, k: int, left: np.ndarray, right: np.ndarray, omega_cam: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
+        r = self.r
+        if r.is_clean:
+            return left, right
+        self._restore(k)
+        rng = np.random.default_rng([self.seed, k, 5])
+        right = warp_right(right, self.H)
+        out, scene = [], 0.0
+        for cam, img in enumerate((left, right)):
+            x = img.astype(np.float32)
+            x = motion_blur(x, self.rig, omega_cam, r.exposure_s)
+            x = defocus(x, r.defocus_sigma_px)
+            if cam == 0:
+                scene = metered_brightness(x)
+            gain = self.ae_gain * (1.0 + r.gain_mismatch if cam == 1 else 1.0)
+            x = cv2.multiply(x, self.gain_map[cam], scale=gain)
+            x = sensor_noise(x, r, rng)
+            if self.offset[cam] is not None:
+                x += self.offset[cam]
+            out.append(tone_and_quantise(x, r))
+        self._auto_exposure(scene)
+        self.last_k = k
+        self._save(k)
+        return out[0], out[1]
+
+
+def describe(r: Realism) -> dict[str, Any]:
+    """The profile as sim_meta.json records it."""
+    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}
+
+
+#: the effects in pipeline order, for documentation and the benchmark
+EFFECTS = ("calibration_homography", "motion_blur", "defocus", "vignetting_map", "auto_exposure", "gain_mismatch",
+           "fixed_pattern", "sensor_noise", "tone_and_quantise")  # fmt: skip
