@@ -85,17 +85,17 @@ PROFILES: dict[str, Realism] = {
         vertical_disparity_px=-0.25,  # bench.vo_bias: KITTI's rectified pairs, right - left rows -0.15..-0.35 px
         baseline_error=0.0,
         exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur well under a pixel
-        defocus_sigma_px=0.7,  # set so the high-frequency power spectrum share of the twins meets the real one
-        vignetting=0.25,
-        auto_exposure_target=90.0,  # the real drives' grey mean (about 85-95)
+        defocus_sigma_px=0.5,
+        vignetting=0.2,
+        auto_exposure_target=125.0,
         auto_exposure_lag_frames=3.0,
         gain_mismatch=0.02,
-        prnu=0.005,
-        dsnu=0.5,
-        shot_noise=0.08,  # with read_noise: the robust high-pass noise estimate of the real frames
-        read_noise=1.0,
+        prnu=0.003,
+        dsnu=0.2,
+        shot_noise=0.004,
+        read_noise=0.35,
         gamma=1.0,
-        contrast=1.15,  # the real frames' grey spread and saturated share (burnt-out sky)
+        contrast=1.15,
         black_level=0.0,
     ),
 }
@@ -306,10 +306,10 @@ class SensorPipeline:
             x = img.astype(np.float32)
             x = motion_blur(x, self.rig, omega_cam, r.exposure_s)
             x = defocus(x, r.defocus_sigma_px)
-            if cam == 0:
-                scene = metered_brightness(x)
             gain = self.ae_gain * (1.0 + r.gain_mismatch if cam == 1 else 1.0)
             x = cv2.multiply(x, self.gain_map[cam], scale=gain)
+            if cam == 0:  # the light on the sensor (vignetting included) without the gain: what the AE meters
+                scene = metered_brightness(x) / gain
             x = sensor_noise(x, r, rng)
             if self.offset[cam] is not None:
                 x += self.offset[cam]

@@ -1,0 +1,361 @@
+"""Fidelity benchmark: the same image, feature and VO statistics on the real KITTI extracts and on
+their digital twins (clean and with the ``kitti`` realism profile), side by side with their ratios.
+
+Drives: the three shared extracts (raw 2011_09_26_drive_0005: 154 frames, raw 2011_09_26_drive_0039:
+188 frames, odometry 00: frames 0-99) and their twins (``scenarios/twin_*.toml``: the same motion, in
+the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fidelity`` (resumable).
+
+- image (every 5th left image): grey mean and spread; gradient-magnitude percentiles (Sobel, 3x3,
+  /8: grey levels per pixel); a robust high-pass noise estimate (Immerkaer's Laplacian difference
+  kernel, median absolute response * 1.4826 / 6, robust to edges); saturated fraction (>= 254); the
+  radially averaged power spectrum of 128x128 Hann windows: the share of power above 0.25 cycles/px
+  (sharpness) and its log-log slope over 0.02-0.25 cycles/px;
+- features (every frame, the project's tracker settings, stereovo.config.TrackingConfig):
+  Shi-Tomasi corners per frame (cv2.goodFeaturesToTrack, no cap), 8x6 grid coverage, fraction below
+  the horizon (row > v0); the tracker's tracks that survive the circular check per epoch, their
+  lifetimes (frames a feature id lives), RANSAC inlier ratio, reprojection residual RMS and the
+  inliers' depth (median, share < 10 m and > 40 m), from stereovo's own StereoOdometry (its motion
+  estimator's result of each epoch is kept as it passes, nothing is re-implemented);
+- VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
+  (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
+  and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
+  odometry 00, and the exact OXTS truth on the twins; and the horizontal RMS / distance of VO.
+
+Ratio = twin / real; met when 0.67 <= ratio <= 1.5 (the issue's target, on the kitti twin).
+
+Writes results/fidelity.md, results/fidelity.json and results/fidelity.png.
+
+    python -m bench.fidelity [--kitti-root ../shared/kitti] [--profiles clean kitti] [--drives raw0005 ...]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from bench.vo_real import oxts_rates
+from stereovo.bench import portable_path, write_text_atomic
+from stereovo.config import Config
+from stereovo.datasets import open_dataset
+from stereovo.evaluation import drive_metrics, motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.motion import motion_from_estimate
+from stereovo.odometry import StereoOdometry
+from stereovo.pipeline import run as run_pipeline
+from stereovo.types import Motion, MotionStatus
+
+REPO = Path(__file__).resolve().parents[1]
+#: key -> (label, extract under the KITTI root, twin scenario)
+DRIVES = {
+    "raw0005": ("raw 2011_09_26_drive_0005", "raw/2011_09_26/2011_09_26_drive_0005_sync", "twin_2011_09_26_drive_0005"),
+    "raw0039": ("raw 2011_09_26_drive_0039", "raw/2011_09_26/2011_09_26_drive_0039_sync", "twin_2011_09_26_drive_0039"),
+    "odo00": ("odometry 00 (frames 0-99)", "odometry/sequences/00", "twin_odometry_00"),
+}
+MET = (0.67, 1.5)
+IMAGE_EVERY = 5
+
+
+# ---- image statistics -----------------------------------------------------------------------
+def noise_sigma(img: np.ndarray) -> float:
+    """Immerkaer (1996) high-pass noise estimate made robust: the kernel [1 -2 1; -2 4 -2; 1 -2 1]
+    cancels smooth shading; its response to white noise of sigma s has spread 6 s; the median
+    absolute response * 1.4826 ignores the edges (a minority of pixels)."""
+    k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
+    r = cv2.filter2D(img.astype(np.float32), -1, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
+    return float(1.4826 * np.median(np.abs(r)) / 6.0)
+
+
+def power_spectrum(img: np.ndarray, win: int = 128) -> tuple[np.ndarray, np.ndarray]:
+    """Radially averaged power spectrum (frequencies in cycles/px, power) over Hann windows tiling the image."""
+    x = img.astype(np.float32)
+    hann = np.outer(np.hanning(win), np.hanning(win)).astype(np.float32)
+    acc = np.zeros((win, win))
+    n = 0
+    for r0 in range(0, x.shape[0] - win + 1, win):
+        for c0 in range(0, x.shape[1] - win + 1, win):
+            p = x[r0 : r0 + win, c0 : c0 + win]
+            acc += np.abs(np.fft.fft2((p - p.mean()) * hann)) ** 2
+            n += 1
+    acc /= max(n, 1)
+    f = np.fft.fftfreq(win)
+    fr = np.hypot(*np.meshgrid(f, f))
+    bins = np.arange(1, win // 2 + 1) / win
+    idx = np.digitize(fr.ravel(), bins)
+    power = np.bincount(idx, acc.ravel(), minlength=len(bins) + 1)[1 : len(bins)] / np.maximum(
+        np.bincount(idx, minlength=len(bins) + 1)[1 : len(bins)], 1
+    )
+    return 0.5 * (bins[:-1] + bins[1:]), power
+
+
+def image_statistics(images: list[np.ndarray]) -> tuple[dict[str, float], np.ndarray, np.ndarray]:
+    g = np.stack(images).astype(np.float32)
+    grads = []
+    for img in images:
+        gx = cv2.Sobel(img, cv2.CV_32F, 1, 0, ksize=3) / 8.0
+        gy = cv2.Sobel(img, cv2.CV_32F, 0, 1, ksize=3) / 8.0
+        grads.append(cv2.magnitude(gx, gy).ravel())
+    grad = np.concatenate(grads)
+    specs = [power_spectrum(img) for img in images]
+    f, p = specs[0][0], np.mean([s[1] for s in specs], axis=0)
+    band = (f >= 0.02) & (f <= 0.25)
+    slope = float(np.polyfit(np.log(f[band]), np.log(p[band]), 1)[0])
+    out = {
+        "grey_mean": float(g.mean()),
+        "grey_std": float(g.std()),
+        "gradient_p50": float(np.percentile(grad, 50)),
+        "gradient_p90": float(np.percentile(grad, 90)),
+        "gradient_p99": float(np.percentile(grad, 99)),
+        "noise_sigma": float(np.median([noise_sigma(img) for img in images])),
+        "saturated_fraction": float((g >= 254).mean()),
+        "high_frequency_power_share": float(p[f > 0.25].sum() / p.sum()),
+        "spectrum_slope": slope,
+    }
+    return out, f, p
+
+
+# ---- features and VO ------------------------------------------------------------------------
+def corner_statistics(img: np.ndarray, cfg, v0: float) -> tuple[int, float, float]:
+    c = cv2.goodFeaturesToTrack(img, 0, cfg.quality_level, cfg.min_distance, blockSize=cfg.block_size)
+    if c is None:
+        return 0, 0.0, 0.0
+    c = c[:, 0]
+    h, w = img.shape
+    cells = np.unique((np.minimum(c[:, 1] * 6 // h, 5) * 8 + np.minimum(c[:, 0] * 8 // w, 7)).astype(int))
+    return len(c), len(cells) / 48.0, float((c[:, 1] > v0).mean())
+
+
+def track_drive(ds, frames: int | None = None) -> dict:
+    """One pass of stereovo's VO; the motion estimator's result of each epoch is kept as it passes."""
+    cfg = Config()
+    vo = StereoOdometry(ds.rig, cfg)
+    kept: list = []
+    estimate = vo.estimator.estimate
+
+    def keep(X_p, obs, *args, **kwargs):
+        r = estimate(X_p, obs, *args, **kwargs)
+        kept.append((X_p, r))
+        return r
+
+    vo.estimator.estimate = keep  # observe, not change: the same call, its result recorded
+    n = len(ds) if frames is None else min(frames, len(ds))
+    motions: list[Motion] = []
+    corners, coverage, below, tracks, inlier_ratio, resid, depths = [], [], [], [], [], [], []
+    life: dict[int, int] = {}
+    images = []
+    for i in range(n):
+        fr = ds[i]
+        k0 = len(kept)
+        m = vo.step(fr)
+        motions.append(m)
+        nc, cov, bl = corner_statistics(fr.left, cfg.tracking, ds.rig.v0)
+        corners.append(nc), coverage.append(cov), below.append(bl)
+        for fid in vo.tracker.features.ids:
+            life[int(fid)] = life.get(int(fid), 0) + 1
+        if i % IMAGE_EVERY == 0:
+            images.append(fr.left)
+        if m.status is MotionStatus.FIRST or vo.last_tracks is None:
+            continue
+        tracks.append(len(vo.last_tracks))
+        if len(kept) > k0 and not isinstance(kept[-1][1], str):
+            X_p, r = kept[-1]
+            inlier_ratio.append(float(np.mean(r.inliers)))
+            resid.append(float(r.residual_rms))
+            depths.append(X_p[r.inliers, 2])
+    life_v = np.array(list(life.values()))
+    dep = np.concatenate(depths) if depths else np.empty(0)
+    feats = {
+        "corners_per_frame": float(np.median(corners)),
+        "grid_coverage_8x6": float(np.median(coverage)),
+        "fraction_below_horizon": float(np.median(below)),
+        "tracks_circular_check": float(np.median(tracks)) if tracks else 0.0,
+        "track_lifetime_mean": float(life_v.mean()) if len(life_v) else 0.0,
+        "track_lifetime_p90": float(np.percentile(life_v, 90)) if len(life_v) else 0.0,
+        "ransac_inlier_ratio": float(np.median(inlier_ratio)) if inlier_ratio else 0.0,
+        "residual_rms_px": float(np.median(resid)) if resid else float("nan"),
+        "inlier_depth_median_m": float(np.median(dep)) if len(dep) else float("nan"),
+        "inlier_depth_share_below_10m": float((dep < 10).mean()) if len(dep) else float("nan"),
+        "inlier_depth_share_above_40m": float((dep > 40).mean()) if len(dep) else float("nan"),
+    }
+    return {"motions": motions, "features": feats, "images": images, "frames": n, "depths": dep}
+
+
+def vo_statistics(ds, motions: list[Motion]) -> dict[str, float]:
+    t = np.asarray(ds.timestamps, float)[: len(motions)]
+    ours, _ = motion_rates(motions)
+    if getattr(ds, "oxts", None) is not None:
+        ref, against = oxts_rates(ds)[: len(motions)], "OXTS velocities and gyros"
+    else:
+        ref, against = pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], t), "ground-truth pose increments"
+    s = motion_error_statistics(ours, ref)
+    res = run_pipeline(ds.limit(0, len(motions)) if len(motions) < len(ds) else ds, Config(), progress=False, motions=motions)
+    metrics = drive_metrics(res.T_enu_vo, ds.reference.T_enu_cam0[: len(motions)])
+    out = {"against": against, "epochs": int(s["n"])}
+    for q, name in (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity")):
+        out[f"{name}_error_mean"] = s[q]["mean"]
+        out[f"{name}_error_std"] = s[q]["std"]
+    out["horizontal_rms_per_distance_pct"] = metrics.relative_horizontal_error_pct
+    out["distance_m"] = metrics.distance_m
+    return out
+
+
+# ---- the twins --------------------------------------------------------------------------------
+def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path) -> Path:
+    from sim.drive import simulate
+    from sim.scenario import load_scenario
+
+    import hashlib
+
+    from sim.sensor import describe, realism_from
+
+    sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml", kitti_root)
+    strengths = json.dumps(describe(realism_from({**sc.realism, "profile": profile})), sort_keys=True)
+    out = cache / f"{scenario}-{profile}-{hashlib.sha256((sc.fingerprint() + strengths).encode()).hexdigest()[:12]}"
+    t0 = time.perf_counter()
+    drive = simulate(sc, out, progress=False, kitti_root=kitti_root, realism=profile)
+    print(f"  {scenario} ({profile}): {drive} ({time.perf_counter() - t0:.0f} s)")
+    return drive
+
+
+def measure(path: Path) -> dict:
+    ds = open_dataset(path)
+    tr = track_drive(ds)
+    img, f, p = image_statistics(tr["images"])
+    return {"path": portable_path(path), "frames": tr["frames"], "image": img, "features": tr["features"],
+            "vo": vo_statistics(ds, tr["motions"]), "spectrum": {"f": f.tolist(), "power": p.tolist()},
+            "depth_hist": np.histogram(np.clip(tr["depths"], 0, 80), bins=40, range=(0, 80))[0].tolist()}  # fmt: skip
+
+
+# ---- the table ------------------------------------------------------------------------------
+def ratio(sim: float | None, real: float | None) -> float | None:
+    if sim is None or real is None or not np.isfinite(sim) or not np.isfinite(real) or real == 0:
+        return None
+    return float(sim / real)
+
+
+def verdict(r: float | None) -> str:
+    if r is None:
+        return "n/a"
+    return "met" if MET[0] <= r <= MET[1] else "not met"
+
+
+def rows_of(entry: dict) -> dict[str, float]:
+    out = {}
+    for group in ("image", "features", "vo"):
+        for k, v in entry[group].items():
+            if isinstance(v, (int, float)) and k not in ("epochs", "distance_m"):
+                out[f"{group}.{k}"] = v
+    return out
+
+
+def markdown(results: dict, profiles: list[str]) -> str:
+    lines = ["# Fidelity: real KITTI extracts against their digital twins", "",
+             "Written by `python -m bench.fidelity` (module docstring: method). Ratio = twin / real; **met** when "
+             f"{MET[0]} <= ratio <= {MET[1]} (issue 13's target, for the kitti twin). The twins replay the real motion in the "
+             "real rectified geometry; their world is the generated residential one, not the real street.", ""]
+    summary = []
+    for key, res in results.items():
+        real = res["real"]
+        lines += [f"## {res['label']}", "",
+                  f"Frames: real {real['frames']}" + "".join(f", {p} twin {res[p]['frames']}" for p in profiles if p in res)
+                  + f"; image statistics on every {IMAGE_EVERY}th left image; VO errors against {real['vo']['against']} "
+                  "(real) and the exact OXTS truth (twins).", ""]
+        head = "| statistic | real | " + " | ".join(f"{p} twin | ratio | " for p in profiles if p in res) + "\n"
+        head = head.replace("|  |", "|").rstrip() + "\n"
+        cols = [p for p in profiles if p in res]
+        lines.append("| statistic | real | " + " | ".join(f"{p} twin | ratio" for p in cols) + " | " + " | ".join(f"{p}" for p in cols) + " |")
+        lines.append("| --- | ---: | " + " | ".join("---: | ---:" for _ in cols) + " | " + " | ".join("---" for _ in cols) + " |")
+        r_real = rows_of(real)
+        for name, v in r_real.items():
+            cells, verdicts = [], []
+            for p in cols:
+                s = rows_of(res[p]).get(name)
+                r = ratio(s, v)
+                cells.append(f"{_fmt(s)} | {_fmt(r, ratio=True)}")
+                verdicts.append(verdict(r))
+                summary.append((key, p, name, verdict(r)))
+            lines.append(f"| {name} | {_fmt(v)} | " + " | ".join(cells) + " | " + " | ".join(verdicts) + " |")
+        lines.append("")
+    lines += ["## Summary: statistics within the target", "", "| twin | " + " | ".join(results) + " |",
+              "| --- | " + " | ".join("---:" for _ in results) + " |"]
+    for p in profiles:
+        cells = []
+        for key in results:
+            v = [s[3] for s in summary if s[0] == key and s[1] == p and s[3] != "n/a"]
+            cells.append(f"{sum(x == 'met' for x in v)} / {len(v)}" if v else "n/a")
+        lines.append(f"| {p} | " + " | ".join(cells) + " |")
+    lines.append("")
+    return "\n".join(lines)
+
+
+def _fmt(v, ratio: bool = False) -> str:
+    if v is None or (isinstance(v, float) and not np.isfinite(v)):
+        return "n/a"
+    if ratio:
+        return f"{v:.2f}"
+    a = abs(v)
+    return f"{v:.3g}" if a >= 1e-3 or a == 0 else f"{v:.2e}"
+
+
+def figure(path: Path, results: dict, profiles: list[str]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(12, 3.4 * len(results)), layout="constrained")
+    axes = fig.subplots(len(results), 2, squeeze=False)
+    for row, res in zip(axes, results.values()):
+        for who, colour in [("real", "black")] + list(zip(profiles, ("tab:blue", "tab:orange", "tab:green"))):
+            if who not in res:
+                continue
+            e = res[who]
+            row[0].loglog(e["spectrum"]["f"], e["spectrum"]["power"], color=colour, label=who)
+            h = np.asarray(e["depth_hist"], float)
+            row[1].step(np.arange(40) * 2 + 1, h / max(h.sum(), 1), color=colour, label=who, where="mid")
+        row[0].set(title=f"{res['label']}: radially averaged power spectrum", xlabel="cycles / px", ylabel="power")
+        row[1].set(title=f"{res['label']}: depth of RANSAC inliers", xlabel="m", ylabel="share")
+        for ax in row:
+            ax.grid(True, alpha=0.3)
+            ax.legend(fontsize="small")
+    FigureCanvasAgg(fig)
+    tmp = path.with_name(f".{path.name}.tmp.png")
+    fig.savefig(tmp, dpi=80)
+    os.replace(tmp, path)
+
+
+def main(argv: list[str] | None = None) -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
+    ap.add_argument("--out", type=Path, default=REPO / "results")
+    ap.add_argument("--profiles", nargs="+", default=["clean", "kitti"])
+    ap.add_argument("--drives", nargs="+", default=list(DRIVES), choices=list(DRIVES))
+    ap.add_argument("--cache", type=Path, default=Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "fidelity")
+    ap.add_argument("--stem", default="fidelity", help="output file names (results/STEM.md, .json, .png)")
+    args = ap.parse_args(argv)
+    results = {}
+    for key in args.drives:
+        label, rel, scenario = DRIVES[key]
+        path = args.kitti_root / rel
+        if not path.is_dir():
+            print(f"{label}: {path} not found; skipped")
+            continue
+        print(f"{label}: measuring the real extract")
+        res = {"label": label, "scenario": f"scenarios/{scenario}.toml", "real": measure(path)}
+        for p in args.profiles:
+            res[p] = measure(render_twin(scenario, p, args.kitti_root, args.cache))
+        results[key] = res
+    if not results:
+        raise SystemExit(f"no extract under {args.kitti_root}")
+    text = markdown(results, args.profiles) + f"\n![spectra and inlier depths]({args.stem}.png)\n"
+    write_text_atomic(args.out / f"{args.stem}.json", json.dumps({"written_by": "python -m bench.fidelity", "met_band": MET,
+                                                                  "results": results}, indent=1, default=float))  # fmt: skip
+    write_text_atomic(args.out / f"{args.stem}.md", text)
+    figure(args.out / f"{args.stem}.png", results, args.profiles)
+    print(text)
+
+
+if __name__ == "__main__":
+    main()

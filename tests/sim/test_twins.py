@@ -1,0 +1,103 @@
+"""Digital twins of the shared KITTI extracts: the rectified geometry of the extract, its motion
+replayed (OXTS for the raw drives, the pose file for odometry 00), and the realism profile on a drive
+(the clean profile byte-identical to no profile, the kitti profile resumable)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import cv2
+import numpy as np
+import pytest
+
+from sim.kitti_calib import read_rectified_geometry
+from sim.scenario import load_scenario
+from tests.sim.conftest import scenario_path
+
+TWINS = {  # twin -> (calibration file, images of the extract)
+    "twin_2011_09_26_drive_0005": ("raw/2011_09_26/calib_cam_to_cam.txt", "raw/2011_09_26/2011_09_26_drive_0005_sync/image_00/data"),
+    "twin_2011_09_26_drive_0039": ("raw/2011_09_26/calib_cam_to_cam.txt", "raw/2011_09_26/2011_09_26_drive_0039_sync/image_00/data"),
+    "twin_odometry_00": ("odometry/sequences/00/calib.txt", "odometry/sequences/00/image_0"),
+}
+
+
+@pytest.mark.kitti
+@pytest.mark.parametrize("name", list(TWINS))
+def test_twin_geometry_is_the_extracts(kitti, name):
+    calib, images = TWINS[name]
+    rig = load_scenario(scenario_path(name), kitti_root=kitti).rig()
+    g = read_rectified_geometry(kitti / calib)
+    first = cv2.imread(str(sorted((kitti / images).glob("*.png"))[0]), cv2.IMREAD_GRAYSCALE)
+    assert (rig.width, rig.height) == (first.shape[1], first.shape[0])
+    assert rig.fx == pytest.approx(g.fx, abs=1e-9) and rig.baseline == pytest.approx(g.baseline, abs=1e-8)
+    assert (rig.u0, rig.v0) == pytest.approx((g.u0, g.v0), abs=1e-9)
+    assert (rig.u0, rig.v0) != ((rig.width - 1) / 2, (rig.height - 1) / 2)  # KITTI's is off the centre
+
+
+@pytest.mark.kitti
+def test_calib_key_reads_the_geometry(kitti, tmp_path):
+    p = tmp_path / "t.toml"
+    p.write_text('[route]\nsegments = [ { straight = 50 } ]\n[camera]\ncalib = "raw/2011_09_26/calib_cam_to_cam.txt"\n')
+    rig = load_scenario(p, kitti_root=kitti).rig()
+    assert (rig.width, rig.height, rig.fx) == (1242, 375, 721.5377) and rig.u0 == 609.5593
+    p.write_text('[route]\nsegments = [ { straight = 50 } ]\n[camera]\ncalib = "odometry/sequences/00/calib.txt"\n')
+    from sim.scenario import ScenarioError
+
+    with pytest.raises(ScenarioError, match="holds no image size"):
+        load_scenario(p, kitti_root=kitti)
+
+
+@pytest.mark.kitti
+def test_odometry_twin_follows_the_pose_file(kitti):
+    from sim.drive import physics_run
+
+    sc = load_scenario(scenario_path("twin_odometry_00"), kitti_root=kitti)
+    run = physics_run(sc)
+    n = run.default_frames()
+    P = np.loadtxt(kitti / "odometry/poses/00.txt")[:n].reshape(-1, 3, 4)
+    t_real = np.loadtxt(kitti / "odometry/sequences/00/times.txt")[:n]
+    assert n == 100 and np.allclose(run.times(n), t_real - t_real[0])
+    rig = sc.rig()
+    cams = []
+    for t in run.times(n):
+        tr = run.advance(float(t))
+        cams.append((tr.T_world_veh() @ rig.T_veh_cam0)[:3, 3])
+    cams = np.array(cams)
+    # the replay puts the rear axle of frame 0 at the origin, heading east: the real camera 0 sits a
+    # lever arm from it; its path is (forward, left) of the first camera = (east, north)
+    d = P[3, :, 3] - P[0, :, 3]
+    h0 = np.arctan2(-d[0], d[2])
+    lever = np.array([[np.cos(h0), -np.sin(h0)], [np.sin(h0), np.cos(h0)]]) @ np.asarray(rig.lever_arm[:2])
+    c_real = np.c_[P[:, 2, 3], -P[:, 0, 3]] + lever
+    c_sim = cams[:, :2]
+    err = np.hypot(*(c_sim - c_real).T)
+    assert np.max(err) < 1.5 and np.median(err) < 0.5, f"the twin's camera is {np.max(err):.2f} m off the pose file"  # as test_replay
+    # mutant: the path read with the wrong axis (x taken as left) is far off
+    assert np.max(np.hypot(*(c_sim - np.c_[P[:, 2, 3], P[:, 0, 3]]).T)) > 2.0
+
+
+def _pngs(drive: Path) -> list[bytes]:
+    return [f.read_bytes() for f in sorted((drive / "image_00" / "data").glob("*.png")) + sorted((drive / "image_01" / "data").glob("*.png"))]
+
+
+@pytest.mark.render
+def test_clean_profile_is_byte_identical_and_kitti_resumes(tmp_path):
+    from sim.drive import simulate
+
+    kw = dict(frames=4, size=(240, 160), progress=False)
+    plain = simulate(scenario_path("straight_200m"), tmp_path / "plain", **kw)
+    clean = simulate(scenario_path("straight_200m"), tmp_path / "clean", realism="clean", **kw)
+    assert _pngs(plain) == _pngs(clean)
+    whole = simulate(scenario_path("straight_200m"), tmp_path / "kitti", realism="kitti", **kw)
+    assert _pngs(whole) != _pngs(plain)
+    # interrupted after two pairs: the resumed drive is the same, byte for byte (auto-exposure state included)
+    part = simulate(scenario_path("straight_200m"), tmp_path / "part", realism="kitti", **kw)
+    for k in (2, 3):
+        for cam in ("image_00", "image_01"):
+            (part / cam / "data" / f"{k:010d}.png").unlink()
+    simulate(scenario_path("straight_200m"), tmp_path / "part", realism="kitti", **kw)
+    assert _pngs(part) == _pngs(whole)
+    from sim.drive import SimulationError
+
+    with pytest.raises(SimulationError, match="fingerprint"):  # another profile into the same folder is refused
+        simulate(scenario_path("straight_200m"), tmp_path / "part", realism="clean", **kw)
