@@ -15,7 +15,8 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   the horizon (row > v0); the tracker's tracks that survive the circular check per epoch, their
   lifetimes (frames a feature id lives), RANSAC inlier ratio, reprojection residual RMS and the
   inliers' depth (median, share < 10 m and > 40 m), from stereovo's own StereoOdometry (its motion
-  estimator's result of each epoch is kept as it passes, nothing is re-implemented);
+  estimator's result of each epoch is kept as it passes, nothing is re-implemented), and the residual
+  vertical disparity of the tracker's stereo matches (right row - left row: mean, slope along u);
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
   (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
   and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
@@ -146,7 +147,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     motions: list[Motion] = []
     corners, coverage, below, tracks, inlier_ratio, resid, depths = [], [], [], [], [], [], []
     life: dict[int, int] = {}
-    images = []
+    images, dv, du = [], [], []
     for i in range(n):
         fr = ds[i]
         k0 = len(kept)
@@ -161,6 +162,8 @@ def track_drive(ds, frames: int | None = None) -> dict:
         if m.status is MotionStatus.FIRST or vo.last_tracks is None:
             continue
         tracks.append(len(vo.last_tracks))
+        t = vo.last_tracks  # the tracker's own stereo matches: right row - left row
+        dv.append(t.cur_right[:, 1] - t.cur_left[:, 1]), du.append(t.cur_left[:, 0] - ds.rig.u0)
         if len(kept) > k0 and not isinstance(kept[-1][1], str):
             X_p, r = kept[-1]
             inlier_ratio.append(float(np.mean(r.inliers)))
@@ -168,7 +171,11 @@ def track_drive(ds, frames: int | None = None) -> dict:
             depths.append(X_p[r.inliers, 2])
     life_v = np.array(list(life.values()))
     dep = np.concatenate(depths) if depths else np.empty(0)
+    dv, du = (np.concatenate(dv), np.concatenate(du)) if dv else (np.zeros(2), np.arange(2.0))
+    slope = float(np.polyfit(du, dv, 1)[0])
     feats = {
+        "vertical_disparity_mean_px": float(dv.mean()),
+        "vertical_disparity_slope_per_px": slope,
         "corners_per_frame": float(np.median(corners)),
         "grid_coverage_8x6": float(np.median(coverage)),
         "fraction_below_horizon": float(np.median(below)),

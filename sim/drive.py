@@ -7,6 +7,7 @@ frame, and deterministic), so an interrupted run continues exactly where it stop
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 from collections.abc import Callable
@@ -182,8 +183,10 @@ def simulate(
     out = Path(out)
     drive = drive_dir(out, sc.date, sc.drive)
     meta = _meta(sc, seed, rig, route, timing, georef)
-    if not profile.is_clean:
+    if not profile.is_clean:  # the profile's resolved strengths and code version: a changed profile is another drive
         meta["realism"] = describe(profile)
+        strengths = json.dumps(meta["realism"], sort_keys=True)
+        meta["fingerprint"] += "-" + hashlib.sha256(strengths.encode()).hexdigest()[:8]
     _check_meta(drive, meta)
     writer = DriveWriter(out, sc.date, sc.drive, rig)
     sensor = SensorPipeline(profile, rig, seed, writer.dir / "sensor")
@@ -248,7 +251,7 @@ def simulate(
             n_ok = min(writer.count_existing_pairs(), len(writer.times))
             writer.truncate(n_ok)
             meta["frames"] = n_ok
-        writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta)
+        writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta, sensor.time_stamp_error if sensor.jitter else None)
         if renderer is not None:
             renderer.close()
     return drive

@@ -18,7 +18,7 @@ import csv
 import io
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import cv2
@@ -167,11 +167,16 @@ class DriveWriter:
     def write_meta(self, meta: dict) -> None:
         atomic_write_text(self.dir / "sim_meta.json", json.dumps(meta, indent=2, sort_keys=True) + "\n")
 
-    def finish(self, start_time: np.datetime64, meta: dict) -> None:
-        """Timestamps, poses, vehicle table and metadata for the frames added so far."""
+    def finish(self, start_time: np.datetime64, meta: dict, image_time_error: Callable[[int], float] | None = None) -> None:
+        """Timestamps, poses, vehicle table and metadata for the frames added so far.
+        ``image_time_error(k)``: seconds added to the images' time stamp of frame k (the realism
+        profile's time-stamp jitter; the OXTS time stamps stay the true ones)."""
         stamps = format_timestamps(start_time, self.times)
-        for sub in ("image_00", "image_01", "oxts"):
-            atomic_write_text(self.dir / sub / "timestamps.txt", stamps)
+        image_stamps = stamps
+        if image_time_error is not None:
+            image_stamps = format_timestamps(start_time, [t + image_time_error(k) for k, t in enumerate(self.times)])
+        for sub, text in (("image_00", image_stamps), ("image_01", image_stamps), ("oxts", stamps)):
+            atomic_write_text(self.dir / sub / "timestamps.txt", text)
         atomic_write_text(
             self.dir / "ground_truth" / "cam0_poses.txt", "".join(_fmt(P) + "\n" for P in self.poses)
         )

@@ -10,7 +10,9 @@ switched off by its strength 0, and named in ``EFFECTS``):
 3. optics: defocus / lens softness (a Gaussian PSF) and vignetting (cos^4-like fall-off);
 4. exposure: auto-exposure following the scene's brightness with a lag, a left/right gain mismatch;
 5. sensor: fixed-pattern noise (per-pixel gain and offset), shot and read noise;
-6. a tone curve (gamma), saturation at full scale and 8-bit quantisation.
+6. a tone curve (gamma), saturation at full scale and 8-bit quantisation;
+7. time stamps: the images' time stamps jitter about the capture times (``timestamp_jitter_s``; the
+   OXTS stamps stay true), as the real extracts' image stamps do.
 
 A baseline error (the true baseline differs from the written one) is done by the renderer: the
 cameras are placed ``baseline_error`` apart more than the calibration files say (``render_rig``).
@@ -49,6 +51,8 @@ class Realism:
     baseline_error: float = 0.0  # relative: true baseline = written baseline * (1 + error)
     # exposure-time motion blur
     exposure_s: float = 0.0
+    # time stamps: the images' stamps differ from the capture times by white noise of this spread (s)
+    timestamp_jitter_s: float = 0.0
     # optics
     defocus_sigma_px: float = 0.0
     vignetting: float = 0.0  # relative loss of light in the image corners
@@ -79,23 +83,29 @@ PROFILES: dict[str, Realism] = {
     "clean": Realism(),
     # KITTI-like; each figure from the real extracts as bench.fidelity measured them (results/fidelity.md)
     "kitti": Realism(
+        # Calibrated on raw 2011_09_26_drive_0039 (the residential drive the paper is about), checked on
+        # raw 0005 and odometry 00; the figures are bench.fidelity's and bench.vo_bias's on the real frames.
         profile="kitti",
-        right_rotation_mrad=(0.1, 0.1, 0.1),  # rectification residual, a small fraction of a pixel at 721 px
-        focal_error=0.0,
-        vertical_disparity_px=-0.25,  # bench.vo_bias: KITTI's rectified pairs, right - left rows -0.15..-0.35 px
-        baseline_error=0.0,
-        exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur well under a pixel
-        defocus_sigma_px=0.5,
-        vignetting=0.2,
-        auto_exposure_target=125.0,
+        # right - left rows of the real stereo matches: mean -0.35 px, slope along u -1.6e-4 px/px on 0039
+        # (0005: -0.30, +0.5e-4; odometry 00: -0.15, -4.6e-4; results/kitti/vo_bias.md). A roll of the right
+        # camera by rz makes the slope rz; the mean is the vertical shift.
+        right_rotation_mrad=(0.0, 0.0, -0.16),
+        vertical_disparity_px=-0.35,
+        focal_error=0.0,  # no figure to set it from: the real focal error is not observable in these statistics
+        baseline_error=0.0,  # likewise (it would scale VO's speed; the real speed bias has no consistent sign)
+        exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur stays under a pixel
+        timestamp_jitter_s=0.0007,  # real image stamps' interval spread 1.0 ms (0005: 0.92, 0039: 1.00 ms): 0.7 ms a stamp
+        defocus_sigma_px=0.5,  # high-frequency power share (> 0.25 cycles/px) of the real frames: 9.3e-4 on 0039
+        vignetting=0.2,  # no direct figure (the real grey mean over the image is what is matched)
+        auto_exposure_target=125.0,  # grey mean of the real frames: 119 on 0039 (after the contrast below)
         auto_exposure_lag_frames=3.0,
         gain_mismatch=0.02,
         prnu=0.003,
         dsnu=0.2,
-        shot_noise=0.004,
-        read_noise=0.35,
+        shot_noise=0.0035,  # with read_noise: the robust high-pass noise estimate of the real frames, 0.74 on 0039
+        read_noise=0.25,
         gamma=1.0,
-        contrast=1.15,
+        contrast=1.2,  # grey spread 84 and saturated share 0.15 of the real frames (burnt-out sky, white walls)
         black_level=0.0,
     ),
 }
@@ -134,7 +144,7 @@ def _number(key: str, value: Any) -> float:
 
 
 def _check_ranges(r: Realism) -> None:
-    limits = {"exposure_s": (0, 0.05), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
+    limits = {"exposure_s": (0, 0.05), "timestamp_jitter_s": (0, 0.01), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
               "auto_exposure_lag_frames": (0, 100), "auto_exposure_max_gain": (1, 16), "gain_mismatch": (-0.5, 0.5),
               "prnu": (0, 0.2), "dsnu": (0, 20), "shot_noise": (0, 5), "read_noise": (0, 30), "gamma": (0.3, 3),
               "contrast": (0.2, 3), "black_level": (-50, 50), "focal_error": (-0.05, 0.05), "vertical_disparity_px": (-5, 5),
@@ -201,7 +211,12 @@ def motion_blur(img: np.ndarray, rig: RigSpec, omega_cam: np.ndarray | None, exp
 
 
 def defocus(img: np.ndarray, sigma_px: float) -> np.ndarray:
-    return img if sigma_px <= 0.0 else cv2.GaussianBlur(img, (0, 0), sigma_px, borderType=cv2.BORDER_REPLICATE)
+    """A Gaussian point-spread function; its kernel is cut at the whole pixel within 3 sigma (OpenCV's own choice, 4 sigma, costs
+    twice as much at the small sigmas used here and changes the image by under 0.2 %)."""
+    if sigma_px <= 0.0:
+        return img
+    k = 2 * max(1, int(3.0 * sigma_px)) + 1
+    return cv2.GaussianBlur(img, (k, k), sigma_px, borderType=cv2.BORDER_REPLICATE)
 
 
 def vignetting_map(rig: RigSpec, strength: float) -> np.ndarray:
@@ -221,27 +236,37 @@ def fixed_pattern(rig: RigSpec, r: Realism, seed: int, camera: int) -> tuple[np.
     return gain.astype(np.float32), offset
 
 
-def sensor_noise(x: np.ndarray, r: Realism, rng: np.random.Generator) -> np.ndarray:
-    """Shot noise (variance ``shot_noise`` per grey level of signal) and read noise, in place."""
+def unit_normal(shape: tuple[int, int], seed: int) -> np.ndarray:
+    """Standard normal samples of a seed: OpenCV's generator (cv2.randn), five times faster than numpy's
+    here (7 against 40 ms for a 1384x1032 image); cv2.setRNGSeed is the calling thread's generator."""
+    cv2.setRNGSeed(int(seed))
+    out = np.empty(shape, np.float32)
+    cv2.randn(out, 0.0, 1.0)
+    return out
+
+
+def sensor_noise(x: np.ndarray, r: Realism, normal: np.ndarray) -> np.ndarray:
+    """Shot noise (variance ``shot_noise`` per grey level of signal) and read noise; ``normal``: unit
+    normal samples of the image's shape."""
     if r.shot_noise <= 0.0 and r.read_noise <= 0.0:
         return x
-    sigma = cv2.sqrt(np.maximum(x, 0.0) * np.float32(r.shot_noise) + np.float32(r.read_noise**2))
-    x += rng.standard_normal(x.shape, dtype=np.float32) * sigma
-    return x
+    sigma = cv2.sqrt(cv2.addWeighted(x, r.shot_noise, x, 0.0, r.read_noise**2))  # x >= 0 here: light and gains are
+    return cv2.add(x, cv2.multiply(normal, sigma))
 
 
 def tone_and_quantise(x: np.ndarray, r: Realism) -> np.ndarray:
-    """Contrast about mid-grey, black level, gamma, saturation at 255 and rounding to 8 bits."""
-    if r.contrast != 1.0 or r.black_level != 0.0:
-        x = cv2.addWeighted(x, r.contrast, x, 0.0, 127.5 * (1.0 - r.contrast) + r.black_level)
-    if r.gamma != 1.0:
-        x = cv2.pow(np.clip(x, 0.0, 255.0) / 255.0, 1.0 / r.gamma) * 255.0
-    return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+    """Contrast about mid-grey, black level, gamma, saturation at 255 and rounding to 8 bits (OpenCV's
+    saturate_cast rounds to nearest and clips in the same pass)."""
+    beta = 127.5 * (1.0 - r.contrast) + r.black_level
+    if r.gamma == 1.0:
+        return cv2.addWeighted(x, r.contrast, x, 0.0, beta, dtype=cv2.CV_8U)
+    x = np.clip(cv2.addWeighted(x, r.contrast, x, 0.0, beta), 0.0, 255.0)
+    return cv2.addWeighted(cv2.pow(x * (1.0 / 255.0), 1.0 / r.gamma), 255.0, x, 0.0, 0.0, dtype=cv2.CV_8U)
 
 
 def metered_brightness(img: np.ndarray) -> float:
-    """Mean grey level of a thumbnail (what the auto-exposure meters on)."""
-    return float(cv2.resize(img, (64, 24), interpolation=cv2.INTER_AREA).mean())
+    """Mean grey level of every 8th pixel of every 8th row (what the auto-exposure meters on)."""
+    return float(img[::8, ::8].mean())
 
 
 class SensorPipeline:
@@ -259,6 +284,12 @@ class SensorPipeline:
             self.offset.append(o)
         self.ae_gain = 1.0
         self.last_k = -1
+        self.clean = r.is_clean
+        self.jitter = r.timestamp_jitter_s > 0.0
+
+    def time_stamp_error(self, k: int) -> float:
+        """Seconds the image time stamp of frame k is off the capture time (deterministic per frame)."""
+        return float(self.r.timestamp_jitter_s * np.random.default_rng([self.seed, k, 9]).standard_normal())
 
     # ---- auto-exposure state (resumable) ------------------------------------------------------
     def _state_path(self, k: int) -> Path | None:
@@ -296,10 +327,11 @@ class SensorPipeline:
     # ---- one pair -----------------------------------------------------------------------------
     def process(self, k: int, left: np.ndarray, right: np.ndarray, omega_cam: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
         r = self.r
-        if r.is_clean:
+        if self.clean:
             return left, right
         self._restore(k)
-        rng = np.random.default_rng([self.seed, k, 5])
+        noisy = r.shot_noise > 0.0 or r.read_noise > 0.0
+        normal = unit_normal((2 * self.rig.height, self.rig.width), np.random.default_rng([self.seed, k, 5]).integers(2**31)) if noisy else None
         right = warp_right(right, self.H)
         out, scene = [], 0.0
         for cam, img in enumerate((left, right)):
@@ -310,7 +342,8 @@ class SensorPipeline:
             x = cv2.multiply(x, self.gain_map[cam], scale=gain)
             if cam == 0:  # the light on the sensor (vignetting included) without the gain: what the AE meters
                 scene = metered_brightness(x) / gain
-            x = sensor_noise(x, r, rng)
+            if normal is not None:
+                x = sensor_noise(x, r, normal[cam * self.rig.height : (cam + 1) * self.rig.height])
             if self.offset[cam] is not None:
                 x += self.offset[cam]
             out.append(tone_and_quantise(x, r))
@@ -320,9 +353,13 @@ class SensorPipeline:
         return out[0], out[1]
 
 
+#: raised whenever an effect's code changes what it writes (part of a drive's fingerprint)
+PIPELINE_VERSION = 2
+
+
 def describe(r: Realism) -> dict[str, Any]:
-    """The profile as sim_meta.json records it."""
-    return {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}
+    """The profile as sim_meta.json records it (with the pipeline's version)."""
+    return {"pipeline_version": PIPELINE_VERSION, **{k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}}
 
 
 #: the effects in pipeline order, for documentation and the benchmark

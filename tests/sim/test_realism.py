@@ -48,7 +48,7 @@ def test_shot_and_read_noise_have_the_configured_spread(monkeypatch):
     # mutant: no noise added -> the measurement says so
     import sim.sensor as sensor
 
-    monkeypatch.setattr(sensor, "sensor_noise", lambda x, r, rng: x)
+    monkeypatch.setattr(sensor, "sensor_noise", lambda x, r, normal: x)
     out_m, _ = SensorPipeline(r, RIG, seed=1).process(0, img, img)
     assert not _noise_matches(out_m, img, np.sqrt(0.09 * 100 + 2.0**2))
 
@@ -138,3 +138,11 @@ def test_scenario_realism_table(tmp_path):
     p.write_text(base + '[realism]\nprofile = "kitti"\nsharpness = 2.0\n')
     with pytest.raises(ScenarioError, match=r"a\.toml.*unknown key 'sharpness'"):
         load_scenario(p)
+
+
+def test_timestamp_jitter_is_white_with_the_configured_spread():
+    p = SensorPipeline(_only(timestamp_jitter_s=0.001), RIG, seed=3)
+    e = np.array([p.time_stamp_error(k) for k in range(2000)])
+    assert abs(e.std() - 0.001) < 1e-4 and abs(np.corrcoef(e[1:], e[:-1])[0, 1]) < 0.1
+    assert p.time_stamp_error(17) == SensorPipeline(p.r, RIG, seed=3).time_stamp_error(17)  # per frame: resumable
+    assert not SensorPipeline(PROFILES["clean"], RIG, seed=3).jitter
