@@ -5,8 +5,8 @@ pipeline (sim/sensor.py) timed apart, at 1384x1032 (the paper's camera) and at K
 
 The scenario is driven (physics and driver as in ``simulate``) and every frame rendered and passed
 through the profile's pipeline, without writing files; resident memory every 100 frames (flat:
-nothing grows with the drive). Cast shadows are not part of the profile yet (the renderer keeps
-MuJoCo's shadows off), so "shadows included" is not measured here. Writes section ``realism`` of
+nothing grows with the drive). The kitti profile includes cast shadows (MuJoCo's shadow map, one
+pass per camera); it is measured with them and without. Writes section ``realism`` of
 results/performance.md.
 """
 
@@ -28,7 +28,7 @@ from bench.perf_report import machine, update_section  # noqa: E402
 SIZES = {"1384x1032": ((1384, 1032), None), "1242x375 (KITTI rectified)": ((1242, 375), (609.5593, 172.854))}
 
 
-def bench(scenario: Path, frames: int, size, principal_point, profile: str) -> dict:
+def bench(scenario: Path, frames: int, size, principal_point, profile: str, over: dict) -> dict:
     from dataclasses import replace
 
     import numpy as np
@@ -37,7 +37,7 @@ def bench(scenario: Path, frames: int, size, principal_point, profile: str) -> d
     from sim.render import StereoRenderer
     from sim.scenario import load_scenario
     from sim.scene import SceneOptions
-    from sim.sensor import SensorPipeline, realism_from
+    from sim.sensor import SensorPipeline, realism_from, scene_options
     from sim.textures import ensure_textures
     from sim.windows import RenderWindows, texture_cache
 
@@ -46,8 +46,9 @@ def bench(scenario: Path, frames: int, size, principal_point, profile: str) -> d
     run = physics_run(sc)
     rig = sc.rig()
     renderer = StereoRenderer(rig)
-    windows = RenderWindows(run.world, ensure_textures(texture_cache(Path(tempfile.gettempdir()))), rig, SceneOptions())
-    pipe = SensorPipeline(realism_from({"profile": profile}), rig, sc.seed)
+    realism = realism_from({"profile": profile, **over})
+    windows = RenderWindows(run.world, ensure_textures(texture_cache(Path(tempfile.gettempdir()))), rig, SceneOptions(**scene_options(realism)))
+    pipe = SensorPipeline(realism, rig, sc.seed)
     n = min(frames, run.default_frames())
     times = run.times(n)
     render = post = 0.0
@@ -81,15 +82,15 @@ def main() -> None:
 
     rows = []
     for label, (size, pp) in SIZES.items():
-        for profile in ("clean", "kitti"):
-            r = bench(args.scenario, args.frames, size, pp, profile)
+        for profile, over in (("clean", {}), ("kitti", {}), ("kitti, shadows off", {"shadows": False})):
+            r = bench(args.scenario, args.frames, size, pp, profile.split(",")[0], over)
             rows.append((label, profile, r))
             print(label, profile, f"{r['pairs_per_s']:.1f} pairs/s, render {r['render_ms']:.1f} ms, pipeline {r['pipeline_ms']:.1f} ms")
     lines = ["## Testbench (sim): rendering with the realism profile", "",
              f"Written by `bench/bench_realism.py`. Machine: {machine()}; load average at the end {os.getloadavg()[0]:.2f} "
              "(the 2 cores were shared with other agents' jobs while this ran: figures are lower bounds of the idle machine).",
              f"OpenGL: {rows[0][2]['gl']}. Scenario {args.scenario.name}, first {rows[0][2]['frames']} frames, no files written. "
-             "Cast shadows are not in the profile yet (not measured). Targets (issue 13): >= 10 pairs/s at 1384x1032 and >= 25 at 1242x375 with the kitti profile.", "",
+             "The kitti profile casts shadows (a 1024-texel shadow map over 30 m around the car); the last row of each size turns them off. Targets (issue 13): >= 10 pairs/s at 1384x1032 and >= 25 at 1242x375 with the kitti profile.", "",
              "| size | profile | pairs/s (wall) | wall / CPU ms per pair | rendering ms | sensor pipeline ms | resident memory every 100 frames (MiB) |",
              "| --- | --- | ---: | ---: | ---: | ---: | --- |"]  # fmt: skip
     for label, profile, r in rows:

@@ -163,7 +163,7 @@ def simulate(
     """
     from dataclasses import replace
 
-    from sim.sensor import SensorPipeline, describe, realism_from, render_rig
+    from sim.sensor import SensorPipeline, describe, realism_from, render_rig, scene_options
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
     if realism is not None:
@@ -222,7 +222,7 @@ def simulate(
 
                     renderer = StereoRenderer(rig_true)
                     textures = ensure_textures(texture_cache(out))
-                    windows = RenderWindows(world, textures, rig_true, SceneOptions(moving_cars=sc.traffic.moving_cars))
+                    windows = RenderWindows(world, textures, rig_true, SceneOptions(moving_cars=sc.traffic.moving_cars, **scene_options(profile)))
                 _render_frame(renderer, windows, tr, traffic, world, sc, k, t)
                 left, right = renderer.render_pair()
                 gain = 1.0 + sc.camera.exposure_variation * math.sin(2 * math.pi * t / 23.0) * math.sin(2 * math.pi * t / 61.0 + 0.7)

@@ -33,6 +33,13 @@ MIN_FILTERS = {
 }
 
 
+#: the sun's shadow box follows the car in steps of this many metres (a box that moved every frame
+#: would slide the shadow map's texels, and their aliasing, over the surfaces: flicker VO would track)
+SUN_STEP_M = 10.0
+#: the sun (a directional light) stands this far up-sun of the box's centre
+SUN_DISTANCE_M = 60.0
+
+
 class StereoRenderer:
     """Renders grey stereo pairs (and, on request, camera-0 depth) of a ``RenderWorld``."""
 
@@ -44,6 +51,7 @@ class StereoRenderer:
         self.ctx = mujoco.GLContext(self.W, self.H)
         self.ctx.make_current()
         self.world: RenderWorld | None = None
+        self.shadows = False
         self.con: mujoco.MjrContext | None = None
         self.scn: mujoco.MjvScene | None = None
         self.vopt = mujoco.MjvOption()
@@ -73,7 +81,8 @@ class StereoRenderer:
         self._set_texture_filter()
         self.scn = mujoco.MjvScene(world.model, self.max_geom)
         flags = self.scn.flags
-        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = 0
+        self.shadows = bool(world.model.vis.quality.shadowsize > 0 and world.model.nlight and world.model.light_castshadow[0])
+        flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(self.shadows)  # SceneOptions.shadows
         flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = 0
         flags[mujoco.mjtRndFlag.mjRND_SKYBOX] = 0
         flags[mujoco.mjtRndFlag.mjRND_HAZE] = 0
@@ -94,6 +103,10 @@ class StereoRenderer:
         w.data.mocap_pos[w.rig_mocap] = np.asarray(p_world) - w.origin
         x, y, z, qw = Rotation.from_matrix(R_world_veh).as_quat()
         w.data.mocap_quat[w.rig_mocap] = [qw, x, y, z]
+        if self.shadows:  # the sun's shadow box centred near the car, on a fixed grid of the world
+            d = w.model.light_dir[0] / np.linalg.norm(w.model.light_dir[0])
+            centre = np.r_[np.round(np.asarray(p_world[:2]) / SUN_STEP_M) * SUN_STEP_M, p_world[2]]
+            w.model.light_pos[0] = centre - w.origin - SUN_DISTANCE_M * d
 
     def set_car(self, k: int, p_world: np.ndarray, yaw: float) -> None:
         w = self.world

@@ -92,6 +92,12 @@ class SceneOptions:
     sun_diffuse: float = 0.62
     ambient: float = 0.38
     moving_cars: int = 0
+    #: cast shadows of the sun (MuJoCo's shadow map; off by default: on llvmpipe a shadow pass per camera
+    #: costs about as much as the image). The renderer moves the sun's shadow box with the car in steps
+    #: (sim.render.SUN_STEP_M), so the map's texels stay fixed on the surfaces between steps.
+    shadows: bool = False
+    shadow_size: int = 1024  # texels of the shadow map
+    shadow_clip: float = 30.0  # metres around the car the shadow map covers
 
 
 @dataclass
@@ -213,7 +219,7 @@ def build_render_world(
     _visual(spec, rig, opt)
     _add_assets(spec, textures)
     spec.worldbody.add_light(
-        name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=list(opt.sun_dir), castshadow=False,
+        name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=list(opt.sun_dir), castshadow=bool(opt.shadows),
         diffuse=[opt.sun_diffuse] * 3, ambient=[0.0] * 3, specular=[0.15] * 3,
     )  # fmt: skip
     if ground_z is not None:
@@ -222,6 +228,9 @@ def build_render_world(
             material="ground", contype=0, conaffinity=0,
         )  # fmt: skip
     _add_rig(spec, rig)
+    if opt.shadows:
+        spec.visual.quality.shadowsize = int(opt.shadow_size)
+        spec.visual.map.shadowclip = float(opt.shadow_clip)  # stat.extent is 1: metres
     car_mocaps_names = []
     if car_meshes and opt.moving_cars > 0:
         for k in range(opt.moving_cars):

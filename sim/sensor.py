@@ -70,6 +70,12 @@ class Realism:
     gamma: float = 1.0  # output = 255 (input / 255) ** (1 / gamma)
     contrast: float = 1.0  # scales deviations from mid-grey before the tone curve
     black_level: float = 0.0  # grey levels added before the tone curve
+    # scene (applied by the renderer: sim.scene.SceneOptions)
+    shadows: bool = False  # cast shadows of the sun
+    sun_elevation_deg: float = 0.0  # 0: the scene's default sun (about 55 degrees high)
+    sun_azimuth_deg: float = 0.0  # compass direction the sun stands in (0 north, 90 east)
+    sun_diffuse: float = 0.0  # 0: the scene's default (0.62)
+    ambient: float = 0.0  # 0: the scene's default (0.38)
 
     @property
     def is_clean(self) -> bool:
@@ -107,6 +113,12 @@ PROFILES: dict[str, Realism] = {
         gamma=1.0,
         contrast=1.2,  # grey spread 84 and saturated share 0.15 of the real frames (burnt-out sky, white walls)
         black_level=0.0,
+        # a low sun with hard light: deep cast shadows (KITTI's drives are sunny, shadows cross the road)
+        shadows=True,
+        sun_elevation_deg=30.0,
+        sun_azimuth_deg=200.0,
+        sun_diffuse=0.85,
+        ambient=0.22,
     ),
 }
 FIELDS = {f.name for f in fields(Realism)}
@@ -125,7 +137,10 @@ def realism_from(table: dict[str, Any]) -> Realism:
         if key not in FIELDS:
             raise ValueError(f"[realism] has an unknown key {key!r} (allowed: {sorted(FIELDS)})")
         default = getattr(base, key)
-        if isinstance(default, tuple):
+        if isinstance(default, bool):
+            if not isinstance(value, bool):
+                raise ValueError(f"[realism] {key} must be true or false, got {value!r}")
+        elif isinstance(default, tuple):
             if not (isinstance(value, (list, tuple)) and len(value) == len(default)):
                 raise ValueError(f"[realism] {key} must be a list of {len(default)} numbers, got {value!r}")
             value = tuple(_number(key, x) for x in value)
@@ -144,7 +159,8 @@ def _number(key: str, value: Any) -> float:
 
 
 def _check_ranges(r: Realism) -> None:
-    limits = {"exposure_s": (0, 0.05), "timestamp_jitter_s": (0, 0.01), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
+    limits = {"sun_elevation_deg": (0, 90), "sun_azimuth_deg": (-360, 360), "sun_diffuse": (0, 1.5), "ambient": (0, 1),
+              "exposure_s": (0, 0.05), "timestamp_jitter_s": (0, 0.01), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
               "auto_exposure_lag_frames": (0, 100), "auto_exposure_max_gain": (1, 16), "gain_mismatch": (-0.5, 0.5),
               "prnu": (0, 0.2), "dsnu": (0, 20), "shot_noise": (0, 5), "read_noise": (0, 30), "gamma": (0.3, 3),
               "contrast": (0.2, 3), "black_level": (-50, 50), "focal_error": (-0.05, 0.05), "vertical_disparity_px": (-5, 5),
@@ -161,6 +177,22 @@ def check_realism_table(table: dict[str, Any]) -> dict[str, Any]:
     """The scenario's [realism] table as it is kept in the scenario (checked, profile name first)."""
     realism_from(table)
     return {"profile": table.get("profile", "clean"), **{k: v for k, v in table.items() if k != "profile"}}
+
+
+def scene_options(r: Realism) -> dict[str, Any]:
+    """The profile's keyword arguments of sim.scene.SceneOptions (none for the clean profile)."""
+    out: dict[str, Any] = {}
+    if r.shadows:
+        out["shadows"] = True
+    if r.sun_elevation_deg > 0.0:
+        el, az = math.radians(r.sun_elevation_deg), math.radians(r.sun_azimuth_deg)
+        toward_sun = (math.cos(el) * math.sin(az), math.cos(el) * math.cos(az), math.sin(el))  # east, north, up
+        out["sun_dir"] = tuple(-x for x in toward_sun)
+    if r.sun_diffuse > 0.0:
+        out["sun_diffuse"] = r.sun_diffuse
+    if r.ambient > 0.0:
+        out["ambient"] = r.ambient
+    return out
 
 
 def render_rig(rig: RigSpec, r: Realism) -> RigSpec:
@@ -354,7 +386,7 @@ class SensorPipeline:
 
 
 #: raised whenever an effect's code changes what it writes (part of a drive's fingerprint)
-PIPELINE_VERSION = 2
+PIPELINE_VERSION = 3
 
 
 def describe(r: Realism) -> dict[str, Any]:

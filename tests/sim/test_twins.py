@@ -101,3 +101,22 @@ def test_clean_profile_is_byte_identical_and_kitti_resumes(tmp_path):
 
     with pytest.raises(SimulationError, match="fingerprint"):  # another profile into the same folder is refused
         simulate(scenario_path("straight_200m"), tmp_path / "part", realism="clean", **kw)
+
+
+@pytest.mark.render
+def test_kitti_sun_casts_shadows_on_the_ground(tmp_path):
+    """Shadows on: the sunlit/shadowed ground splits into two levels, far apart (a dark share of the
+    ground below the horizon); with the same low sun and shadows off (the mutant) it does not."""
+    from dataclasses import replace
+
+    from sim.drive import simulate
+
+    sc = load_scenario(scenario_path("straight_200m"))
+    share = {}
+    for shadows in (True, False):
+        s = replace(sc, realism={"profile": "kitti", "shadows": shadows, "read_noise": 0.0, "shot_noise": 0.0})
+        d = simulate(s, tmp_path / str(shadows), frames=1, size=(480, 320), progress=False)
+        img = cv2.imread(str(d / "image_00" / "data" / "0000000000.png"), cv2.IMREAD_GRAYSCALE)
+        ground = img[200:, :].astype(float)
+        share[shadows] = float((ground < 0.6 * np.median(ground)).mean())
+    assert share[True] > 0.05 and share[True] > 3 * share[False], share
