@@ -146,3 +146,14 @@ def test_timestamp_jitter_is_white_with_the_configured_spread():
     assert abs(e.std() - 0.001) < 1e-4 and abs(np.corrcoef(e[1:], e[:-1])[0, 1]) < 0.1
     assert p.time_stamp_error(17) == SensorPipeline(p.r, RIG, seed=3).time_stamp_error(17)  # per frame: resumable
     assert not SensorPipeline(PROFILES["clean"], RIG, seed=3).jitter
+
+
+def test_unknown_realism_option_is_refused_before_any_work(tmp_path):
+    from typer.testing import CliRunner
+
+    from stereovo.cli import app
+    from tests.sim.conftest import scenario_path
+
+    res = CliRunner().invoke(app, ["simulate", str(scenario_path("straight_200m")), "--out", str(tmp_path / "d"), "--realism", "kity"])
+    assert res.exit_code == 2 and "--realism 'kity'" in res.output and "not a profile" in res.output
+    assert not (tmp_path / "d").exists()
