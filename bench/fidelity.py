@@ -207,6 +207,10 @@ def vo_statistics(ds, motions: list[Motion]) -> dict[str, float]:
         out[f"{name}_error_std"] = s[q]["std"]
     out["horizontal_rms_per_distance_pct"] = metrics.relative_horizontal_error_pct
     out["distance_m"] = metrics.distance_m
+    if getattr(ds, "oxts", None) is not None:  # what the reference cannot resolve: its two halves disagree this much
+        both = motion_error_statistics(pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], t), ref)
+        out["reference_disagreement_std"] = {name: both[q]["std"] for q, name in
+                                             (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity"))}  # fmt: skip
     return out
 
 
@@ -286,6 +290,12 @@ def markdown(results: dict, profiles: list[str]) -> str:
                 verdicts.append(verdict(r))
                 summary.append((key, p, name, verdict(r)))
             lines.append(f"| {name} | {_fmt(v)} | " + " | ".join(cells) + " | " + " | ".join(verdicts) + " |")
+        dis = real["vo"].get("reference_disagreement_std")
+        if dis:
+            lines += ["", "The reference's own noise, for scale (real drive: standard deviation of OXTS pose increments minus OXTS "
+                      "velocities and gyros; the twins' reference is exact): speed "
+                      f"{dis['speed']:.3g} m/s, yaw rate {dis['yaw_rate']:.3g} rad/s, lateral velocity {dis['lateral_velocity']:.3g} m/s. "
+                      "Where it is as large as the real VO error spread, that spread is mostly the reference's."]
         lines.append("")
     lines += ["## Summary: statistics within the target", "", "| twin | " + " | ".join(results) + " |",
               "| --- | " + " | ".join("---:" for _ in results) + " |"]

@@ -101,7 +101,7 @@ PROFILES: dict[str, Realism] = {
         baseline_error=0.0,  # likewise (it would scale VO's speed; the real speed bias has no consistent sign)
         exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur stays under a pixel
         timestamp_jitter_s=0.0007,  # real image stamps' interval spread 1.0 ms (0005: 0.92, 0039: 1.00 ms): 0.7 ms a stamp
-        defocus_sigma_px=0.5,  # high-frequency power share (> 0.25 cycles/px) of the real frames: 9.3e-4 on 0039
+        defocus_sigma_px=0.65,  # high-frequency power share (> 0.25 cycles/px) of the real frames: 9.3e-4 on 0039
         vignetting=0.2,  # no direct figure (the real grey mean over the image is what is matched)
         auto_exposure_target=125.0,  # grey mean of the real frames: 119 on 0039 (after the contrast below)
         auto_exposure_lag_frames=3.0,
@@ -117,8 +117,8 @@ PROFILES: dict[str, Realism] = {
         shadows=True,
         sun_elevation_deg=30.0,
         sun_azimuth_deg=200.0,
-        sun_diffuse=0.85,
-        ambient=0.22,
+        sun_diffuse=0.8,
+        ambient=0.3,  # shadows about half as bright as sunlit ground; deeper ones take the road's corners (fraction below the horizon)
     ),
 }
 FIELDS = {f.name for f in fields(Realism)}
