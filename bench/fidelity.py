@@ -63,12 +63,17 @@ IMAGE_EVERY = 5
 
 # ---- image statistics -----------------------------------------------------------------------
 def noise_sigma(img: np.ndarray) -> float:
-    """Immerkaer (1996) high-pass noise estimate made robust: the kernel [1 -2 1; -2 4 -2; 1 -2 1]
-    cancels smooth shading; its response to white noise of sigma s has spread 6 s; the median
-    absolute response * 1.4826 ignores the edges (a minority of pixels)."""
+    """Immerkaer (1996) high-pass noise estimate, made robust to edges: the kernel
+    [1 -2 1; -2 4 -2; 1 -2 1] cancels smooth shading, and its response to white noise of sigma s
+    has mean absolute value sqrt(2/pi) 6 s; averaged over the flatter half of the image (Sobel
+    gradient below its median), so edges and texture count little. (A median of the response would
+    be robust too, but on 8-bit images it moves in steps of a quarter grey level.)"""
+    x = img.astype(np.float32)
     k = np.array([[1, -2, 1], [-2, 4, -2], [1, -2, 1]], np.float32)
-    r = cv2.filter2D(img.astype(np.float32), -1, k, borderType=cv2.BORDER_REFLECT)[1:-1, 1:-1]
-    return float(1.4826 * np.median(np.abs(r)) / 6.0)
+    r = np.abs(cv2.filter2D(x, -1, k, borderType=cv2.BORDER_REFLECT))[1:-1, 1:-1]
+    g = cv2.magnitude(cv2.Sobel(x, cv2.CV_32F, 1, 0, ksize=3), cv2.Sobel(x, cv2.CV_32F, 0, 1, ksize=3))[1:-1, 1:-1]
+    flat = g <= np.median(g)
+    return float(np.sqrt(np.pi / 2.0) * r[flat].mean() / 6.0)
 
 
 def power_spectrum(img: np.ndarray, win: int = 128) -> tuple[np.ndarray, np.ndarray]:

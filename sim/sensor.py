@@ -12,7 +12,9 @@ switched off by its strength 0, and named in ``EFFECTS``):
 5. sensor: fixed-pattern noise (per-pixel gain and offset), shot and read noise;
 6. a tone curve (gamma), saturation at full scale and 8-bit quantisation;
 7. time stamps: the images' time stamps jitter about the capture times (``timestamp_jitter_s``; the
-   OXTS stamps stay true), as the real extracts' image stamps do.
+   OXTS stamps stay true), as the real extracts' image stamps do;
+8. scene, applied by the renderer (``scene_options`` -> sim.scene.SceneOptions): cast shadows of a
+   low sun and harder light (stronger sun, weaker ambient).
 
 A baseline error (the true baseline differs from the written one) is done by the renderer: the
 cameras are placed ``baseline_error`` apart more than the calibration files say (``render_rig``).
@@ -104,12 +106,12 @@ PROFILES: dict[str, Realism] = {
         defocus_sigma_px=0.65,  # high-frequency power share (> 0.25 cycles/px) of the real frames: 9.3e-4 on 0039
         vignetting=0.2,  # no direct figure (the real grey mean over the image is what is matched)
         auto_exposure_target=125.0,  # grey mean of the real frames: 119 on 0039 (after the contrast below)
-        auto_exposure_lag_frames=3.0,
-        gain_mismatch=0.02,
-        prnu=0.003,
+        auto_exposure_lag_frames=3.0,  # no figure: the extracts hold no sudden change of light to read the lag from
+        gain_mismatch=0.02,  # no figure measured here (a typical spread between two sensors of one type)
+        prnu=0.003,  # fixed pattern: typical CCD figures (below the noise estimate's resolution here)
         dsnu=0.2,
-        shot_noise=0.0035,  # with read_noise: the robust high-pass noise estimate of the real frames, 0.74 on 0039
-        read_noise=0.25,
+        shot_noise=0.0048,  # with read_noise: the high-pass noise estimate (bench.fidelity.noise_sigma) of the real frames, 0.66 on 0039
+        read_noise=0.3,
         gamma=1.0,
         contrast=1.2,  # grey spread 84 and saturated share 0.15 of the real frames (burnt-out sky, white walls)
         black_level=0.0,
@@ -396,4 +398,4 @@ def describe(r: Realism) -> dict[str, Any]:
 
 #: the effects in pipeline order, for documentation and the benchmark
 EFFECTS = ("calibration_homography", "motion_blur", "defocus", "vignetting_map", "auto_exposure", "gain_mismatch",
-           "fixed_pattern", "sensor_noise", "tone_and_quantise")  # fmt: skip
+           "fixed_pattern", "sensor_noise", "tone_and_quantise", "time_stamp_error", "scene_options")  # fmt: skip
