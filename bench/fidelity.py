@@ -297,10 +297,11 @@ def markdown(results: dict, profiles: list[str]) -> str:
             lines.append(f"| {name} | {_fmt(v)} | " + " | ".join(cells) + " | " + " | ".join(verdicts) + " |")
         dis = real["vo"].get("reference_disagreement_std")
         if dis:
-            lines += ["", "The reference's own noise, for scale (real drive: standard deviation of OXTS pose increments minus OXTS "
-                      "velocities and gyros; the twins' reference is exact): speed "
-                      f"{dis['speed']:.3g} m/s, yaw rate {dis['yaw_rate']:.3g} rad/s, lateral velocity {dis['lateral_velocity']:.3g} m/s. "
-                      "Where it is as large as the real VO error spread, that spread is mostly the reference's."]
+            lines += ["", "For scale, the real drive's two references disagree by (standard deviation of OXTS pose increments minus "
+                      "OXTS velocities and gyros): speed "
+                      f"{dis['speed']:.3g} m/s, yaw rate {dis['yaw_rate']:.3g} rad/s, lateral velocity {dis['lateral_velocity']:.3g} m/s; "
+                      "the real VO rows above include the velocity/gyro reference's own noise (at most this much), the twins' "
+                      "reference is exact."]
         lines.append("")
     lines += ["## Summary: statistics within the target", "", "| twin | " + " | ".join(results) + " |",
               "| --- | " + " | ".join("---:" for _ in results) + " |"]
