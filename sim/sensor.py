@@ -74,6 +74,7 @@ class Realism:
     black_level: float = 0.0  # grey levels added before the tone curve
     # scene (applied by the renderer: sim.scene.SceneOptions)
     shadows: bool = False  # cast shadows of the sun
+    shadow_map_size: float = 1024.0  # texels of the shadow map (its cost: two passes a pair, whatever the image size)
     sun_elevation_deg: float = 0.0  # 0: the scene's default sun (about 55 degrees high)
     sun_azimuth_deg: float = 0.0  # compass direction the sun stands in (0 north, 90 east)
     sun_diffuse: float = 0.0  # 0: the scene's default (0.62)
@@ -161,7 +162,7 @@ def _number(key: str, value: Any) -> float:
 
 
 def _check_ranges(r: Realism) -> None:
-    limits = {"sun_elevation_deg": (0, 90), "sun_azimuth_deg": (-360, 360), "sun_diffuse": (0, 1.5), "ambient": (0, 1),
+    limits = {"shadow_map_size": (128, 8192), "sun_elevation_deg": (0, 90), "sun_azimuth_deg": (-360, 360), "sun_diffuse": (0, 1.5), "ambient": (0, 1),
               "exposure_s": (0, 0.05), "timestamp_jitter_s": (0, 0.01), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
               "auto_exposure_lag_frames": (0, 100), "auto_exposure_max_gain": (1, 16), "gain_mismatch": (-0.5, 0.5),
               "prnu": (0, 0.2), "dsnu": (0, 20), "shot_noise": (0, 5), "read_noise": (0, 30), "gamma": (0.3, 3),
@@ -186,6 +187,7 @@ def scene_options(r: Realism) -> dict[str, Any]:
     out: dict[str, Any] = {}
     if r.shadows:
         out["shadows"] = True
+        out["shadow_size"] = int(r.shadow_map_size)
     if r.sun_elevation_deg > 0.0:
         el, az = math.radians(r.sun_elevation_deg), math.radians(r.sun_azimuth_deg)
         toward_sun = (math.cos(el) * math.sin(az), math.cos(el) * math.cos(az), math.sin(el))  # east, north, up
