@@ -92,6 +92,12 @@ class SceneOptions:
     sun_diffuse: float = 0.62
     ambient: float = 0.38
     moving_cars: int = 0
+    #: cast shadows of the sun (MuJoCo's shadow map; off by default: on llvmpipe a shadow pass per camera
+    #: costs about as much as the image). The renderer moves the sun's shadow box with the car in steps
+    #: (sim.render.SUN_STEP_M), so the map's texels stay fixed on the surfaces between steps.
+    shadows: bool = False
+    shadow_size: int = 1024  # texels of the shadow map
+    shadow_clip: float = 30.0  # metres around the car the shadow map covers
 
 
 @dataclass
@@ -184,7 +190,12 @@ def _add_rig(spec: mujoco.MjSpec, rig: RigSpec) -> None:
     body = spec.worldbody.add_body(name="rig", mocap=True)
     quat = rig.mujoco_quat()
     for k, p in enumerate((rig.p_veh_cam0, rig.p_veh_cam1)):
-        body.add_camera(name=f"cam{k}", pos=list(p), quat=list(quat), fovy=rig.fovy_deg)
+        cam = body.add_camera(name=f"cam{k}", pos=list(p), quat=list(quat), fovy=rig.fovy_deg)
+        if rig.principal_point is not None:  # MuJoCo's intrinsic camera: focal length and principal point in pixels
+            cam.resolution = [rig.width, rig.height]
+            cam.sensor_size = [rig.width * 1e-5, rig.height * 1e-5]  # any size: focal_pixel and resolution fix K
+            cam.focal_pixel = [rig.fx, rig.fy]
+            cam.principal_pixel = list(rig.principal_offset_px)
 
 
 def build_render_world(
@@ -208,7 +219,7 @@ def build_render_world(
     _visual(spec, rig, opt)
     _add_assets(spec, textures)
     spec.worldbody.add_light(
-        name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=list(opt.sun_dir), castshadow=False,
+        name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, dir=list(opt.sun_dir), castshadow=bool(opt.shadows),
         diffuse=[opt.sun_diffuse] * 3, ambient=[0.0] * 3, specular=[0.15] * 3,
     )  # fmt: skip
     if ground_z is not None:
@@ -217,6 +228,9 @@ def build_render_world(
             material="ground", contype=0, conaffinity=0,
         )  # fmt: skip
     _add_rig(spec, rig)
+    if opt.shadows:
+        spec.visual.quality.shadowsize = int(opt.shadow_size)
+        spec.visual.map.shadowclip = float(opt.shadow_clip)  # stat.extent is 1: metres
     car_mocaps_names = []
     if car_meshes and opt.moving_cars > 0:
         for k in range(opt.moving_cars):
