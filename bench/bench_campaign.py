@@ -214,7 +214,7 @@ def main(argv: list[str] | None = None) -> int:
     text = "\n".join(lines) + "\n"
     print(text)
     if not args.no_write:
-        from stereovo.bench import write_text_atomic
+        from stereovo.io import write_text_atomic
 
         write_text_atomic(REPO / "results" / "campaign_scaling.md", text)
     return 0

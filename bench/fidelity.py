@@ -41,10 +41,12 @@ import cv2
 import numpy as np
 
 from bench.vo_real import oxts_rates
-from stereovo.bench import portable_path, write_text_atomic
+from stereovo.bench import portable_path
+from stereovo.io import write_text_atomic
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
-from stereovo.evaluation import drive_metrics, motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.evaluation import drive_metrics
 from stereovo.motion import motion_from_estimate
 from stereovo.odometry import StereoOdometry
 from stereovo.pipeline import run as run_pipeline
