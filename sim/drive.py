@@ -20,6 +20,7 @@ from tqdm import tqdm
 from sim import __version__
 from sim.controller import Driver, run_physics
 from sim.gl import BACKEND, mujoco
+from sim.gnss import add_gnss, remove_scenario_gnss
 from sim.kitti_writer import DriveWriter, drive_dir
 from sim.rig import RigSpec
 from sim.route import LABELS
@@ -231,6 +232,10 @@ def simulate(
             writer.truncate(n_ok)
             meta["frames"] = n_ok
         writer.finish(np.datetime64(f"{sc.date.replace('_', '-')}T{START_TIME}"), meta)
+        if sc.gnss is not None and writer.times:  # the receiver's stream beside the truth (sim/gnss.py)
+            add_gnss(drive, sc.gnss, seed if sc.gnss.seed is None else sc.gnss.seed)
+        elif sc.gnss is None:
+            remove_scenario_gnss(drive)
         if renderer is not None:
             renderer.close()
     return drive

@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.gnss import GNSSSpec, parse_gnss_table
 from sim.profile import SpeedLimits, TimingProfile, scripted_timing
 from sim.rig import KITTI_BASELINE, KITTI_FX, MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, RigSpec
 from sim.route import Route, RouteBuilder
@@ -78,6 +79,7 @@ class Scenario:
     lighting: LightingOptions = field(default_factory=LightingOptions)
     vehicle: VehicleSpec = field(default_factory=VehicleSpec)
     kitti_root: Path | None = None
+    gnss: GNSSSpec | None = None  # [gnss]: a simulated receiver's stream beside the truth (sim/gnss.py)
 
     def rig(self, size: tuple[int, int] | None = None) -> RigSpec:
         w, h = size or self.size
@@ -85,8 +87,9 @@ class Scenario:
         return RigSpec(width=int(w), height=int(h), fx=c.fx, baseline=c.baseline, lever_arm=c.lever_arm, mount_rpy_deg=c.mount_rpy_deg)
 
     def fingerprint(self) -> str:
-        """Hash of everything that shapes the drive (not the expectations, not the file's path)."""
-        d = {k: v for k, v in asdict(self).items() if k not in ("source", "kitti_root")}
+        """Hash of everything that shapes the drive (not the expectations, not the file's path, not the
+        GNSS stream: it is drawn again from the truth on every run, so a [gnss] edit renders nothing)."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("source", "kitti_root", "gnss")}
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
     def build(self, seed: int | None = None) -> tuple[Route, TimingProfile, np.ndarray | None, tuple[float, float, float]]:
@@ -206,7 +209,7 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise _err(path, f"not valid TOML ({exc})") from exc
     top = {"name", "description", "seed", "date", "drive", "rate_hz", "size", "frames", "start_heading_deg",
-           "georef", "speed", "route", "world", "camera", "traffic", "lighting", "vehicle"}  # fmt: skip
+           "georef", "speed", "route", "world", "camera", "traffic", "lighting", "vehicle", "gnss"}  # fmt: skip
     unknown = set(data) - top - IGNORED_TABLES
     if unknown:
         raise _err(path, f"unknown keys or tables {sorted(unknown)}")
@@ -302,6 +305,8 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
     v = _table(data, "vehicle", path, {"tyre_slip_time"})
     if "tyre_slip_time" in v:
         sc.vehicle = VehicleSpec(tyre_solreffriction=(_num(path, "vehicle.tyre_slip_time", v["tyre_slip_time"], 0.005, 0.5), 1.0))
+    if "gnss" in data:
+        sc.gnss = parse_gnss_table(data["gnss"], lambda msg: _err(path, msg))
     return sc
 
 
