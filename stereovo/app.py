@@ -80,14 +80,25 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         "initial_velocity": "the reference's first interval" if ds.reference is not None else
                             f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
     }  # fmt: skip
+    estimates = {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc}
+    gnss = result.extra.get("gnss")
+    if gnss is not None:  # issue 17: the estimators with GNSS and the outages (stereovo/outages.py)
+        from stereovo.outages import gnss_meta
+
+        estimates.update(gnss.T_enu)
+        extra.update(gnss_meta(result, ds.reference, estimates, config))
     try:  # into a folder beside OUT, renamed into place when every file is written
         with replacing_folder(out) as tmp:
             if motions is None:
                 save_motions(tmp / "motions.npz", result.motions)
             else:
                 shutil.copy2(motions_file, tmp / "motions.npz")
-            metrics = write_run_report(tmp, title or drive.name, ds.reference, {"vo": result.T_enu_vo, "vo_nhc": result.T_enu_vo_nhc},
+            metrics = write_run_report(tmp, title or drive.name, ds.reference, estimates,
                                        result.timestamps, extra, {"vo": fps_vo, "vo_nhc": fps_nhc})  # fmt: skip
+            if gnss is not None and ds.reference is not None:
+                from stereovo.outages import write_outage_files
+
+                write_outage_files(tmp, title or drive.name, result.timestamps, ds.reference.T_enu_cam0, estimates, extra["outages"])
     except OSError as exc:
         raise StereoVOError(f"results not written, {out} left as it was: {exc}") from exc
     if not quiet:
@@ -102,5 +113,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
                           f"VO+NHC {horizontal_distance(result.T_enu_vo_nhc):.1f} m")  # fmt: skip
         if result.flagged:
             console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {escape(result.flagged[0].message)}")
+        if gnss is not None:
+            console.print(f"GNSS: {escape(extra['gnss']['source'])}; {len(extra['outages'])} outage(s) in outages.md")
         console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
     return metrics

@@ -158,6 +158,32 @@ class NHCConfig:
     mount_yaw_min_log_evidence: float = 0.0  # nats
 
 
+@dataclass
+class GNSSConfig:
+    """GNSS position updates (issue 17, stereovo/gnss.py), off by default: the paper has no GNSS."""
+
+    enabled: bool = False
+    # camera 0 -> antenna in the camera frame (m; x right, y down, z forward), used where
+    # lever_arm_source = "config"; "calibration" (default) takes the OXTS unit's origin from the
+    # drive's calibration (T_cam0_imu), which is the point the fixes describe (sim/gnss.py)
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lever_arm_source: str = "calibration"
+    # chi-square threshold on the NIS of a 3-D fix; above it the fix is rejected (99.9 % of
+    # chi-square(3): a good fix is rejected once in a thousand, a multipath jump of 5 sigma is not let in)
+    gate_chi2: float = 16.27
+    gate: bool = True  # False: every fix applied (the gate's mutant in tests/test_gnss.py)
+    sigma_scale: float = 1.0  # the receiver's reported sigmas times this
+    min_sigma: float = 0.01  # m, floor of each ENU sigma
+    max_time_offset: float = 0.005  # s: a fix applies at the epoch whose end time is this close to it
+    # A real drive without a gnss/ folder (KITTI raw): a stream made from the reference with this
+    # receiver's noise ("rtk", "dgps", "standard"; "" = none), at reference_rate_hz, with seed
+    # reference_seed, and no fix inside the windows of `outages` (s from the first frame)
+    from_reference: str = ""
+    reference_rate_hz: float = 1.0
+    reference_seed: int = 0
+    outages: tuple = field(default=(), metadata={"windows": True})  # [[t0, t1], ...] seconds
+
+
 #: Smallest allowed value of a numeric key, and whether the bound itself is allowed; checked when a
 #: configuration is read (:meth:`Config.from_dict`), so that a bad value stops the run before the
 #: first frame with the key named. Every float must also be finite (TOML allows nan and inf).
@@ -184,12 +210,17 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("nhc", "zupt_speed"): (0.0, True), ("nhc", "zupt_chi2"): (0.0, False), ("nhc", "zupt_sigma"): (0.0, False),
     ("nhc", "mount_yaw_sigma"): (0.0, True), ("nhc", "mount_yaw_q"): (0.0, True),
     ("nhc", "mount_yaw_min_speed"): (0.0, True),
+    ("gnss", "gate_chi2"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
+    ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
+    ("gnss", "reference_seed"): (0, True),
 }  # fmt: skip
 #: The allowed values of the text keys.
 CHOICES: dict[tuple[str, str], tuple[str, ...]] = {
     ("motion", "weighting"): ("triangulation", "identity"),
     ("motion", "stereo_rows"): ("left", "separate"),
     ("filter", "order"): ("update_first", "mechanise_first"),
+    ("gnss", "lever_arm_source"): ("calibration", "config"),
+    ("gnss", "from_reference"): ("", "rtk", "dgps", "standard"),
 }
 
 
@@ -209,12 +240,27 @@ def _check_value(source: str, section: str, key: str, value: Any) -> None:
         raise StereoVOError(f"{where} must be {have}, got {value!r}")
 
 
+def _windows(source: str, section: str, key: str, value: Any) -> tuple[tuple[float, float], ...]:
+    """A list of [start, end] pairs with 0 <= start < end, sorted."""
+    where = f"{source}: [{section}] {key}"
+    if not isinstance(value, (list, tuple)):
+        raise StereoVOError(f"{where} must be a list of [start, end] pairs")
+    out = []
+    for i, w in enumerate(value):
+        ok = isinstance(w, (list, tuple)) and len(w) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in w)
+        if not ok or not 0 <= w[0] < w[1]:
+            raise StereoVOError(f"{where}[{i}] = {w!r} must be [start, end] with 0 <= start < end")
+        out.append((float(w[0]), float(w[1])))
+    return tuple(sorted(out))
+
+
 @dataclass
 class Config:
     tracking: TrackingConfig = field(default_factory=TrackingConfig)
     motion: MotionConfig = field(default_factory=MotionConfig)
     filter: FilterConfig = field(default_factory=FilterConfig)
     nhc: NHCConfig = field(default_factory=NHCConfig)
+    gnss: GNSSConfig = field(default_factory=GNSSConfig)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> Config:
@@ -240,6 +286,9 @@ class Config:
                     value = type(default)(value)
                 if isinstance(default, str) and not isinstance(value, str):
                     raise StereoVOError(f"{source}: [{section}] {key} must be a string")
+                if fields[key].metadata.get("windows"):  # time windows, e.g. [gnss] outages = [[t0, t1], ...]
+                    setattr(target, key, _windows(source, section, key, value))
+                    continue
                 if isinstance(default, tuple):  # fixed-length vectors, e.g. [nhc] lever_arm
                     ok = isinstance(value, (list, tuple)) and len(value) == len(default)
                     if not ok or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):

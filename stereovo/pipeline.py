@@ -164,6 +164,10 @@ def run(dataset: StereoDataset, config: Config | None = None, progress: bool = T
     if len(dataset) < 2:
         raise StereoVOError(f"{dataset.root}: {len(dataset)} frame(s); a run needs at least 2")
     ref, v0, w0 = start_state(dataset, initial_speed)
+    if config.gnss.enabled:  # the GNSS stream checked before the front end runs (stereovo/gnss.py)
+        from stereovo.gnss import drive_fixes
+
+        drive_fixes(dataset, config)
     vo_seconds = float("nan")
     if motions is None:
         motions, vo_seconds = run_vo(dataset, config, progress)
@@ -174,8 +178,13 @@ def run(dataset: StereoDataset, config: Config | None = None, progress: bool = T
     t0 = time.perf_counter()
     T_nhc, applied, v_nhc, w_nhc = run_filter_enu(motions, ref, v0, w0, config)
     filter_seconds = time.perf_counter() - t0
+    extra = {}
+    if config.gnss.enabled:  # VO+GNSS and VO+NHC+GNSS beside the two above (issue 17)
+        from stereovo.gnss import run_for_dataset
+
+        extra["gnss"], extra["gnss_fixes"] = run_for_dataset(dataset, motions, ref, v0, w0, config)
     return RunResult(name or dataset.root.name, np.asarray(dataset.timestamps), motions, T_vo, T_nhc, applied,
-                     v_nhc, w_nhc, ref.lla0, vo_seconds, filter_seconds)  # fmt: skip
+                     v_nhc, w_nhc, ref.lla0, vo_seconds, filter_seconds, extra)  # fmt: skip
 
 
 # -- motion streams on disk ----------------------------------------------------------------------

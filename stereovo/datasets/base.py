@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from stereovo.camera import StereoRig
+from stereovo.datasets.gnss import GNSSFixes
 from stereovo.errors import DatasetError, ImageError
 from stereovo.reference import Reference
 from stereovo.types import StereoFrame
@@ -101,6 +102,7 @@ class StereoDataset:
     rig: StereoRig
     timestamps: np.ndarray
     reference: Reference | None = None
+    gnss: GNSSFixes | None = None  # a receiver's fixes (drive's gnss/ folder), never the reference
 
     def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
         self.root = root
@@ -135,6 +137,8 @@ class StereoDataset:
             ref = self.reference
             lat = None if ref.lateral_velocity is None else ref.lateral_velocity[first:end]
             sub.reference = Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
+        if self.gnss is not None:
+            sub.gnss = self.gnss.limit(float(self.timestamps[first]), float(self.timestamps[end - 1]))
         return sub
 
 

@@ -15,6 +15,7 @@ from scipy.spatial.transform import Rotation
 from stereovo.calibration import read_calib_file, read_rigid, require
 from stereovo.camera import StereoRig
 from stereovo.datasets.base import StereoDataset, list_pair, read_seconds
+from stereovo.datasets.gnss import read_gnss_folder
 from stereovo.errors import CalibrationError, DatasetError
 from stereovo.reference import Reference, oxts_packet_files, read_oxts_folder
 
@@ -110,6 +111,8 @@ class KittiRaw(StereoDataset):
             self.oxts = packets
             self.T_cam0_imu = read_T_cam0_imu(calib_dir)
             self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
+        if (drive_dir / "gnss").is_dir():  # a simulated receiver's stream (sim/gnss.py), not the reference
+            self.gnss = read_gnss_folder(drive_dir / "gnss")
 
     def limit(self, first: int = 0, count: int | None = None) -> KittiRaw:
         """As :meth:`StereoDataset.limit`, with the OXTS packets cut to the same frames."""

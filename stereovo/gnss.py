@@ -1,0 +1,286 @@
+"""The GNSS position measurement of the error-state EKF (issue 17; beyond the paper, which has none).
+
+A fix ``r_gnss_e`` (ECEF) of the antenna, which sits at the lever arm ``l_c`` from camera 0 (camera
+frame), observes the pose at the epoch's end time ("pose" stage of the measurement interface,
+docs/filter.md): with the error state true minus estimated and the attitude error a LEFT
+perturbation in ECEF (``R_true = Exp(eps) R_c_e``, stereovo/ekf.py)::
+
+    r_ant_true = r_e + dr_e + Exp(eps) R_c_e l_c  ~=  r_e + R_c_e l_c + dr_e - [R_c_e l_c]x eps
+    z = r_gnss_e - (r_e + R_c_e l_c),   H = [I3, 0, -[R_c_e l_c]x, 0]
+
+R is the receiver's reported accuracy (ENU sigmas, times ``sigma_scale``, floored at ``min_sigma``)
+rotated into ECEF: ``R = R_ecef_enu diag(sigma^2) R_ecef_enu^T``. A chi-square gate on the NIS
+``y^T S^-1 y`` (3 degrees of freedom, ``gate_chi2``) rejects a fix that disagrees with the
+prediction beyond its accuracy: a multipath jump the receiver did not report.
+
+:func:`run_gnss_estimators` runs the two estimators with GNSS over a motion stream: VO+GNSS (the
+filter with NHC disabled) and VO+NHC+GNSS. GNSS never replaces VO: the filter's epochs are VO's,
+and a stream without OK motions is refused (:func:`check_vo_for_gnss`).
+"""
+
+from __future__ import annotations
+
+import copy
+from dataclasses import dataclass, field, replace
+
+import numpy as np
+
+from stereovo.config import Config, GNSSConfig
+from stereovo.datasets.gnss import GNSSFixes
+from stereovo.ekf import DIM_X, POS, ATT, NominalState
+from stereovo.errors import StereoVOError
+from stereovo.geodesy import R_ecef_enu, T_ecef_enu
+from stereovo.geometry import inv_T, skew
+from stereovo.types import Motion, MotionStatus
+
+try:  # the filter's measurement interface (docs/filter.md); its contract is mirrored below until it lands
+    from stereovo.measurement import UpdateContext, UpdateResult  # type: ignore[import-not-found]
+except ImportError:  # pragma: no cover - the interface not on this branch yet
+
+    @dataclass(frozen=True)
+    class UpdateContext:  # type: ignore[no-redef]
+        motion: Motion
+        t: float
+        dt: float
+        v_vo: np.ndarray
+        omega_vo: np.ndarray
+        r_e: np.ndarray
+        R_c_e: np.ndarray
+        v_c: np.ndarray
+        omega_ec_c: np.ndarray
+        P: np.ndarray
+        applied: tuple[str, ...] = ()
+
+    @dataclass(frozen=True)
+    class UpdateResult:  # type: ignore[no-redef]
+        name: str
+        accepted: bool
+        y: np.ndarray
+        S: np.ndarray
+        nis: float
+
+
+@dataclass
+class GNSSMeasurement:
+    """The contract's Measurement (z, H, R, name, gate), for filters whose ekf.Measurement lacks name/gate."""
+
+    z: np.ndarray
+    H: np.ndarray
+    R: np.ndarray
+    name: str = ""
+    gate: float | None = None
+
+
+def _measurement(z, H, R, name: str, gate: float | None):
+    from stereovo.ekf import Measurement
+
+    if "gate" in getattr(Measurement, "__dataclass_fields__", {}):
+        return Measurement(z, H, R, name=name, gate=gate)
+    return GNSSMeasurement(z, H, R, name, gate)
+
+
+def fix_covariance(lla: np.ndarray, sigma_enu: np.ndarray, cfg: GNSSConfig) -> np.ndarray:
+    """(3, 3) ECEF covariance of a fix from its reported ENU sigmas."""
+    s = np.maximum(np.asarray(sigma_enu, dtype=float) * cfg.sigma_scale, cfg.min_sigma)
+    R = R_ecef_enu(float(lla[0]), float(lla[1]))
+    return R @ np.diag(s**2) @ R.T
+
+
+def gnss_jacobian(l_e: np.ndarray) -> np.ndarray:
+    """H = [I3, 0, -[R_c_e l_c]x, 0] (3 x 12), ``l_e = R_c_e l_c``."""
+    H = np.zeros((3, DIM_X))
+    H[:, POS] = np.eye(3)
+    H[:, ATT] = -skew(l_e)
+    return H
+
+
+@dataclass
+class GNSSLog:
+    """Every fix tried: its time, accepted or rejected by the gate, and the NIS."""
+
+    t: list[float] = field(default_factory=list)
+    accepted: list[bool] = field(default_factory=list)
+    nis: list[float] = field(default_factory=list)
+
+    @property
+    def rejected(self) -> int:
+        return int(len(self.accepted) - sum(self.accepted))
+
+
+class GNSSPosition:
+    """A MeasurementModel (stage "pose") over a drive's fixes; ``lever_arm_c``: camera 0 -> antenna."""
+
+    stage = "pose"
+
+    def __init__(self, fixes: GNSSFixes, lever_arm_c: np.ndarray, cfg: GNSSConfig, name: str = "gnss"):
+        self.name = name
+        self.cfg = cfg
+        self.t = np.asarray(fixes.t, dtype=float)
+        self.r_gnss_e = fixes.r_e
+        self.R = np.array([fix_covariance(fixes.lla[i], fixes.sigma_enu[i], cfg) for i in range(len(fixes))]).reshape(-1, 3, 3)
+        self.l_c = np.asarray(lever_arm_c, dtype=float).reshape(3)
+        self.log = GNSSLog()
+
+    def _fix_at(self, t: float) -> int | None:
+        if not len(self.t):
+            return None
+        i = int(np.searchsorted(self.t, t))
+        best = min((j for j in (i - 1, i) if 0 <= j < len(self.t)), key=lambda j: abs(self.t[j] - t))
+        return best if abs(self.t[best] - t) <= self.cfg.max_time_offset else None
+
+    def measurement(self, ctx: UpdateContext):
+        i = self._fix_at(float(ctx.t))
+        if i is None:
+            return None
+        l_e = ctx.R_c_e @ self.l_c
+        z = (self.r_gnss_e[i] - (ctx.r_e + l_e)).reshape(3, 1)
+        return _measurement(z, gnss_jacobian(l_e), self.R[i], self.name, self.cfg.gate_chi2 if self.cfg.gate else None)
+
+    def after_update(self, ctx: UpdateContext, result: UpdateResult) -> None:
+        self.log.t.append(float(ctx.t))
+        self.log.accepted.append(bool(result.accepted))
+        self.log.nis.append(float(result.nis))
+
+
+# ---- running the filter with GNSS ---------------------------------------------------------------
+def _has_interface() -> bool:
+    import inspect
+
+    import stereovo.filter as flt
+
+    return hasattr(flt, "make_filter") and "extra_measurements" in inspect.signature(flt.make_filter).parameters
+
+
+def apply_pose_measurement(ekf, model, ctx: UpdateContext) -> UpdateResult | None:
+    """One pose-stage update on the error filter, gated; the local adapter's step (used only where
+    the filter's measurement interface has not landed, :func:`make_gnss_filter`)."""
+    m = model.measurement(ctx)
+    if m is None:
+        return None
+    H = m.H if m.H.shape[1] == ekf.P.shape[0] else np.pad(m.H, ((0, 0), (0, ekf.P.shape[0] - m.H.shape[1])))
+    x = ekf.kf.x
+    y = m.z - H @ x
+    S = H @ ekf.P @ H.T + m.R
+    nis = float(y[:, 0] @ np.linalg.solve(S, y[:, 0]))
+    accepted = m.gate is None or nis <= m.gate
+    if accepted:
+        from stereovo.ekf import Measurement
+
+        ekf.update(Measurement(m.z, H, m.R))
+    result = UpdateResult(m.name, accepted, y[:, 0].copy(), S, nis)
+    if hasattr(model, "after_update"):
+        model.after_update(ctx, result)
+    return result
+
+
+def make_gnss_filter(T_ecef_cam0: np.ndarray, config: Config, v_c0=None, omega0=None, extra_measurements=()):
+    """The filter with ``extra_measurements``: through the filter's interface where it exists, else
+    a thin local adapter that applies the pose-stage models after each OK epoch's mechanisation."""
+    if _has_interface():
+        from stereovo.filter import make_filter
+
+        return make_filter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0, extra_measurements=tuple(extra_measurements))
+    from stereovo.filter import VONHCFilter
+
+    models = tuple(extra_measurements)
+
+    class _PoseAdapter(VONHCFilter):
+        def _step_from_start(self, motion: Motion, dt: float):
+            ep = super()._step_from_start(motion, dt)
+            if motion.status is not MotionStatus.OK or self.config.filter.order != "update_first":
+                return ep
+            applied = []
+            for model in models:
+                ctx = UpdateContext(motion, float(motion.t), dt, ep.v_c_vo, ep.omega_vo, self.r_e.copy(), self.R_c_e.copy(),
+                                    self.v_c.copy(), self.omega_ec_c.copy(), self.ekf.P.copy(), tuple(applied))  # fmt: skip
+                res = apply_pose_measurement(self.ekf, model, ctx)
+                if res is not None and res.accepted:
+                    applied.append(res.name)
+                    nominal = self.ekf.feedback(NominalState(self.r_e, self.R_c_e, self.v_c, self.omega_ec_c))
+                    self.r_e, self.R_c_e = nominal.r_e, nominal.R_c_e  # the pose; the rates moved the last interval
+            if not applied:
+                return ep
+            return replace(ep, T_ecef_cam0=self._own_pose(), P=self.ekf.P[:DIM_X, :DIM_X].copy())
+
+    return _PoseAdapter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0)
+
+
+def check_vo_for_gnss(motions: list[Motion]) -> None:
+    """GNSS corrects VO's drift; it cannot stand in for VO. A stream without one OK motion is
+    refused: the filter would coast on its initial speed between fixes and invent a path."""
+    ok = sum(m.status is MotionStatus.OK for m in motions)
+    if ok == 0:
+        raise StereoVOError(f"GNSS needs the VO motions it corrects: none of the {len(motions)} epochs produced a motion "
+                            "(VO off or failed); a GNSS-only track is not an estimate of this package")  # fmt: skip
+
+
+def lever_arm(config: GNSSConfig, T_cam0_imu: np.ndarray | None) -> np.ndarray:
+    """camera 0 -> antenna (camera frame): the OXTS unit's origin from the calibration, or the config's."""
+    if config.lever_arm_source == "config":
+        return np.asarray(config.lever_arm, dtype=float)
+    if T_cam0_imu is None:
+        raise StereoVOError("[gnss] lever_arm_source = 'calibration' needs the drive's IMU-to-camera calibration "
+                            "(KITTI raw); set lever_arm_source = 'config' and [gnss] lever_arm")  # fmt: skip
+    return np.asarray(T_cam0_imu, dtype=float)[:3, 3].copy()
+
+
+#: metrics.json keys of the estimators with GNSS
+VO_GNSS, VO_NHC_GNSS = "vo_gnss", "vo_nhc_gnss"
+
+
+@dataclass
+class GNSSRun:
+    """Poses (reference ENU) of the estimators with GNSS, and each one's log of fixes."""
+
+    T_enu: dict[str, np.ndarray]
+    logs: dict[str, GNSSLog]
+
+
+def run_gnss_estimators(motions: list[Motion], T_enu_cam0_start: np.ndarray, lla0: np.ndarray, v0: np.ndarray, w0: np.ndarray,
+                        config: Config, fixes: GNSSFixes, lever_arm_c: np.ndarray) -> GNSSRun:
+    """VO+GNSS (NHC disabled) and VO+NHC+GNSS over one motion stream, in the ENU frame at ``lla0``."""
+    check_vo_for_gnss(motions)
+    T_ecef_enu0 = T_ecef_enu(lla0)
+    out, logs = {}, {}
+    for name, nhc in ((VO_GNSS, False), (VO_NHC_GNSS, True)):
+        cfg = copy.deepcopy(config)
+        cfg.nhc.enabled = nhc and config.nhc.enabled
+        model = GNSSPosition(fixes, lever_arm_c, cfg.gnss)
+        flt = make_gnss_filter(T_ecef_enu0 @ T_enu_cam0_start, cfg, v_c0=v0, omega0=w0, extra_measurements=(model,))
+        T = [np.asarray(T_enu_cam0_start, dtype=float).copy()]
+        for m in motions[1:]:
+            T.append(inv_T(T_ecef_enu0) @ flt.step(m).T_ecef_cam0)
+        out[name], logs[name] = np.stack(T), model.log
+    return GNSSRun(out, logs)
+
+
+def drive_fixes(dataset, config: Config) -> GNSSFixes:
+    """The fixes a run uses: the drive's gnss/ stream, else one made from its OXTS record
+    (``[gnss] from_reference``); ``[gnss] outages`` are cut out of either. Checked before any frame."""
+    g = config.gnss
+    root = getattr(dataset, "root", "the drive")
+    if dataset.gnss is not None and not g.from_reference:
+        fixes = dataset.gnss
+    elif g.from_reference:
+        oxts = getattr(dataset, "oxts", None)
+        if oxts is None:
+            raise StereoVOError(f"{root}: [gnss] from_reference = {g.from_reference!r} needs the drive's OXTS record (KITTI raw)")
+        from stereovo.datasets.gnss import from_reference
+
+        fixes = from_reference(np.asarray(dataset.timestamps), oxts[:, :3], g.from_reference, list(g.outages),
+                               g.reference_rate_hz, g.reference_seed)  # fmt: skip
+    else:
+        raise StereoVOError(f"{root}: [gnss] enabled but the drive has no gnss/ folder; simulate it with a [gnss] "
+                            "table in the scenario, or set [gnss] from_reference = \"dgps\" (a stream made from the OXTS record)")  # fmt: skip
+    if g.outages and fixes is dataset.gnss:
+        fixes = fixes.without(list(g.outages))
+    if len(fixes) == 0:
+        raise StereoVOError(f"{root}: the GNSS stream ({fixes.source}) holds no fix within the run's frames")
+    return fixes
+
+
+def run_for_dataset(dataset, motions: list[Motion], ref, v0: np.ndarray, w0: np.ndarray, config: Config) -> tuple[GNSSRun, GNSSFixes]:
+    """Both GNSS estimators on a dataset's motions (its fixes from :func:`drive_fixes`)."""
+    fixes = drive_fixes(dataset, config)
+    l_c = lever_arm(config.gnss, getattr(dataset, "T_cam0_imu", None))
+    return run_gnss_estimators(motions, ref.T_enu_cam0[0], ref.lla0, v0, w0, config, fixes, l_c), fixes
