@@ -172,6 +172,10 @@ class GNSSConfig:
     # chi-square(3): a good fix is rejected once in a thousand, a multipath jump of 5 sigma is not let in)
     gate_chi2: float = 16.27
     gate: bool = True  # False: every fix applied (the gate's mutant in tests/test_gnss.py)
+    # s: after this long with every fix rejected, fixes are applied ungated until one passes the gate
+    # again (the filter has more likely lost its way than the sky: a multipath jump lasts seconds), so
+    # an overconfident filter cannot lock GNSS out for good
+    gate_reset_s: float = 15.0
     sigma_scale: float = 1.0  # the receiver's reported sigmas times this
     min_sigma: float = 0.01  # m, floor of each ENU sigma
     max_time_offset: float = 0.005  # s: a fix applies at the epoch whose end time is this close to it
@@ -210,7 +214,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("nhc", "zupt_speed"): (0.0, True), ("nhc", "zupt_chi2"): (0.0, False), ("nhc", "zupt_sigma"): (0.0, False),
     ("nhc", "mount_yaw_sigma"): (0.0, True), ("nhc", "mount_yaw_q"): (0.0, True),
     ("nhc", "mount_yaw_min_speed"): (0.0, True),
-    ("gnss", "gate_chi2"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
+    ("gnss", "gate_chi2"): (0.0, False), ("gnss", "gate_reset_s"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
     ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
     ("gnss", "reference_seed"): (0, True),
 }  # fmt: skip

@@ -120,6 +120,8 @@ class GNSSPosition:
         self.R = np.array([fix_covariance(fixes.lla[i], fixes.sigma_enu[i], cfg) for i in range(len(fixes))]).reshape(-1, 3, 3)
         self.l_c = np.asarray(lever_arm_c, dtype=float).reshape(3)
         self.log = GNSSLog()
+        self._rejecting_since: float | None = None  # time of the first fix of the current run of rejections
+        self._ungated = False  # locked out: fixes applied ungated until one passes the gate again
 
     def _fix_at(self, t: float) -> int | None:
         if not len(self.t):
@@ -134,12 +136,19 @@ class GNSSPosition:
             return None
         l_e = ctx.R_c_e @ self.l_c
         z = (self.r_gnss_e[i] - (ctx.r_e + l_e)).reshape(3, 1)
-        return _measurement(z, gnss_jacobian(l_e), self.R[i], self.name, self.cfg.gate_chi2 if self.cfg.gate else None)
+        if self._rejecting_since is not None and float(ctx.t) - self._rejecting_since >= self.cfg.gate_reset_s:
+            self._ungated = True
+        gate = self.cfg.gate_chi2 if self.cfg.gate and not self._ungated else None
+        return _measurement(z, gnss_jacobian(l_e), self.R[i], self.name, gate)
 
     def after_update(self, ctx: UpdateContext, result: UpdateResult) -> None:
         self.log.t.append(float(ctx.t))
         self.log.accepted.append(bool(result.accepted))
         self.log.nis.append(float(result.nis))
+        if result.nis <= self.cfg.gate_chi2:  # a fix the gate would pass: the filter agrees with GNSS again
+            self._rejecting_since, self._ungated = None, False
+        elif not result.accepted and self._rejecting_since is None:
+            self._rejecting_since = float(ctx.t)
 
 
 # ---- running the filter with GNSS ---------------------------------------------------------------
@@ -173,10 +182,11 @@ def apply_pose_measurement(ekf, model, ctx: UpdateContext) -> UpdateResult | Non
     return result
 
 
-def make_gnss_filter(T_ecef_cam0: np.ndarray, config: Config, v_c0=None, omega0=None, extra_measurements=()):
+def make_gnss_filter(T_ecef_cam0: np.ndarray, config: Config, v_c0=None, omega0=None, extra_measurements=(), filter_cls=None):
     """The filter with ``extra_measurements``: through the filter's interface where it exists, else
-    a thin local adapter that applies the pose-stage models after each OK epoch's mechanisation."""
-    if _has_interface():
+    a thin local adapter that applies the pose-stage models after each OK epoch's mechanisation.
+    ``filter_cls`` (tests' mutants): a VONHCFilter subclass, run through the local adapter."""
+    if _has_interface() and filter_cls is None:
         from stereovo.filter import make_filter
 
         return make_filter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0, extra_measurements=tuple(extra_measurements))
@@ -184,7 +194,7 @@ def make_gnss_filter(T_ecef_cam0: np.ndarray, config: Config, v_c0=None, omega0=
 
     models = tuple(extra_measurements)
 
-    class _PoseAdapter(VONHCFilter):
+    class _PoseAdapter(filter_cls or VONHCFilter):
         def _step_from_start(self, motion: Motion, dt: float):
             ep = super()._step_from_start(motion, dt)
             if motion.status is not MotionStatus.OK or self.config.filter.order != "update_first":
@@ -237,16 +247,18 @@ class GNSSRun:
 
 
 def run_gnss_estimators(motions: list[Motion], T_enu_cam0_start: np.ndarray, lla0: np.ndarray, v0: np.ndarray, w0: np.ndarray,
-                        config: Config, fixes: GNSSFixes, lever_arm_c: np.ndarray) -> GNSSRun:
-    """VO+GNSS (NHC disabled) and VO+NHC+GNSS over one motion stream, in the ENU frame at ``lla0``."""
+                        config: Config, fixes: GNSSFixes, lever_arm_c: np.ndarray, filter_cls=None,
+                        model_cls: type[GNSSPosition] | None = None) -> GNSSRun:
+    """VO+GNSS (NHC disabled) and VO+NHC+GNSS over one motion stream, in the ENU frame at ``lla0``
+    (``filter_cls``, ``model_cls``: the tests' mutants of the filter and of the measurement)."""
     check_vo_for_gnss(motions)
     T_ecef_enu0 = T_ecef_enu(lla0)
     out, logs = {}, {}
     for name, nhc in ((VO_GNSS, False), (VO_NHC_GNSS, True)):
         cfg = copy.deepcopy(config)
         cfg.nhc.enabled = nhc and config.nhc.enabled
-        model = GNSSPosition(fixes, lever_arm_c, cfg.gnss)
-        flt = make_gnss_filter(T_ecef_enu0 @ T_enu_cam0_start, cfg, v_c0=v0, omega0=w0, extra_measurements=(model,))
+        model = (model_cls or GNSSPosition)(fixes, lever_arm_c, cfg.gnss)
+        flt = make_gnss_filter(T_ecef_enu0 @ T_enu_cam0_start, cfg, v_c0=v0, omega0=w0, extra_measurements=(model,), filter_cls=filter_cls)
         T = [np.asarray(T_enu_cam0_start, dtype=float).copy()]
         for m in motions[1:]:
             T.append(inv_T(T_ecef_enu0) @ flt.step(m).T_ecef_cam0)
