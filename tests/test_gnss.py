@@ -292,3 +292,17 @@ def test_outage_metrics_measure_each_window():
     assert rows[0]["duration_s"] == pytest.approx(9.9) and rows[0]["distance_m"] == pytest.approx(99.0, rel=1e-3)
     assert rows[0]["estimators"]["x"]["error_end_m"] == pytest.approx(0.99) and rows[0]["mostly_straight"]
     assert rows[1]["turning_deg"] == pytest.approx(90.0, abs=1.0) and not rows[1]["mostly_straight"]
+
+
+def test_the_gnss_table_leaves_the_render_fingerprint_alone(tmp_path):
+    """Cached drives stay valid: a [gnss] edit re-draws the stream, it renders nothing."""
+    from sim.scenario import load_scenario
+
+    base = '[route]\nsegments = [ { straight = 50 } ]\n'
+    a, b = tmp_path / "a.toml", tmp_path / "b.toml"
+    a.write_text(base)
+    b.write_text(base + '[gnss]\nreceiver = "standard"\noutages = [[1, 2]]\n')
+    sa, sb = load_scenario(a), load_scenario(b)
+    assert sb.gnss is not None and sb.gnss.receiver == "standard" and sa.gnss is None
+    sb.name = sa.name
+    assert sa.fingerprint() == sb.fingerprint()
