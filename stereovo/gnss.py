@@ -21,62 +21,18 @@ and a stream without OK motions is refused (:func:`check_vo_for_gnss`).
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from stereovo.config import Config, GNSSConfig
 from stereovo.datasets.gnss import GNSSFixes
-from stereovo.ekf import DIM_X, POS, ATT, NominalState
+from stereovo.ekf import ATT, DIM_X, POS, Measurement, UpdateResult
 from stereovo.errors import StereoVOError
 from stereovo.geodesy import R_ecef_enu, T_ecef_enu
 from stereovo.geometry import inv_T, skew
+from stereovo.measurement import UpdateContext
 from stereovo.types import Motion, MotionStatus
-
-try:  # the filter's measurement interface (docs/filter.md); its contract is mirrored below until it lands
-    from stereovo.measurement import UpdateContext, UpdateResult  # type: ignore[import-not-found]
-except ImportError:  # pragma: no cover - the interface not on this branch yet
-
-    @dataclass(frozen=True)
-    class UpdateContext:  # type: ignore[no-redef]
-        motion: Motion
-        t: float
-        dt: float
-        v_vo: np.ndarray
-        omega_vo: np.ndarray
-        r_e: np.ndarray
-        R_c_e: np.ndarray
-        v_c: np.ndarray
-        omega_ec_c: np.ndarray
-        P: np.ndarray
-        applied: tuple[str, ...] = ()
-
-    @dataclass(frozen=True)
-    class UpdateResult:  # type: ignore[no-redef]
-        name: str
-        accepted: bool
-        y: np.ndarray
-        S: np.ndarray
-        nis: float
-
-
-@dataclass
-class GNSSMeasurement:
-    """The contract's Measurement (z, H, R, name, gate), for filters whose ekf.Measurement lacks name/gate."""
-
-    z: np.ndarray
-    H: np.ndarray
-    R: np.ndarray
-    name: str = ""
-    gate: float | None = None
-
-
-def _measurement(z, H, R, name: str, gate: float | None):
-    from stereovo.ekf import Measurement
-
-    if "gate" in getattr(Measurement, "__dataclass_fields__", {}):
-        return Measurement(z, H, R, name=name, gate=gate)
-    return GNSSMeasurement(z, H, R, name, gate)
 
 
 def fix_covariance(lla: np.ndarray, sigma_enu: np.ndarray, cfg: GNSSConfig) -> np.ndarray:
@@ -139,7 +95,7 @@ class GNSSPosition:
         if self._rejecting_since is not None and float(ctx.t) - self._rejecting_since >= self.cfg.gate_reset_s:
             self._ungated = True
         gate = self.cfg.gate_chi2 if self.cfg.gate and not self._ungated else None
-        return _measurement(z, gnss_jacobian(l_e), self.R[i], self.name, gate)
+        return Measurement(z, gnss_jacobian(l_e), self.R[i], self.name, gate)
 
     def after_update(self, ctx: UpdateContext, result: UpdateResult) -> None:
         self.log.t.append(float(ctx.t))
@@ -152,67 +108,13 @@ class GNSSPosition:
 
 
 # ---- running the filter with GNSS ---------------------------------------------------------------
-def _has_interface() -> bool:
-    import inspect
-
-    import stereovo.filter as flt
-
-    return hasattr(flt, "make_filter") and "extra_measurements" in inspect.signature(flt.make_filter).parameters
-
-
-def apply_pose_measurement(ekf, model, ctx: UpdateContext) -> UpdateResult | None:
-    """One pose-stage update on the error filter, gated; the local adapter's step (used only where
-    the filter's measurement interface has not landed, :func:`make_gnss_filter`)."""
-    m = model.measurement(ctx)
-    if m is None:
-        return None
-    H = m.H if m.H.shape[1] == ekf.P.shape[0] else np.pad(m.H, ((0, 0), (0, ekf.P.shape[0] - m.H.shape[1])))
-    x = ekf.kf.x
-    y = m.z - H @ x
-    S = H @ ekf.P @ H.T + m.R
-    nis = float(y[:, 0] @ np.linalg.solve(S, y[:, 0]))
-    accepted = m.gate is None or nis <= m.gate
-    if accepted:
-        from stereovo.ekf import Measurement
-
-        ekf.update(Measurement(m.z, H, m.R))
-    result = UpdateResult(m.name, accepted, y[:, 0].copy(), S, nis)
-    if hasattr(model, "after_update"):
-        model.after_update(ctx, result)
-    return result
-
-
 def make_gnss_filter(T_ecef_cam0: np.ndarray, config: Config, v_c0=None, omega0=None, extra_measurements=(), filter_cls=None):
-    """The filter with ``extra_measurements``: through the filter's interface where it exists, else
-    a thin local adapter that applies the pose-stage models after each OK epoch's mechanisation.
-    ``filter_cls`` (tests' mutants): a VONHCFilter subclass, run through the local adapter."""
-    if _has_interface() and filter_cls is None:
-        from stereovo.filter import make_filter
+    """The filter with ``extra_measurements`` applied at their stage (stereovo.filter.make_filter);
+    ``filter_cls``: a VONHCFilter subclass (the tests' mutants)."""
+    from stereovo.filter import VONHCFilter, make_filter
 
-        return make_filter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0, extra_measurements=tuple(extra_measurements))
-    from stereovo.filter import VONHCFilter
-
-    models = tuple(extra_measurements)
-
-    class _PoseAdapter(filter_cls or VONHCFilter):
-        def _step_from_start(self, motion: Motion, dt: float):
-            ep = super()._step_from_start(motion, dt)
-            if motion.status is not MotionStatus.OK or self.config.filter.order != "update_first":
-                return ep
-            applied = []
-            for model in models:
-                ctx = UpdateContext(motion, float(motion.t), dt, ep.v_c_vo, ep.omega_vo, self.r_e.copy(), self.R_c_e.copy(),
-                                    self.v_c.copy(), self.omega_ec_c.copy(), self.ekf.P.copy(), tuple(applied))  # fmt: skip
-                res = apply_pose_measurement(self.ekf, model, ctx)
-                if res is not None and res.accepted:
-                    applied.append(res.name)
-                    nominal = self.ekf.feedback(NominalState(self.r_e, self.R_c_e, self.v_c, self.omega_ec_c))
-                    self.r_e, self.R_c_e = nominal.r_e, nominal.R_c_e  # the pose; the rates moved the last interval
-            if not applied:
-                return ep
-            return replace(ep, T_ecef_cam0=self._own_pose(), P=self.ekf.P[:DIM_X, :DIM_X].copy())
-
-    return _PoseAdapter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0)
+    return make_filter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0, extra_measurements=tuple(extra_measurements),
+                       filter_cls=filter_cls or VONHCFilter)  # fmt: skip
 
 
 def check_vo_for_gnss(motions: list[Motion]) -> None:
@@ -256,7 +158,7 @@ def run_gnss_estimators(motions: list[Motion], T_enu_cam0_start: np.ndarray, lla
     out, logs = {}, {}
     for name, nhc in ((VO_GNSS, False), (VO_NHC_GNSS, True)):
         cfg = copy.deepcopy(config)
-        cfg.nhc.enabled = nhc and config.nhc.enabled
+        cfg.nhc.enabled = nhc and config.nhc.enabled  # VO+GNSS: the filter with NHC disabled
         model = (model_cls or GNSSPosition)(fixes, lever_arm_c, cfg.gnss)
         flt = make_gnss_filter(T_ecef_enu0 @ T_enu_cam0_start, cfg, v_c0=v0, omega0=w0, extra_measurements=(model,), filter_cls=filter_cls)
         T = [np.asarray(T_enu_cam0_start, dtype=float).copy()]

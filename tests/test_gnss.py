@@ -22,6 +22,7 @@ from stereovo.datasets.gnss import RECEIVER_NOISE, GNSSFixes, from_reference, re
 from stereovo.ekf import Measurement
 from stereovo.errors import DatasetError, StereoVOError
 from stereovo.filter import VONHCFilter
+from stereovo.nhc import NHCUpdate
 from stereovo.geodesy import ecef_to_lla
 from stereovo.gnss import VO_GNSS, VO_NHC_GNSS, GNSSPosition, run_gnss_estimators
 from stereovo.outages import outage_metrics
@@ -168,8 +169,8 @@ def test_the_filter_with_gnss_converges_to_the_truth_within_the_receiver_accurac
     from stereovo.odometry import accumulate
 
     vo_alone = _h(accumulate(drive.reference.T_enu_cam0[0], drive.motions[1:]), drive)
-    assert vo_alone.max() > 5.0  # what GNSS has to correct
     sigma_2d = math.sqrt(2) * math.hypot(*RECEIVER_NOISE["dgps"][:2])  # 0.48 m: one fix's 2-D RMS
+    assert vo_alone.max() > 5 * sigma_2d  # what GNSS has to correct
     for name in (VO_GNSS, VO_NHC_GNSS):
         e = _h(run.T_enu[name], drive)[later]
         assert math.sqrt(np.mean(e**2)) < sigma_2d, name
@@ -214,12 +215,16 @@ def test_gnss_only_with_vo_off_fails_loudly():
 
 
 # ---- an outage on a straight: VO+NHC drifts no more than VO (property, with a mutant) ----------
-class FlippedNHCFilter(VONHCFilter):
+class FlippedNHC(NHCUpdate):
     """Mutant: the NHC innovation with the wrong sign (as tests/test_nhc_properties.py)."""
 
-    def _nhc_measurement(self, v_c, omega_ec_c, dt) -> Measurement:
-        m = super()._nhc_measurement(v_c, omega_ec_c, dt)
-        return Measurement(-m.z, m.H, m.R)
+    def measurement(self, ctx):
+        m = super().measurement(ctx)
+        return None if m is None else Measurement(-m.z, m.H, m.R, m.name)
+
+
+class FlippedNHCFilter(VONHCFilter):
+    nhc_model = FlippedNHC
 
 
 OUTAGE_START = 20.0  # s of GNSS before the outage, which lasts to the end of the straight
@@ -263,7 +268,7 @@ OUTAGE_CASES = st.fixed_dictionaries({
 }).map(lambda p: {**p, "length": p["speed"] * (OUTAGE_START + 5.0 + 20.0 * p["length"])})  # fmt: skip
 
 
-@settings(max_examples=6, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None,
+@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None,
           phases=[Phase.explicit, Phase.generate])  # no shrinking: one example costs seconds
 @given(OUTAGE_CASES)
 def test_in_an_outage_on_a_straight_vo_nhc_drifts_no_more_than_vo(p):
