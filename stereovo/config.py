@@ -185,10 +185,10 @@ class GNSSConfig:
     # chi-square(3): a good fix is rejected once in a thousand, a multipath jump of 5 sigma is not let in)
     gate_chi2: float = 16.27
     gate: bool = True  # False: every fix applied (the gate's mutant in tests/test_gnss.py)
-    # s: after this long with every fix rejected, fixes are applied ungated until one passes the gate
-    # again (the filter has more likely lost its way than the sky: a multipath jump lasts seconds), so
-    # an overconfident filter cannot lock GNSS out for good
-    gate_reset_s: float = 15.0
+    # s: after this long without an applied fix (an outage, or every fix rejected), fixes are applied
+    # ungated until one passes the gate again: the filter's P does not grow with VO's real drift, so
+    # the first fixes after an outage would fail the gate, and a multipath jump lasts seconds
+    gate_reset_s: float = 10.0  # above the 2-8 s of the simulated multipath jumps (sim/gnss.py)
     sigma_scale: float = 1.0  # the receiver's reported sigmas times this
     min_sigma: float = 0.01  # m, floor of each ENU sigma
     max_time_offset: float = 0.005  # s: a fix applies at the epoch whose end time is this close to it

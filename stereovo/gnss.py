@@ -11,7 +11,12 @@ perturbation in ECEF (``R_true = Exp(eps) R_c_e``, stereovo/ekf.py)::
 R is the receiver's reported accuracy (ENU sigmas, times ``sigma_scale``, floored at ``min_sigma``)
 rotated into ECEF: ``R = R_ecef_enu diag(sigma^2) R_ecef_enu^T``. A chi-square gate on the NIS
 ``y^T S^-1 y`` (3 degrees of freedom, ``gate_chi2``) rejects a fix that disagrees with the
-prediction beyond its accuracy: a multipath jump the receiver did not report.
+prediction beyond its accuracy: a multipath jump the receiver did not report. The filter's P does
+not grow with VO's real drift (on the clean simulated drives it stays near R's size through a
+60 s outage while the error reaches metres), so after ``gate_reset_s`` without an applied fix (an
+outage, or a run of rejections) fixes are applied ungated until one passes the gate again:
+otherwise the first fixes after every outage would be rejected as jumps, and an overconfident
+filter could lock GNSS out for good. A multipath jump lasts seconds, so in open sky it meets the gate.
 
 :func:`run_gnss_estimators` runs the two estimators with GNSS over a motion stream: VO+GNSS (the
 filter with NHC disabled) and VO+NHC+GNSS. GNSS never replaces VO: the filter's epochs are VO's,
@@ -76,8 +81,8 @@ class GNSSPosition:
         self.R = np.array([fix_covariance(fixes.lla[i], fixes.sigma_enu[i], cfg) for i in range(len(fixes))]).reshape(-1, 3, 3)
         self.l_c = np.asarray(lever_arm_c, dtype=float).reshape(3)
         self.log = GNSSLog()
-        self._rejecting_since: float | None = None  # time of the first fix of the current run of rejections
-        self._ungated = False  # locked out: fixes applied ungated until one passes the gate again
+        self._last_accepted: float | None = None  # time of the last fix applied (None: none asked yet)
+        self._ungated = False  # re-acquiring: fixes applied ungated until one passes the gate again
 
     def _fix_at(self, t: float) -> int | None:
         if not len(self.t):
@@ -92,7 +97,9 @@ class GNSSPosition:
             return None
         l_e = ctx.R_c_e @ self.l_c
         z = (self.r_gnss_e[i] - (ctx.r_e + l_e)).reshape(3, 1)
-        if self._rejecting_since is not None and float(ctx.t) - self._rejecting_since >= self.cfg.gate_reset_s:
+        if self._last_accepted is None:
+            self._last_accepted = float(ctx.t)  # the start: the pose is known, the gate applies
+        if float(ctx.t) - self._last_accepted >= self.cfg.gate_reset_s:  # an outage, or every fix rejected
             self._ungated = True
         gate = self.cfg.gate_chi2 if self.cfg.gate and not self._ungated else None
         return Measurement(z, gnss_jacobian(l_e), self.R[i], self.name, gate)
@@ -101,10 +108,10 @@ class GNSSPosition:
         self.log.t.append(float(ctx.t))
         self.log.accepted.append(bool(result.accepted))
         self.log.nis.append(float(result.nis))
+        if result.accepted:
+            self._last_accepted = float(ctx.t)
         if result.nis <= self.cfg.gate_chi2:  # a fix the gate would pass: the filter agrees with GNSS again
-            self._rejecting_since, self._ungated = None, False
-        elif not result.accepted and self._rejecting_since is None:
-            self._rejecting_since = float(ctx.t)
+            self._ungated = False
 
 
 # ---- running the filter with GNSS ---------------------------------------------------------------
