@@ -1,6 +1,6 @@
 """GNSS outages: how far off VO, VO+NHC, VO+GNSS and VO+NHC+GNSS are when GNSS returns (issue 17).
 
-    python -m bench.gnss_outages [--sim-drives DRIVES] [--motions RUNS] [--kitti-root ROOT] [--out results/gnss]
+    python -m bench.gnss_outages [--sim-drives DRIVES ...] [--motions RUNS] [--kitti-root ROOT] [--out results/gnss]
 
 Writes OUT/outages.md, OUT/outages.json and a figure per drive (OUT/<case>.png: horizontal error
 against the time since each outage began, all outages of the drive overlaid). The image profile is
@@ -40,7 +40,7 @@ sys.path.insert(0, str(REPO))
 
 from sim.gnss import GNSSSpec, gnss_copy  # noqa: E402
 from sim.scenario import load_scenario  # noqa: E402
-from stereovo.bench import write_text_atomic  # noqa: E402
+from stereovo.bench import portable_path, write_text_atomic  # noqa: E402
 from stereovo.config import Config  # noqa: E402
 from stereovo.datasets import open_dataset  # noqa: E402
 from stereovo.outages import outage_metrics, outage_table, plot_outage_errors  # noqa: E402
@@ -68,7 +68,7 @@ def same_route(a: Path, b: Path) -> None:
         raise SystemExit(f"{a} and {b} differ in {sorted(diff)}: the cached render of one is not the other's")
 
 
-def run_case(name: str, drive: Path, motions_file: Path, config: Config, out: Path, allow_vo: bool) -> dict:
+def run_case(name: str, drive: Path, motions_file: Path, config: Config, out: Path, allow_vo: bool, suffix: str = "") -> dict:
     ds = open_dataset(drive)
     motions = load_motions(motions_file) if motions_file.is_file() else None
     if motions is None and not allow_vo:
@@ -80,7 +80,7 @@ def run_case(name: str, drive: Path, motions_file: Path, config: Config, out: Pa
     estimates = {"vo": res.T_enu_vo, "vo_nhc": res.T_enu_vo_nhc, **res.extra["gnss"].T_enu}
     fixes = res.extra["gnss_fixes"]
     rows = outage_metrics(res.timestamps, ds.reference.T_enu_cam0, estimates, fixes.outages)
-    plot_outage_errors(out / f"{name.replace(' ', '_')}.png", res.timestamps, ds.reference.T_enu_cam0, estimates, fixes.outages,
+    plot_outage_errors(out / f"{name.replace(' ', '_')}{suffix}.png", res.timestamps, ds.reference.T_enu_cam0, estimates, fixes.outages,
                        f"{name}: horizontal error through the GNSS outages")  # fmt: skip
     return {"case": name, "receiver": fixes.receiver, "fixes": len(fixes), "source": "from_reference" if config.gnss.from_reference else "gnss/",
             "rejected_by_gate": {k: v.rejected for k, v in res.extra["gnss"].logs.items()}, "outages": rows}  # fmt: skip
@@ -107,7 +107,8 @@ def verdicts(cases: list[dict]) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--sim-drives", type=Path, default=REPO / "drives", help="folder holding residential_N/ and gnss_tunnel/ renders")
+    ap.add_argument("--sim-drives", type=Path, nargs="+", default=[REPO / "drives"],
+                    help="folders holding the residential_N/ and gnss_tunnel/ renders (the first that has one serves)")
     ap.add_argument("--motions", type=Path, default=REPO / "runs" / "bench-sim", help="RUNS/<drive>/motions.npz of the cached drives")
     ap.add_argument("--kitti-motions", type=Path, default=REPO / "runs" / "bench-kitti")
     ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
@@ -115,19 +116,27 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=REPO / "results" / "gnss")
     ap.add_argument("--allow-vo", action="store_true", help="run the front end where no motions are kept (the tunnel: minutes)")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run (default: all found)")
+    ap.add_argument("--config", type=Path, default=None, help="a TOML configuration for the simulated cases (e.g. "
+                    "configs/sim_rear_axle.toml); raw 0039 keeps the defaults. [gnss] enabled is set")
+    ap.add_argument("--stem", default="outages", help="OUT/STEM.md and OUT/STEM.json (default outages)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    cfg = Config()
+    cfg = Config.from_toml(args.config) if args.config else Config()
     cfg.gnss.enabled = True
     cases, skipped = [], []
+    sfx = "" if args.stem == "outages" else f"_{args.stem}"
+    config_name = portable_path(args.config) if args.config else "defaults"
 
     def want(name: str) -> bool:
         return args.only is None or name in args.only
 
-    tunnel = args.sim_drives / "gnss_tunnel"
+    def render(name: str) -> Path:
+        return next((d / name for d in args.sim_drives if (d / name).is_dir()), args.sim_drives[0] / name)
+
+    tunnel = render("gnss_tunnel")
     if want("gnss_tunnel"):
         if tunnel.is_dir():
-            cases.append(run_case("gnss_tunnel", _drive_in(tunnel), args.work / "gnss_tunnel" / "motions.npz", cfg, args.out, args.allow_vo))
+            cases.append(run_case("gnss_tunnel", _drive_in(tunnel), args.work / "gnss_tunnel" / "motions.npz", cfg, args.out, args.allow_vo, sfx))
         else:
             skipped.append(f"gnss_tunnel: not rendered ({tunnel}; python -m sim scenarios/gnss_tunnel.toml --out {tunnel})")
     canyon = load_scenario(REPO / "scenarios" / "gnss_urban_canyon.toml")
@@ -136,19 +145,19 @@ def main(argv: list[str] | None = None) -> int:
     for name, base, spec, seed in sim_cases:
         if not want(name):
             continue
-        src = args.sim_drives / base
+        src = render(base)
         if not src.is_dir():
             skipped.append(f"{name}: no cached render {src}")
             continue
         if name == "gnss_urban_canyon":
             same_route(REPO / "scenarios" / "gnss_urban_canyon.toml", REPO / "scenarios" / "residential_1.toml")
         copy = gnss_copy(_drive_in(src), args.work / name, spec, seed)
-        cases.append(run_case(name, copy, args.motions / base / "motions.npz", cfg, args.out, False))
+        cases.append(run_case(name, copy, args.motions / base / "motions.npz", cfg, args.out, False, sfx))
     raw = args.kitti_root / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if want("raw 0039"):
         if raw.is_dir():
             kc = Config.from_dict({"gnss": {"enabled": True, "from_reference": "dgps", "outages": [[6.0, 16.0]]}})
-            cases.append(run_case("raw 0039", raw, args.kitti_motions / raw.name.removesuffix("_sync") / "motions.npz", kc, args.out, args.allow_vo))
+            cases.append(run_case("raw 0039", raw, args.kitti_motions / raw.name.removesuffix("_sync") / "motions.npz", kc, args.out, args.allow_vo, sfx))
         else:
             skipped.append(f"raw 0039: no KITTI extract at {raw}")
 
@@ -158,7 +167,8 @@ def main(argv: list[str] | None = None) -> int:
             "`vo_gnss` the filter with NHC disabled and GNSS, `vo_nhc_gnss` the filter with NHC and GNSS. Errors are "
             "horizontal, against the reference, at the last epoch before the first fix back (end) and the largest in "
             "the outage (max). raw 0039's GNSS is its own OXTS record plus DGPS noise: only its outage scores the "
-            "estimators with GNSS.", "", "## Targets (outages of 60 s)", ""]  # fmt: skip
+            "estimators with GNSS.", "", f"Configuration of the simulated cases: {config_name} (raw 0039: the defaults).", "",
+            "## Targets (outages of 60 s)", ""]  # fmt: skip
     text += verdicts(cases) or ["- no outage of 60 s in the cases run"]
     text += [""]
     for c in cases:
@@ -166,8 +176,9 @@ def main(argv: list[str] | None = None) -> int:
                                             f"rejected by the gate {c['rejected_by_gate']}")]  # fmt: skip
     if skipped:
         text += ["## Not run", ""] + [f"- {s}" for s in skipped] + [""]
-    write_text_atomic(args.out / "outages.json", json.dumps({"profile": "clean", "cases": cases, "skipped": skipped}, indent=2))
-    write_text_atomic(args.out / "outages.md", "\n".join(text))
+    write_text_atomic(args.out / f"{args.stem}.json", json.dumps({"profile": "clean", "config": config_name, "cases": cases,
+                                                                   "skipped": skipped}, indent=2))  # fmt: skip
+    write_text_atomic(args.out / f"{args.stem}.md", "\n".join(text))
     print("\n".join(text))
     return 0
 

@@ -311,3 +311,21 @@ def test_the_gnss_table_leaves_the_render_fingerprint_alone(tmp_path):
     assert sb.gnss is not None and sb.gnss.receiver == "standard" and sa.gnss is None
     sb.name = sa.name
     assert sa.fingerprint() == sb.fingerprint()
+
+
+def test_a_run_with_gnss_needs_a_stream_and_says_where_to_get_one(tmp_path):
+    from types import SimpleNamespace
+
+    from stereovo.gnss import drive_fixes
+
+    cfg = Config.from_dict({"gnss": {"enabled": True}})
+    bare = SimpleNamespace(root=tmp_path, gnss=None, oxts=None, timestamps=np.arange(5) * 0.1)
+    with pytest.raises(StereoVOError, match="no gnss/ folder.*from_reference"):
+        drive_fixes(bare, cfg)
+    odometry = Config.from_dict({"gnss": {"enabled": True, "from_reference": "dgps"}})
+    with pytest.raises(StereoVOError, match="OXTS record"):
+        drive_fixes(bare, odometry)
+    lla = np.column_stack([49.0 + np.arange(50) * 1e-5, np.full(50, 8.4), np.full(50, 115.0)])
+    raw = SimpleNamespace(root=tmp_path, gnss=None, oxts=np.column_stack([lla, np.zeros((50, 27))]), timestamps=np.arange(50) * 0.1)
+    made = drive_fixes(raw, Config.from_dict({"gnss": {"enabled": True, "from_reference": "dgps", "outages": [[1.5, 3.5]]}}))
+    assert made.t.tolist() == [0.0, 1.0, 4.0] and made.outages == [(1.5, 3.5)] and "reference" in made.source
