@@ -18,6 +18,7 @@ from typing import Any
 
 import numpy as np
 
+from sim.gnss import GNSSSpec, parse_gnss_table
 from sim.profile import SpeedLimits, TimingProfile, scripted_timing
 from sim.rig import KITTI_BASELINE, KITTI_FX, MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, RigSpec
 from sim.route import Route, RouteBuilder
@@ -82,6 +83,7 @@ class Scenario:
     kitti_root: Path | None = None
     #: the sensor/scene realism: a profile name and its overrides (sim.sensor; "clean": none)
     realism: dict[str, Any] = field(default_factory=lambda: {"profile": "clean"})
+    gnss: GNSSSpec | None = None  # [gnss]: a simulated receiver's stream beside the truth (sim/gnss.py)
 
     def rig(self, size: tuple[int, int] | None = None) -> RigSpec:
         w, h = size or self.size
@@ -90,8 +92,9 @@ class Scenario:
                        principal_point=c.principal_point)
 
     def fingerprint(self) -> str:
-        """Hash of everything that shapes the drive (not the expectations, not the file's path)."""
-        d = {k: v for k, v in asdict(self).items() if k not in ("source", "kitti_root")}
+        """Hash of everything that shapes the drive (not the expectations, not the file's path, not the
+        GNSS stream: it is drawn again from the truth on every run, so a [gnss] edit renders nothing)."""
+        d = {k: v for k, v in asdict(self).items() if k not in ("source", "kitti_root", "gnss")}
         # options added later leave the hash of a scenario that does not use them as it was (cached drives stay valid)
         if d["camera"]["principal_point"] is None:
             del d["camera"]["principal_point"]
@@ -216,7 +219,7 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise _err(path, f"not valid TOML ({exc})") from exc
     top = {"name", "description", "seed", "date", "drive", "rate_hz", "size", "frames", "start_heading_deg",
-           "georef", "speed", "route", "world", "camera", "traffic", "lighting", "vehicle", "realism"}  # fmt: skip
+           "georef", "speed", "route", "world", "camera", "traffic", "lighting", "vehicle", "realism", "gnss"}  # fmt: skip
     unknown = set(data) - top - IGNORED_TABLES
     if unknown:
         raise _err(path, f"unknown keys or tables {sorted(unknown)}")
@@ -321,6 +324,8 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
             sc.realism = check_realism_table(_table(data, "realism", path, None))
         except ValueError as exc:
             raise _err(path, str(exc)) from exc
+    if "gnss" in data:
+        sc.gnss = parse_gnss_table(data["gnss"], lambda msg: _err(path, msg))
     return sc
 
 

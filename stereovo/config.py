@@ -173,13 +173,32 @@ class MountYawConfig:
 
 @dataclass
 class GNSSConfig:
-    """Beyond the paper: GNSS position updates where the drive has a GNSS stream (stereovo/gnss.py)."""
+    """Beyond the paper: GNSS position updates where the drive has a GNSS stream (issue 17, stereovo/gnss.py)."""
 
     enabled: bool = False
-    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)  # camera 0 -> antenna, camera frame (m)
-    gate_chi2: float = 16.27  # 99.9 % of chi-square(3): an innovation beyond it is rejected (multipath)
-    sigma_scale: float = 1.0  # multiplies the fix's reported accuracy
-    min_sigma: float = 0.01  # m, floor of each axis' sigma
+    # camera 0 -> antenna in the camera frame (m; x right, y down, z forward), used where
+    # lever_arm_source = "config"; "calibration" (default) takes the OXTS unit's origin from the
+    # drive's calibration (T_cam0_imu), which is the point the fixes describe (sim/gnss.py)
+    lever_arm: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lever_arm_source: Literal["calibration", "config"] = "calibration"
+    # chi-square threshold on the NIS of a 3-D fix; above it the fix is rejected (99.9 % of
+    # chi-square(3): a good fix is rejected once in a thousand, a multipath jump of 5 sigma is not let in)
+    gate_chi2: float = 16.27
+    gate: bool = True  # False: every fix applied (the gate's mutant in tests/test_gnss.py)
+    # s: after this long without an applied fix (an outage, or every fix rejected), fixes are applied
+    # ungated until one passes the gate again: the filter's P does not grow with VO's real drift, so
+    # the first fixes after an outage would fail the gate, and a multipath jump lasts seconds
+    gate_reset_s: float = 10.0  # above the 2-8 s of the simulated multipath jumps (sim/gnss.py)
+    sigma_scale: float = 1.0  # the receiver's reported sigmas times this
+    min_sigma: float = 0.01  # m, floor of each ENU sigma
+    max_time_offset: float = 0.005  # s: a fix applies at the epoch whose end time is this close to it
+    # A real drive without a gnss/ folder (KITTI raw): a stream made from the reference with this
+    # receiver's noise ("rtk", "dgps", "standard"; "" = none), at reference_rate_hz, with seed
+    # reference_seed, and no fix inside the windows of `outages` (s from the first frame)
+    from_reference: Literal["", "rtk", "dgps", "standard"] = ""
+    reference_rate_hz: float = 1.0
+    reference_seed: int = 0
+    outages: tuple = field(default=(), metadata={"windows": True})  # [[t0, t1], ...] seconds
 
 
 #: Smallest allowed value of a numeric key, and whether the bound itself is allowed; checked when a
@@ -208,6 +227,8 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("zupt", "speed"): (0.0, True), ("zupt", "chi2"): (0.0, False), ("zupt", "sigma"): (0.0, False),
     ("mount_yaw", "sigma"): (0.0, True), ("mount_yaw", "q"): (0.0, True), ("mount_yaw", "min_speed"): (0.0, True),
     ("gnss", "gate_chi2"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
+    ("gnss", "gate_reset_s"): (0.0, False), ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
+    ("gnss", "reference_seed"): (0, True),
 }  # fmt: skip
 #: Keys that moved to their own section, for a clear error on an older configuration file.
 MOVED: dict[tuple[str, str], tuple[str, str]] = {
@@ -234,7 +255,7 @@ def _check_value(source: str, section: str, key: str, value: Any, allowed: tuple
     where = f"{source}: [{section}] {key}"
     if isinstance(value, float) and not math.isfinite(value) and not (infinite and not math.isnan(value)):
         raise StereoVOError(f"{where} must be a finite number, got {value}")
-    if isinstance(value, tuple) and not all(math.isfinite(v) for v in value):
+    if isinstance(value, tuple) and not all(math.isfinite(v) for w in value for v in (w if isinstance(w, tuple) else (w,))):
         raise StereoVOError(f"{where} must hold finite numbers, got {list(value)}")
     if (section, key) in LIMITS:
         lo, inclusive = LIMITS[(section, key)]
@@ -243,6 +264,20 @@ def _check_value(source: str, section: str, key: str, value: Any, allowed: tuple
     if allowed is not None and value not in allowed:
         have = " or ".join(repr(c) for c in allowed)
         raise StereoVOError(f"{where} must be {have}, got {value!r}")
+
+
+def _windows(source: str, section: str, key: str, value: Any) -> tuple[tuple[float, float], ...]:
+    """A list of [start, end] pairs with 0 <= start < end, sorted."""
+    where = f"{source}: [{section}] {key}"
+    if not isinstance(value, (list, tuple)):
+        raise StereoVOError(f"{where} must be a list of [start, end] pairs")
+    out = []
+    for i, w in enumerate(value):
+        ok = isinstance(w, (list, tuple)) and len(w) == 2 and all(isinstance(x, (int, float)) and not isinstance(x, bool) and math.isfinite(x) for x in w)
+        if not ok or not 0 <= w[0] < w[1]:
+            raise StereoVOError(f"{where}[{i}] = {w!r} must be [start, end] with 0 <= start < end")
+        out.append((float(w[0]), float(w[1])))
+    return tuple(sorted(out))
 
 
 @dataclass
@@ -282,6 +317,9 @@ class Config:
                     value = type(default)(value)
                 if isinstance(default, str) and not isinstance(value, str):
                     raise StereoVOError(f"{source}: [{section}] {key} must be a string")
+                if fields[key].metadata.get("windows"):  # time windows, e.g. [gnss] outages = [[t0, t1], ...]
+                    setattr(target, key, _windows(source, section, key, value))
+                    continue
                 if isinstance(default, tuple):  # fixed-length vectors, e.g. [nhc] lever_arm
                     ok = isinstance(value, (list, tuple)) and len(value) == len(default)
                     if not ok or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value):
