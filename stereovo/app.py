@@ -29,6 +29,27 @@ def load_config(path: Optional[Path]):
     return Config.from_toml(path) if path is not None else Config()
 
 
+def simulate_drive(scenario: Path, out: Path, frames: Optional[int] = None, size: Optional[tuple[int, int]] = None,
+                   seed: Optional[int] = None, progress: bool = True, kitti_root: Optional[Path] = None,
+                   realism: Optional[str] = None, what: str = "the simulator") -> tuple[Path, int]:
+    """Simulate a scenario with the MuJoCo testbench (resumable); the drive folder and its frame count.
+    Every failure, MuJoCo's GL backend refusing to start included, is one StereoVOError."""
+    import os
+
+    try:
+        from sim.drive import SimulationError, simulate
+    except ImportError as exc:  # mujoco is an optional dependency of the estimator
+        raise StereoVOError(f"{what} needs MuJoCo: pip install 'stereovo[sim]' ({exc})") from exc
+    except (RuntimeError, OSError) as exc:  # MuJoCo refuses its GL backend at import (MUJOCO_GL=bogus)
+        gl = os.environ.get("MUJOCO_GL")
+        raise StereoVOError(f"MuJoCo cannot start with MUJOCO_GL={gl!r} ({exc}); use egl or osmesa, or unset MUJOCO_GL") from exc
+    try:
+        drive = simulate(scenario, out, frames=frames, size=size, seed=seed, progress=progress, kitti_root=kitti_root, realism=realism)
+    except (SimulationError, ValueError, FileNotFoundError) as exc:
+        raise StereoVOError(str(exc)) from exc
+    return Path(drive), len(list((Path(drive) / "image_00" / "data").glob("*.png")))
+
+
 def default_out(name: str) -> Path:
     """runs/NAME-<date>-<time>: where a command writes when no --out is given."""
     return Path("runs") / f"{name}-{_dt.datetime.now():%Y%m%d-%H%M%S}"

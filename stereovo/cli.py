@@ -12,7 +12,7 @@ from rich.markup import escape
 from rich.text import Text
 
 from stereovo.app import default_out as _default_out
-from stereovo.app import run_drive
+from stereovo.app import run_drive, simulate_drive
 from stereovo.errors import StereoVOError
 
 app = typer.Typer(
@@ -87,18 +87,6 @@ def _parse_size(size: str) -> tuple[int, int]:
     return w, h
 
 
-def _simulator(what: str):
-    """``(sim.drive.simulate, SimulationError)``, or one line saying why MuJoCo cannot start."""
-    try:
-        from sim.drive import SimulationError, simulate as sim_simulate
-    except ImportError as exc:  # mujoco is an optional dependency of the estimator
-        _fail(StereoVOError(f"{what} needs MuJoCo: pip install 'stereovo[sim]' ({exc})"))
-    except (RuntimeError, OSError) as exc:  # MuJoCo refuses its GL backend at import (MUJOCO_GL=bogus)
-        gl = os.environ.get("MUJOCO_GL")
-        _fail(StereoVOError(f"MuJoCo cannot start with MUJOCO_GL={gl!r} ({exc}); use egl or osmesa, or unset MUJOCO_GL"))
-    return sim_simulate, SimulationError
-
-
 @app.command()
 def simulate(
     scenario: Path = typer.Argument(..., help="scenario file (TOML), e.g. scenarios/straight_200m.toml"),
@@ -112,13 +100,12 @@ def simulate(
 ) -> None:
     """Simulate a drive with the MuJoCo testbench, written in KITTI raw layout (resumable)."""
     wh = None if size is None else _parse_size(size)
-    sim_simulate, SimulationError = _simulator("the simulator")
     try:
-        drive = sim_simulate(scenario, out, frames=frames, size=wh, seed=seed, progress=progress, kitti_root=kitti_root, realism=realism)
-    except (StereoVOError, SimulationError, ValueError, FileNotFoundError) as exc:
+        drive, n_written = simulate_drive(scenario, out, frames=frames, size=wh, seed=seed, progress=progress,
+                                          kitti_root=kitti_root, realism=realism)  # fmt: skip
+    except StereoVOError as exc:
         _fail(exc)
     console.print(f"drive written to {escape(str(drive))}")
-    n_written = len(sorted((Path(drive) / "image_00" / "data").glob("*.png")))
     if frames is not None and n_written > frames:  # simulate never deletes frames already rendered
         console.print(f"note: --frames {frames}, but the drive already held {n_written} frames; all {n_written} are kept")
 
@@ -130,13 +117,12 @@ def demo(
     frames: Optional[int] = typer.Option(None, help="limit the drive to this many frames"),
 ) -> None:
     """Simulate a short residential drive, run VO and VO+NHC, print the table and write the figures."""
-    sim_simulate, SimulationError = _simulator("the demo")
     console.print(f"[bold]1/2 simulating[/] {escape(scenario.name)} (cached in {escape(str(out / 'drive'))})")
     try:
-        drive = sim_simulate(scenario, out / "drive", frames=frames, progress=True)
+        drive, _ = simulate_drive(scenario, out / "drive", frames=frames, progress=True, what="the demo")
         console.print("[bold]2/2 estimating[/] VO and VO+NHC")
         run_drive(drive, out / "results", title=f"demo: {scenario.stem}")
-    except (StereoVOError, SimulationError, ValueError) as exc:
+    except StereoVOError as exc:
         _fail(exc)
 
 
