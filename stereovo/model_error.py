@@ -63,10 +63,16 @@ class ModelErrorEstimate:
         self.min_epochs = int(min_epochs)
         self._y: deque[float] = deque(maxlen=int(window))
         self._S0: deque[float] = deque(maxlen=int(window))
+        self._sigma: float | None = None  # sigma_v of the samples as they are (None: to be computed)
 
     @property
     def lateral_velocity_sigma(self) -> float:
         """sigma_v (m/s): VO's lateral-velocity error beyond what R_pnp says; 0 until min_epochs."""
+        if self._sigma is None:  # the medians only when a sample came in (the floor is asked every epoch)
+            self._sigma = self._estimate()
+        return self._sigma
+
+    def _estimate(self) -> float:
         if len(self._y) < self.min_epochs:
             return 0.0
         y = np.asarray(self._y)
@@ -86,3 +92,4 @@ class ModelErrorEstimate:
         if np.isfinite(innovation) and np.isfinite(S0):
             self._y.append(float(innovation))
             self._S0.append(float(S0))
+            self._sigma = None
