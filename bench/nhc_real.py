@@ -24,6 +24,7 @@ Writes results/kitti/nhc_real.md and nhc_real.json.
 from __future__ import annotations
 
 import copy
+import os
 from pathlib import Path
 
 from bench.extracts import argument_parser, extract_paths, scenario_drives, write_results
@@ -80,6 +81,24 @@ def drive_row(path: Path, kitti: bool) -> dict:
     return row
 
 
+def twin_drives(kitti_root: Path) -> dict[str, Path]:
+    """The digital twins of the real extracts (bench/fidelity.py's, rendered and cached there), clean
+    and with the kitti realism profile: does the KITTI-like world reproduce what NHC does on the road?"""
+    try:
+        import sim.gl  # noqa: F401  (MuJoCo and an off-screen GL context)
+    except ImportError:  # no MuJoCo: the real extracts and the cached scenario drives only
+        return {}
+    from bench.fidelity import DRIVES, render_twin
+
+    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "fidelity"
+    labels = {"raw0039": "raw 0039", "raw0005": "raw 0005", "odo00": "odometry 00 (frames 0-99)"}
+    out = {}
+    for key, (_, _, scenario) in DRIVES.items():
+        for profile in ("clean", "kitti"):
+            out[f"twin {labels[key]}, {profile}"] = render_twin(scenario, profile, kitti_root, cache)
+    return out
+
+
 def markdown(rows: dict[str, dict]) -> str:
     names = list(configurations())
     out = ["# NHC on real and simulated drives: VO+NHC horizontal RMS over VO's", "",
@@ -97,11 +116,12 @@ def main(argv: list[str] | None = None) -> None:
     drives = extract_paths(args.kitti_root)
     if not drives:
         raise SystemExit(f"no KITTI extract under {args.kitti_root}")
+    drives.update(twin_drives(args.kitti_root))
     drives.update(scenario_drives())
     rows = {}
     for name, path in drives.items():
         print(f"{name}: {path}")
-        rows[name] = drive_row(path, kitti=not name.startswith("sim "))
+        rows[name] = drive_row(path, kitti=not name.startswith(("sim ", "twin ")))
     write_results(args.out, "nhc_real", rows, markdown(rows))
 
 
