@@ -95,7 +95,20 @@ def extract_statistics(ds, motions, libviso2_poses: np.ndarray) -> dict[str, dic
         out["ours vs OXTS rates"] = motion_error_statistics(ours, rates, cov)
         out["libviso2 vs OXTS rates"] = motion_error_statistics(lib, rates)
         out["pose increments vs OXTS rates"] = motion_error_statistics(ref, rates)
+    pairs = {"ours vs pose increments": (ours, ref), "libviso2 vs pose increments": (lib, ref), "ours vs libviso2": (ours, lib)}
+    if "ours vs OXTS rates" in out:
+        pairs |= {"ours vs OXTS rates": (ours, rates), "libviso2 vs OXTS rates": (lib, rates), "pose increments vs OXTS rates": (ref, rates)}
+    for name, (est, against) in pairs.items():
+        out[name]["yaw_fit"] = yaw_rate_fit(est, against)
     return out
+
+
+def yaw_rate_fit(est: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
+    """(slope, intercept in rad/s) of the estimator's yaw rate regressed on the reference's: a rotation
+    scale error shows in the slope (it biases turns), an offset in the intercept (a drift on straights)."""
+    ok = np.isfinite(est[:, 4]) & np.isfinite(ref[:, 4])
+    slope, intercept = np.polyfit(ref[ok, 4], est[ok, 4], 1)
+    return float(slope), float(intercept)
 
 
 def _plain(stats: dict) -> dict:
@@ -135,6 +148,8 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
             cells.append(f"{k * comps['ours vs pose increments'][q]['claimed_sigma']:.2f}")
             lines.append(f"| {name} ({unit}) | " + " | ".join(cells) + " |")
         lines.append("| epochs | " + " | ".join(str(s["n"]) for s in comps.values()) + " | |")
+        lines.append("| yaw rate regressed on the reference's: slope, intercept (mrad/s) | "
+                     + " | ".join(f"{s['yaw_fit'][0]:.4f}, {1e3 * s['yaw_fit'][1]:+.2f}" for s in comps.values()) + " | |")  # fmt: skip
         lines.append("| corr(lateral error, yaw-rate error), measured | "
                      + " | ".join(f"{s['corr_lateral_yaw']:+.2f}" for s in comps.values()) + " | |")  # fmt: skip
         lines.append("| the same as R_pnp claims it (mean over epochs, A R_pnp A^T) | "
