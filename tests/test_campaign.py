@@ -66,7 +66,9 @@ def test_the_repository_campaigns_load():
 
     gain = load_campaign(REPO / "campaigns" / "nhc_gain.toml")
     suite = {"straight_200m", "turn_90", "s_curve", "roundabout", "stop_and_go", "u_turn", "hill", "misaligned_mount"}
-    assert {d.scenario for d in gain.drives} == suite and len(gain.drives) == len(suite) * MIN_PAIRS
+    profiles = {"clean", "kitti"}  # the clean world and the KITTI-like sensor
+    assert {d.scenario for d in gain.drives} == suite and len(gain.drives) == len(suite) * MIN_PAIRS * len(profiles)
+    assert {d.profile for d in gain.drives} == profiles
     assert [c.name for c in gain.configs] == ["default", "rear_axle"]
     long = load_campaign(REPO / "campaigns" / "long_routes.toml")
     assert {d.scenario for d in long.drives} == {"residential_1", "residential_2", "residential_3"}
