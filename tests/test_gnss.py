@@ -19,10 +19,7 @@ from hypothesis import strategies as st
 from sim.gnss import RECEIVERS, GNSSSpec, add_gnss, parse_gnss_table, simulate_receiver
 from stereovo.config import Config
 from stereovo.datasets.gnss import RECEIVER_NOISE, GNSSFixes, from_reference, read_gnss_folder
-from stereovo.ekf import Measurement
 from stereovo.errors import DatasetError, StereoVOError
-from stereovo.filter import VONHCFilter
-from stereovo.nhc import NHCUpdate
 from stereovo.geodesy import ecef_to_lla
 from stereovo.gnss import VO_GNSS, VO_NHC_GNSS, GNSSPosition, run_gnss_estimators
 from stereovo.outages import outage_metrics
@@ -215,18 +212,6 @@ def test_gnss_only_with_vo_off_fails_loudly():
 
 
 # ---- an outage on a straight: VO+NHC drifts no more than VO (property, with a mutant) ----------
-class FlippedNHC(NHCUpdate):
-    """Mutant: the NHC innovation with the wrong sign (as tests/test_nhc_properties.py)."""
-
-    def measurement(self, ctx):
-        m = super().measurement(ctx)
-        return None if m is None else Measurement(-m.z, m.H, m.R, m.name)
-
-
-class FlippedNHCFilter(VONHCFilter):
-    nhc_model = FlippedNHC
-
-
 OUTAGE_START = 20.0  # s of GNSS before the outage, which lasts to the end of the straight
 
 
@@ -276,10 +261,11 @@ def test_in_an_outage_on_a_straight_vo_nhc_drifts_no_more_than_vo(p):
     assert nhc <= vo
 
 
-def test_the_outage_property_catches_a_flipped_nhc():
-    """The mutant breaks the property on some straight (hypothesis finds one)."""
+def test_the_outage_property_catches_a_flipped_nhc(flipped_nhc_filter):
+    """The mutant (the NHC innovation with the wrong sign, tests/conftest.py) breaks the property on
+    some straight (hypothesis finds one)."""
     def broken(p: dict) -> bool:
-        vo, nhc = outage_drift(p, FlippedNHCFilter)
+        vo, nhc = outage_drift(p, flipped_nhc_filter)
         return nhc > vo
 
     found = find(OUTAGE_CASES.filter(lambda p: abs(p["bias"]) > 1.0), broken,
