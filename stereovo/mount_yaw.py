@@ -25,16 +25,12 @@ from stereovo.nhc import MOUNT
 from stereovo.types import Motion
 
 
-def check_mount_yaw_config(cfg: MountYawConfig) -> None:
-    """Refuse mount-yaw settings the filter cannot use, naming the key."""
-    values = {"value": cfg.value, "sigma": cfg.sigma, "q": cfg.q, "min_speed": cfg.min_speed}
-    for key, value in values.items():
-        if not np.isfinite(value):
-            raise StereoVOError(f"[mount_yaw] {key} must be a finite number, got {value}")
+def check_mount_yaw_config(config: Config) -> None:
+    """Refuse mount-yaw settings the bank cannot use, naming the key: every key's own check
+    (:meth:`Config.check`), and a prior that leaves delta free to be estimated."""
+    cfg = config.check().mount_yaw
     if cfg.estimate and cfg.sigma <= 0.0:
         raise StereoVOError(f"[mount_yaw] sigma must be positive to estimate the mount yaw, got {cfg.sigma}")
-    if cfg.q < 0.0 or cfg.min_speed < 0.0:
-        raise StereoVOError("[mount_yaw] q and min_speed must not be negative")
 
 
 class MountYawEKF(ErrorStateEKF):
@@ -135,7 +131,7 @@ class MountYawBank:
     def __init__(self, T_ecef_cam0: np.ndarray, config: Config, v_c0, omega0, extra_measurements, filter_cls: type):
         """``filter_cls``: stereovo.filter.VONHCFilter or a subclass (this module builds on that one,
         which builds the bank in ``make_filter``: it is passed in, not imported)."""
-        check_mount_yaw_config(config.mount_yaw)
+        check_mount_yaw_config(config)
         self.config = config
         fixed_cfg = copy.deepcopy(config)
         fixed_cfg.mount_yaw.estimate = False

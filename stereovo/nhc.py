@@ -28,7 +28,6 @@ import numpy as np
 
 from stereovo.config import MountYawConfig, NHCConfig
 from stereovo.ekf import DIM_X, H_VO, RATE, VEL, Measurement, UpdateResult
-from stereovo.errors import StereoVOError
 from stereovo.geometry import skew
 from stereovo.measurement import UpdateContext
 from stereovo.model_error import ModelErrorEstimate
@@ -124,8 +123,6 @@ class NHCUpdate:
 
     def __init__(self, cfg: NHCConfig, vo: VOUpdate, model_error: ModelErrorEstimate | None = None,
                  estimated: MountYawConfig | None = None):  # fmt: skip
-        if cfg.gate_window < 1:
-            raise StereoVOError(f"[nhc] gate_window must be at least 1, got {cfg.gate_window}")
         self.cfg, self.vo, self.model_error, self.estimated = cfg, vo, model_error, estimated
         self._recent_yaw_rates: deque[float] = deque(maxlen=cfg.gate_window)
         self._last: Measurement | None = None
