@@ -34,6 +34,7 @@ from stereovo.config import Config, GNSSConfig
 from stereovo.datasets.gnss import GNSSFixes
 from stereovo.ekf import ATT, DIM_X, POS, Measurement, UpdateResult
 from stereovo.errors import StereoVOError
+from stereovo.filter import VONHCFilter, make_filter
 from stereovo.geodesy import R_ecef_enu, T_ecef_enu
 from stereovo.geometry import inv_T, skew
 from stereovo.measurement import UpdateContext
@@ -115,15 +116,6 @@ class GNSSPosition:
 
 
 # ---- running the filter with GNSS ---------------------------------------------------------------
-def make_gnss_filter(T_ecef_cam0: np.ndarray, config: Config, v_c0=None, omega0=None, extra_measurements=(), filter_cls=None):
-    """The filter with ``extra_measurements`` applied at their stage (stereovo.filter.make_filter);
-    ``filter_cls``: a VONHCFilter subclass (the tests' mutants)."""
-    from stereovo.filter import VONHCFilter, make_filter
-
-    return make_filter(T_ecef_cam0, config, v_c0=v_c0, omega0=omega0, extra_measurements=tuple(extra_measurements),
-                       filter_cls=filter_cls or VONHCFilter)  # fmt: skip
-
-
 def check_vo_for_gnss(motions: list[Motion]) -> None:
     """GNSS corrects VO's drift; it cannot stand in for VO. A stream without one OK motion is
     refused: the filter would coast on its initial speed between fixes and invent a path."""
@@ -167,7 +159,7 @@ def run_gnss_estimators(motions: list[Motion], T_enu_cam0_start: np.ndarray, lla
         cfg = copy.deepcopy(config)
         cfg.nhc.enabled = nhc and config.nhc.enabled  # VO+GNSS: the filter with NHC disabled
         model = (model_cls or GNSSPosition)(fixes, lever_arm_c, cfg.gnss)
-        flt = make_gnss_filter(T_ecef_enu0 @ T_enu_cam0_start, cfg, v_c0=v0, omega0=w0, extra_measurements=(model,), filter_cls=filter_cls)
+        flt = make_filter(T_ecef_enu0 @ T_enu_cam0_start, cfg, v0, w0, extra_measurements=(model,), filter_cls=filter_cls or VONHCFilter)
         T = [np.asarray(T_enu_cam0_start, dtype=float).copy()]
         for m in motions[1:]:
             T.append(inv_T(T_ecef_enu0) @ flt.step(m).T_ecef_cam0)
