@@ -225,21 +225,31 @@ def _exact_fixes(drive, outages) -> GNSSFixes:
     return replace(f, lla=ecef_to_lla(drive.reference.T_ecef_cam0[k, :3, 3]))
 
 
+OUTAGE_DRAWS = 6  # independent VO noise draws per example, each an antithetic quadruple
+
+
 def outage_drift(p: dict, filter_cls=None) -> tuple[float, float]:
-    """Mean-square horizontal drift over the outage (the error's change since the last fix; the
-    antithetic quadruple of one VO noise draw, as tests/test_nhc_properties.py explains), of
-    VO+GNSS and VO+NHC+GNSS: RMS over the four."""
-    noise = VONoise(sigma_px=p["sigma_px"], rho=p["rho"], lateral_bias_sigmas=p["bias"], seed=p["seed"])
+    """Mean-square horizontal drift over the outage (the error's change since the last fix), of
+    VO+GNSS and VO+NHC+GNSS: RMS over OUTAGE_DRAWS noise draws, each its antithetic quadruple
+    (tests/test_nhc_properties.py explains it). The claim is about the expected drift: an exactly
+    modelled extra measurement cannot raise the filter's mean-square error, but one noise draw can
+    come out a few per cent worse (1 example in about 30 did, ratios up to 1.016, with no bias and no
+    correlation; with 3 draws 1 in 80, 1.0003), so the property compares the mean square of 6 draws:
+    on the hardest examples found, resampling 30 draws puts a 6-draw ensemble above VO 1 time in
+    10,000 (3 draws: 1 in 130), where the expected ratio is 0.70-0.88."""
     ms = {VO_GNSS: [], VO_NHC_GNSS: []}
-    for n in antithetic_quadruple(noise):
-        d = make_drive([straight(p["length"], p["speed"])], n)
-        t = np.array([m.t for m in d.motions])
-        run = _run(d, _exact_fixes(d, [(OUTAGE_START, t[-1] + 1.0)]), filter_cls=filter_cls)
-        inside = np.flatnonzero(t >= OUTAGE_START)
-        k0 = inside[0] - 1  # the epoch of the last fix
-        for name in ms:  # the drift: the horizontal error vector's change since the last fix
-            e = run.T_enu[name][:, :2, 3] - d.reference.T_enu_cam0[:, :2, 3]
-            ms[name].append(np.mean(np.sum((e[inside] - e[k0]) ** 2, axis=1)))
+    for draw in range(OUTAGE_DRAWS):
+        noise = VONoise(sigma_px=p["sigma_px"], rho=p["rho"], lateral_bias_sigmas=p["bias"],
+                        seed=(p["seed"] + draw) % 2**32)  # fmt: skip
+        for n in antithetic_quadruple(noise):
+            d = make_drive([straight(p["length"], p["speed"])], n)
+            t = np.array([m.t for m in d.motions])
+            run = _run(d, _exact_fixes(d, [(OUTAGE_START, t[-1] + 1.0)]), filter_cls=filter_cls)
+            inside = np.flatnonzero(t >= OUTAGE_START)
+            k0 = inside[0] - 1  # the epoch of the last fix
+            for name in ms:  # the drift: the horizontal error vector's change since the last fix
+                e = run.T_enu[name][:, :2, 3] - d.reference.T_enu_cam0[:, :2, 3]
+                ms[name].append(np.mean(np.sum((e[inside] - e[k0]) ** 2, axis=1)))
     return float(np.sqrt(np.mean(ms[VO_GNSS]))), float(np.sqrt(np.mean(ms[VO_NHC_GNSS])))
 
 
@@ -253,7 +263,7 @@ OUTAGE_CASES = st.fixed_dictionaries({
 }).map(lambda p: {**p, "length": p["speed"] * (OUTAGE_START + 5.0 + 20.0 * p["length"])})  # fmt: skip
 
 
-@settings(max_examples=4, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None,
+@settings(max_examples=3, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None,
           phases=[Phase.explicit, Phase.generate])  # no shrinking: one example costs seconds
 @given(OUTAGE_CASES)
 def test_in_an_outage_on_a_straight_vo_nhc_drifts_no_more_than_vo(p):
