@@ -89,7 +89,7 @@ def reestimate(data: dict, stereo_rows: str) -> dict:
     rate_err, p_err, sig, corr = [], [], [], []
     last = None
     for e in data["epochs"]:
-        X_p, obs, prev = vo.observations(e["tracks"])
+        X_p, obs, prev, _ = vo.observations(e["tracks"])
         r = est.estimate(X_p, obs, last, prev)
         if isinstance(r, str):
             last = None

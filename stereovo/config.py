@@ -74,6 +74,16 @@ class MotionConfig:
     stereo_rows: Literal["left", "separate"] = "left"
     max_depth: float = 80.0  # m; points farther away carry little translation
     seed: int = 0  # RANSAC random generator seed (runs are reproducible)
+    # the pair's unknown disparity offset (px; stereo/disparity_offset.py): a right camera yawed by psi
+    # against its calibration shifts the right image by fx * psi. Estimated online from the
+    # reprojection residuals (no reference needed); on the KITTI extracts it finds +0.09 / -0.28 /
+    # +0.04 px (raw 0039 / 0005, odometry 00) and cuts VO's horizontal RMS by 10 / 18 / 0 %, on the
+    # simulated twins (exact calibration) it stays within 0.02 px of zero
+    # (results/kitti/disparity_offset.md). disparity_offset: the start value, or the fixed one.
+    estimate_disparity_offset: bool = True
+    disparity_offset: float = 0.0  # px, added to every right-image column
+    disparity_offset_prior_epochs: float = 10.0  # weight of the start value, in epochs' information
+    disparity_offset_step: float = 0.1  # px, central-difference step of the residual curvature
 
 
 @dataclass
@@ -218,6 +228,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("motion", "inlier_threshold"): (0.0, False), ("motion", "gn_iterations"): (1, True),
     ("motion", "gn_sample_iterations"): (1, True), ("motion", "min_inliers"): (1, True),
     ("motion", "max_depth"): (0.0, False), ("motion", "seed"): (0, True),
+    ("motion", "disparity_offset_prior_epochs"): (0.0, True), ("motion", "disparity_offset_step"): (0.0, False),
     ("filter", "q_velocity"): (0.0, True), ("filter", "q_angular_rate"): (0.0, True),
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),

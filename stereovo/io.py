@@ -270,6 +270,7 @@ def save_motions(path: Path, motions: list[Motion]) -> None:
         inliers=np.array([m.inliers for m in motions]), tracks=np.array([m.tracks for m in motions]),
         residual_rms=np.array([m.residual_rms for m in motions]),
         status=np.array([m.status.value for m in motions]), message=np.array([m.message for m in motions]),
+        disparity_offset=np.array([m.disparity_offset for m in motions]),
     )  # fmt: skip
 
 
@@ -277,10 +278,12 @@ def load_motions(path: Path) -> list[Motion]:
     """The motion stream :func:`save_motions` wrote; a StereoVOError naming the file if it cannot be read."""
     try:
         z = np.load(path, allow_pickle=False)
+        offset = z["disparity_offset"] if "disparity_offset" in z.files else np.zeros(len(z["index"]))  # older files
         return [
             Motion(int(z["index"][i]), float(z["t"][i]), float(z["dt"][i]), z["angles"][i].copy(), z["T"][i].copy(),
                    None if np.isnan(z["R_pnp"][i]).any() else z["R_pnp"][i].copy(), int(z["inliers"][i]),
-                   int(z["tracks"][i]), float(z["residual_rms"][i]), MotionStatus(str(z["status"][i])), str(z["message"][i]))
+                   int(z["tracks"][i]), float(z["residual_rms"][i]), MotionStatus(str(z["status"][i])), str(z["message"][i]),
+                   float(offset[i]))
             for i in range(len(z["index"]))
         ]  # fmt: skip
     except (OSError, KeyError, ValueError) as exc:

@@ -9,6 +9,7 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.config import Config
+from stereovo.disparity_offset import DisparityOffsetEstimate, ssr_slope_curvature, stereo_observations
 from stereovo.geometry import inv_T
 from stereovo.motion import MotionEstimator, motion_from_estimate
 from stereovo.tracking import StereoTracker, StereoTracks
@@ -39,14 +40,25 @@ class StereoOdometry:
         self._t_prev: float | None = None
         self._last_params: np.ndarray | None = None
         self.last_tracks: StereoTracks | None = None
+        mc = self.config.motion
+        self.disparity_offset = DisparityOffsetEstimate(mc.disparity_offset_prior_epochs, mc.disparity_offset)
 
-    def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Previous-frame points (triangulated, eq. 2 inverted), current (uL, vL, uR, vR), previous (uL, vL, uR)."""
-        X_p = self.rig.triangulate(tracks.prev_left, tracks.prev_right[:, 0])
-        obs = np.concatenate([tracks.cur_left, tracks.cur_right], axis=1).astype(float)
-        prev = np.concatenate([tracks.prev_left, tracks.prev_right[:, :1]], axis=1).astype(float)
-        keep = (X_p[:, 2] > 0.5) & (X_p[:, 2] < self.config.motion.max_depth)
-        return X_p[keep], obs[keep], prev[keep]
+    def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """Previous-frame points (triangulated, eq. 2 inverted, the disparity offset undone), current
+        (uL, vL, uR, vR), previous (uL, vL, uR), and which tracks they are (indices into ``tracks``)."""
+        X_p, obs, prev = stereo_observations(tracks.prev_left, tracks.prev_right[:, 0], tracks.cur_left,
+                                             tracks.cur_right, self.rig, self.disparity_offset.delta)  # fmt: skip
+        keep = np.flatnonzero((X_p[:, 2] > 0.5) & (X_p[:, 2] < self.config.motion.max_depth))
+        return X_p[keep], obs[keep], prev[keep], keep
+
+    def _update_disparity_offset(self, tracks: StereoTracks, which: np.ndarray, motion: Motion) -> None:
+        """One epoch's residual slope and curvature in the offset, on its inliers (disparity_offset.py)."""
+        mc = self.config.motion
+        i = which
+        b, a = ssr_slope_curvature(np.concatenate([motion.angles, motion.T]), tracks.prev_left[i], tracks.prev_right[i, 0],
+                                   tracks.cur_left[i], tracks.cur_right[i], self.rig, self.disparity_offset.delta,
+                                   mc.disparity_offset_step, motion.residual_rms, mc.stereo_rows, mc.weighting)  # fmt: skip
+        self.disparity_offset.add(b, a)
 
     def blank_reason(self, frame: StereoFrame) -> str | None:
         """Why a frame cannot be tracked (a uniform image), naming the file, or None."""
@@ -64,7 +76,7 @@ class StereoOdometry:
             return None
         from stereovo.motion import predict
 
-        X_p = self.rig.triangulate(feats.left, feats.right[:, 0])
+        X_p = self.rig.triangulate(feats.left, feats.right[:, 0] + self.disparity_offset.delta)
         with np.errstate(all="ignore"):
             uv = predict(self._last_params, X_p, self.rig, jacobian=False)[0][:, :2]
         bad = ~np.isfinite(uv).all(axis=1) | (X_p[:, 2] <= 0.5)
@@ -83,17 +95,25 @@ class StereoOdometry:
             return self.skip(frame.index, frame.t, reason)
         tracks = self.tracker.process(frame.left, frame.right, self._predict_left())
         self.last_tracks = tracks
+        return self.motion_from_tracks(tracks, frame.index, frame.t)
+
+    def motion_from_tracks(self, tracks: StereoTracks, index: int, t: float) -> Motion:
+        """Eq. 1-4 on one epoch's stereo tracks (the first call only starts the clock), then the
+        disparity offset's update from the epoch's inliers."""
         if self._t_prev is None:
-            self._t_prev = frame.t
-            return Motion(frame.index, frame.t, 0.0, status=MotionStatus.FIRST, message="first frame")
-        dt = float(frame.t - self._t_prev)
-        self._t_prev = frame.t
-        X_p, obs, prev_obs = self.observations(tracks)
+            self._t_prev = t
+            return Motion(index, t, 0.0, status=MotionStatus.FIRST, message="first frame")
+        dt = float(t - self._t_prev)
+        self._t_prev = t
+        X_p, obs, prev_obs, which = self.observations(tracks)
         est = self.estimator.estimate(X_p, obs, self._last_params, prev_obs)
-        motion = motion_from_estimate(frame.index, frame.t, dt, est, len(tracks))
+        motion = motion_from_estimate(index, t, dt, est, len(tracks))
+        motion.disparity_offset = self.disparity_offset.delta
         if motion.ok:
             self._last_params = np.concatenate([motion.angles, motion.T])
+            if self.config.motion.estimate_disparity_offset:
+                self._update_disparity_offset(tracks, which[est.inliers], motion)
         else:
             self._last_params = None
-            motion.message = f"frame {frame.index}: {motion.message}"
+            motion.message = f"frame {index}: {motion.message}"
         return motion

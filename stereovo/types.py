@@ -54,6 +54,7 @@ class Motion:
     residual_rms: float = float("nan")
     status: MotionStatus = MotionStatus.OK
     message: str = ""
+    disparity_offset: float = 0.0  # px, the stereo disparity offset this epoch's points were triangulated with
 
     @property
     def ok(self) -> bool:

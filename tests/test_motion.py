@@ -228,7 +228,7 @@ def test_left_rows_are_immune_to_residual_vertical_disparity(offset, slope):
         cfg = Config()
         cfg.motion.stereo_rows = rows
         vo = StereoOdometry(RIG, cfg)
-        X_p, obs, prev = vo.observations(tracks)
+        X_p, obs, prev, _ = vo.observations(tracks)
         est = vo.estimator.estimate(X_p, obs, None, prev)
         assert not isinstance(est, str), est
         errors[rows] = est.params[:3] - p[:3]

@@ -69,14 +69,14 @@ def test_no_epoch_fails(vo_run):
 # tolerance for being behind: a final error is one draw of a drift on a 70-160 m extract, and a
 # margin the size of that spread (10-20 %) would call a VO a quarter behind libviso2 "tied".
 MARGIN = 1.02
-#: where ours is above libviso2 * MARGIN now, with the figures measured (strict: flip when fixed)
-BEHIND_LIBVISO2: dict[str, str] = {
-    "raw": "raw 0005: ours 4.88 % of the distance at the end (RMS 2.73 %), libviso2 4.58 % (RMS 2.54 %): 1.07x",
-}
+#: where ours is above libviso2 * MARGIN now, with the figures measured (strict: flip when fixed).
+#: Empty since the disparity offset is estimated (stereovo/disparity_offset.py): raw 0005 was
+#: 4.88 % final / 2.73 % RMS against libviso2's 4.58 / 2.54 %, now 4.06 / 2.27 %.
+BEHIND_LIBVISO2: dict[str, str] = {}
 
 
 @pytest.mark.parametrize("name", list(EXTRACTS))
-def test_final_error_at_most_libviso2s_on_the_same_frames(name, kitti, request):
+def test_final_and_rms_error_at_most_libviso2s_on_the_same_frames(name, kitti, request):
     from stereovo.evaluation import drive_metrics
     from stereovo.scoring import eval_pose_file
 
@@ -88,9 +88,33 @@ def test_final_error_at_most_libviso2s_on_the_same_frames(name, kitti, request):
         pytest.skip(f"{anchor} not found")
     ds, motions = run_vo(path)
     ref = ds.reference.T_enu_cam0
-    ours = drive_metrics(accumulate(ref[0], motions[1:]), ref).final_horizontal_error_pct
-    theirs = eval_pose_file(anchor, path)["estimate"].final_horizontal_error_pct
-    assert ours <= MARGIN * theirs, f"{name}: ours {ours:.2f} % of distance at the end, libviso2 {theirs:.2f} % (x {MARGIN})"
+    ours = drive_metrics(accumulate(ref[0], motions[1:]), ref)
+    theirs = eval_pose_file(anchor, path)["estimate"]
+    for what in ("final_horizontal_error_pct", "relative_horizontal_error_pct"):
+        a, b = getattr(ours, what), getattr(theirs, what)
+        assert a <= MARGIN * b, f"{name}: {what} ours {a:.3f} %, libviso2 {b:.3f} % (x {MARGIN})"
+
+
+def test_without_the_disparity_offset_raw_0005_falls_behind_libviso2(kitti):
+    """The comparison above can fail: with the offset not estimated (the mutant, the previous default)
+    raw 0005 ends above libviso2's final error and RMS."""
+    from stereovo.evaluation import drive_metrics
+    from stereovo.scoring import eval_pose_file
+
+    path = extract(kitti, "raw")
+    anchor = kitti / "anchors" / "libviso2" / EXTRACTS["raw"][1]
+    if not anchor.is_file():
+        pytest.skip(f"{anchor} not found")
+    ds = open_dataset(path)
+    cfg = Config()
+    cfg.motion.estimate_disparity_offset = False
+    vo = StereoOdometry(ds.rig, cfg)
+    motions = [vo.step(f) for f in stream(ds)]
+    ref = ds.reference.T_enu_cam0
+    ours = drive_metrics(accumulate(ref[0], motions[1:]), ref)
+    theirs = eval_pose_file(anchor, path)["estimate"]
+    assert ours.final_horizontal_error_pct > MARGIN * theirs.final_horizontal_error_pct
+    assert ours.relative_horizontal_error_pct > MARGIN * theirs.relative_horizontal_error_pct
 
 
 # -- where the 2% bar met the references' own limits ---------------------------------------------
