@@ -74,16 +74,19 @@ class MotionConfig:
     stereo_rows: Literal["left", "separate"] = "left"
     max_depth: float = 80.0  # m; points farther away carry little translation
     seed: int = 0  # RANSAC random generator seed (runs are reproducible)
-    # the pair's unknown disparity offset (px; stereo/disparity_offset.py): a right camera yawed by psi
-    # against its calibration shifts the right image by fx * psi. Estimated online from the
-    # reprojection residuals (no reference needed); on the KITTI extracts it finds +0.09 / -0.28 /
-    # +0.04 px (raw 0039 / 0005, odometry 00) and cuts VO's horizontal RMS by 10 / 18 / 0 %, on the
-    # simulated twins (exact calibration) it stays within 0.02 px of zero
-    # (results/kitti/disparity_offset.md). disparity_offset: the start value, or the fixed one.
+    # the pair's unknown disparity offset (px; stereovo/disparity_offset.py): a right camera yawed by
+    # psi against its calibration shifts the right image by fx * psi. Estimated online from each
+    # epoch's two stereo pairs (no reference needed); results/kitti/disparity_offset.md holds what it
+    # finds on the KITTI extracts and the simulated drives and what it changes there.
+    # disparity_offset: the start value, or the fixed one.
     estimate_disparity_offset: bool = True
     disparity_offset: float = 0.0  # px, added to every right-image column
     disparity_offset_prior_epochs: float = 10.0  # weight of the start value, in epochs' information
-    disparity_offset_step: float = 0.1  # px, central-difference step of the residual curvature
+    # px: the estimate is applied only once it is farther than this from the start value. On rendered
+    # drives of an exactly calibrated rig it ends at -0.003 to -0.016 px (an effect of the renderer and
+    # tracker, not an offset: applying it doubled VO's 0.01-0.06 % errors there), on the KITTI extracts
+    # at +0.05 to -0.26 px
+    disparity_offset_floor: float = 0.03
 
 
 @dataclass
@@ -228,7 +231,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("motion", "inlier_threshold"): (0.0, False), ("motion", "gn_iterations"): (1, True),
     ("motion", "gn_sample_iterations"): (1, True), ("motion", "min_inliers"): (1, True),
     ("motion", "max_depth"): (0.0, False), ("motion", "seed"): (0, True),
-    ("motion", "disparity_offset_prior_epochs"): (0.0, True), ("motion", "disparity_offset_step"): (0.0, False),
+    ("motion", "disparity_offset_prior_epochs"): (0.0, True), ("motion", "disparity_offset_floor"): (0.0, True),
     ("filter", "q_velocity"): (0.0, True), ("filter", "q_angular_rate"): (0.0, True),
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),

@@ -1,4 +1,4 @@
-"""The stereo pair's unknown disparity offset, estimated online from the reprojection residuals.
+"""The stereo pair's unknown disparity offset, estimated online from each epoch's two stereo pairs.
 
 A rectified pair whose right camera is yawed by psi against its calibration shifts every right-image
 column by about ``delta = fx * psi`` pixels (a constant disparity offset; a small baseline error acts
@@ -8,17 +8,16 @@ scale and, where near and far points are not spread alike to the left and right 
 parked cars, the road opens on the other side), in yaw. On the KITTI extracts a shift of 0.15 px
 moves VO's horizontal RMS by 10-15 % (``results/kitti/disparity_offset.md``).
 
-The offset is observable without any reference: with the wrong delta, no single rigid motion fits
-near and far points at once, so the inliers' whitened sum of squared residuals (SSR), with the
-motion re-fitted, is smallest at the true delta. Each epoch contributes the curvature ``a`` and
-slope ``b`` of its SSR (in units of its own residual variance) at the current estimate, measured by
-central differences; the estimate is the minimiser of the sum of the epochs' quadratics
+The offset is observable without any reference: with the wrong delta no single rigid motion fits
+near and far points at once. Each epoch fits its inliers' two stereo pairs by maximum likelihood,
+the motion, delta and every point free (:func:`two_view_offset`), which gives that epoch's own
+delta_k and its information I_k; the running estimate is their information-weighted mean with the
+start value as a prior worth ``prior_epochs`` times the first epoch's information:
 
-    delta = (sum_k a_k delta_k - b_k) / (sum_k a_k + n_prior a_1),
+    delta = (sum_k I_k delta_k + n_prior I_1 delta_0) / (sum_k I_k + n_prior I_1).
 
-where delta_k is the estimate epoch k was evaluated at and the prior (delta = 0, worth ``n_prior``
-times the first epoch's curvature) keeps the first epochs from jumping. Hand-written: no library
-estimates a stereo rig's disparity offset from a VO's own residuals.
+Each epoch's motion is estimated with the running delta of the epochs before it. Hand-written: no
+library estimates a stereo rig's disparity offset from a VO's own tracks.
 """
 
 from __future__ import annotations
@@ -26,7 +25,8 @@ from __future__ import annotations
 import numpy as np
 
 from stereovo.camera import StereoRig
-from stereovo.motion import STEREO_ROWS, gauss_newton, triangulation_whitening
+from stereovo.geometry import euler_rotation
+from stereovo.motion import STEREO_ROWS, gauss_newton
 
 
 def stereo_observations(prev_left: np.ndarray, prev_right_u: np.ndarray, cur_left: np.ndarray,
@@ -41,55 +41,109 @@ def stereo_observations(prev_left: np.ndarray, prev_right_u: np.ndarray, cur_lef
     return X_p, obs, prev
 
 
-def ssr_slope_curvature(params: np.ndarray, prev_left, prev_right_u, cur_left, cur_right, rig: StereoRig,
-                        delta: float, step: float, residual_rms: float, stereo_rows: str, weighting: str,
-                        iterations: int = 4):
-    """(b, a): slope and curvature in delta of one epoch's whitened SSR / sigma^2 over its inliers.
+MAX_STEP = 2.0  # px: an epoch's own estimate this far from the running one is a failed fit
 
-    ``params`` and ``residual_rms`` are the epoch's converged fit at ``delta`` (the estimator's final,
-    Gauss-Newton, whitened with ``weighting`` as there), so SSR / sigma^2 there is the number of
-    residuals; at delta -+ step the motion is re-fitted from ``params``.
+
+def _stereo_pixels(X: np.ndarray, rig: StereoRig) -> np.ndarray:
+    """(uL, vL, uR) of points X (n, 3) in a left camera frame (eq. 2)."""
+    iz = 1.0 / X[:, 2]
+    uL = rig.fx * X[:, 0] * iz + rig.u0
+    return np.column_stack([uL, rig.fy * X[:, 1] * iz + rig.v0, uL - rig.fx * rig.baseline * iz])
+
+
+def two_view_offset(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: StereoRig, delta: float,
+                    iterations: int = 5) -> tuple[float, float]:
+    """One epoch's own estimate of delta and its information (1 / px^2), from its inliers.
+
+    The maximum-likelihood fit of the two stereo pairs with equal pixel noise on all six (uL, vL, uR)
+    of a point: unknowns the motion p (eq. 1), delta, and every point X_i (in the previous camera),
+    so that neither pair's noise is carried into the other as a fixed triangulation would (that
+    biases delta by about -0.01 px at KITTI's 0.15 px of noise; tests/test_disparity_offset.py).
+    Gauss-Newton with the points eliminated (Schur complement, 3x3 blocks batched): per point the
+    residuals r = obs + delta (0, 0, 1) - pred, pred = (uL, vL, uR) of X_i in the previous pair and
+    of R X_i + T in the current one. The information is the reduced normal matrix's, delta given p
+    marginalised, over the residual variance (3 dof per point: 6 pixels, 3 unknowns; 7 global).
+
+    ``prev``, ``cur`` (n, 3): the pixels (uL, vL, uR), right columns as measured; ``params`` the
+    motion fitted at ``delta``, where Gauss-Newton starts. Returns (nan, 0) where the epoch cannot
+    tell delta: the car standing (the two pairs then agree at any delta), a singular point block, or
+    an estimate more than ``MAX_STEP`` px from ``delta`` (no calibration residual is that large).
     """
-    rows = STEREO_ROWS[stereo_rows]
-    sigma2 = max(residual_rms, 1e-6) ** 2
-    f = {0.0: float(len(prev_left) * len(rows))}
-    W = None
-    if weighting == "triangulation":  # the weights of the fit at delta, held: only the residuals move
-        prev = stereo_observations(prev_left, prev_right_u, cur_left, cur_right, rig, delta)[2]
-        W = triangulation_whitening(params, prev, rig, stereo_rows)
-    for h in (-step, step):
-        X_p, obs, _ = stereo_observations(prev_left, prev_right_u, cur_left, cur_right, rig, delta + h)
+    try:
         with np.errstate(all="ignore"):
-            _, _, L = gauss_newton(params, X_p, obs[:, rows], rig, iterations, W, rows)
-        f[h] = float(L @ L) / sigma2
-    return (f[step] - f[-step]) / (2 * step), (f[step] + f[-step] - 2 * f[0.0]) / step**2
+            delta_k, info = _two_view_fit(params, prev, cur, rig, delta, iterations)
+    except np.linalg.LinAlgError:
+        return float("nan"), 0.0
+    if not (np.isfinite(delta_k) and np.isfinite(info)) or abs(delta_k - delta) > MAX_STEP:
+        return float("nan"), 0.0
+    return delta_k, info
+
+
+def _two_view_fit(params, prev, cur, rig, delta, iterations):
+    """:func:`two_view_offset`'s Gauss-Newton."""
+    rows = STEREO_ROWS["left"]
+    e3 = np.array([0.0, 0.0, 1.0])
+    theta = np.concatenate([params, [delta]])
+    X = rig.triangulate(prev[:, :2], prev[:, 2] + delta)
+    for it in range(iterations + 1):
+        R, dR = euler_rotation(theta[:3], derivatives=True)
+        Xc = X @ R.T + theta[3:6]
+        r = np.concatenate([prev + theta[6] * e3 - _stereo_pixels(X, rig),
+                            cur + theta[6] * e3 - _stereo_pixels(Xc, rig)], axis=1)  # (n, 6)  # fmt: skip
+        dPc = rig.projection_jacobian(Xc)[:, rows]  # (n, 3, 3)
+        J_X = np.concatenate([rig.projection_jacobian(X)[:, rows], dPc @ R], axis=1)  # d pred / d X_i: (n, 6, 3)
+        dXc = np.empty((len(X), 3, 6))
+        dXc[:, :, :3] = np.einsum("kij,nj->nik", dR, X)  # d Xc / d angle_k = (dR/d angle_k) X
+        dXc[:, :, 3:] = np.eye(3)
+        J_t = np.zeros((len(X), 6, 7))  # d pred / d (p, delta)
+        J_t[:, 3:, :6] = dPc @ dXc
+        J_t[:, [2, 5], 6] = -1.0
+        A = np.swapaxes(J_X, 1, 2) @ J_X
+        B = np.swapaxes(J_X, 1, 2) @ J_t
+        A_inv = np.linalg.inv(A)
+        S = np.sum(np.swapaxes(J_t, 1, 2) @ J_t - np.swapaxes(B, 1, 2) @ A_inv @ B, axis=0)
+        g_X = (np.swapaxes(J_X, 1, 2) @ r[..., None])[..., 0]
+        g_t = np.sum((np.swapaxes(J_t, 1, 2) @ r[..., None])[..., 0] - (np.swapaxes(B, 1, 2) @ (A_inv @ g_X[..., None]))[..., 0], axis=0)
+        if it == iterations:
+            break
+        d_t = np.linalg.solve(S + 1e-12 * np.trace(S) * np.eye(7), g_t)
+        theta = theta + d_t
+        X = X + (A_inv @ (g_X - (B @ d_t))[..., None])[..., 0]
+    sigma2 = float(np.sum(r**2)) / max(3 * len(X) - 7, 1)
+    info = (S[6, 6] - S[6, :6] @ np.linalg.solve(S[:6, :6], S[:6, 6])) / max(sigma2, 1e-12)
+    return float(theta[6]), float(info)
 
 
 class DisparityOffsetEstimate:
-    """The running estimate of delta (px): one quadratic per epoch, a prior at zero (module docstring)."""
+    """The running estimate of delta (px): the information-weighted mean of the epochs' own estimates
+    (:func:`two_view_offset`) and the start value, which weighs ``prior_epochs`` times the first
+    epoch's information; ``delta`` the value applied (beyond ``floor``, or the start value)."""
 
-    def __init__(self, prior_epochs: float, initial: float = 0.0):
+    def __init__(self, prior_epochs: float, initial: float = 0.0, floor: float = 0.0):
         self.prior_epochs = prior_epochs
         self.initial = initial
-        self.delta = initial
-        self._A = 0.0  # sum of curvatures
-        self._B = 0.0  # sum of a_k delta_k - b_k
-        self._a_first: float | None = None
+        self.floor = floor
+        self.estimate = initial  # the running estimate
+        self.delta = initial  # the offset applied: the estimate once it is beyond the floor
+        self._info = 0.0  # sum of the epochs' information
+        self._weighted = 0.0  # sum of information * estimate
+        self._info_first: float | None = None
         self.epochs = 0
 
-    def add(self, slope: float, curvature: float) -> None:
-        """One epoch's SSR slope and curvature, evaluated at the current ``delta``."""
-        if not (np.isfinite(slope) and np.isfinite(curvature)) or curvature <= 0.0:
-            return  # a flat or ill-conditioned epoch says nothing about delta
-        if self._a_first is None:
-            self._a_first = curvature
-        self._A += curvature
-        self._B += curvature * self.delta - slope
-        prior = self.prior_epochs * self._a_first
-        self.delta = (self._B + prior * self.initial) / (self._A + prior)
+    def add(self, delta_k: float, info_k: float) -> None:
+        """One epoch's own estimate and its information."""
+        if not (np.isfinite(delta_k) and np.isfinite(info_k)) or info_k <= 0.0:
+            return  # an epoch whose points cannot tell delta (no depth spread) says nothing
+        if self._info_first is None:
+            self._info_first = info_k
+        self._info += info_k
+        self._weighted += info_k * delta_k
+        prior = self.prior_epochs * self._info_first
+        self.estimate = (self._weighted + prior * self.initial) / (self._info + prior)
+        self.delta = self.estimate if abs(self.estimate - self.initial) > self.floor else self.initial
         self.epochs += 1
 
     @property
     def sigma(self) -> float:
-        """Standard error of delta (px) if the residuals are white at their own variance."""
-        return float(np.sqrt(2.0 / self._A)) if self._A > 0 else float("inf")
+        """Standard error of delta (px), from the epochs' information."""
+        return float(1.0 / np.sqrt(self._info)) if self._info > 0 else float("inf")

@@ -9,7 +9,7 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.config import Config
-from stereovo.disparity_offset import DisparityOffsetEstimate, ssr_slope_curvature, stereo_observations
+from stereovo.disparity_offset import DisparityOffsetEstimate, stereo_observations, two_view_offset
 from stereovo.geometry import inv_T
 from stereovo.motion import MotionEstimator, motion_from_estimate
 from stereovo.tracking import StereoTracker, StereoTracks
@@ -41,7 +41,8 @@ class StereoOdometry:
         self._last_params: np.ndarray | None = None
         self.last_tracks: StereoTracks | None = None
         mc = self.config.motion
-        self.disparity_offset = DisparityOffsetEstimate(mc.disparity_offset_prior_epochs, mc.disparity_offset)
+        self.disparity_offset = DisparityOffsetEstimate(mc.disparity_offset_prior_epochs, mc.disparity_offset,
+                                                        mc.disparity_offset_floor)  # fmt: skip
 
     def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Previous-frame points (triangulated, eq. 2 inverted, the disparity offset undone), current
@@ -53,12 +54,12 @@ class StereoOdometry:
 
     def _update_disparity_offset(self, tracks: StereoTracks, which: np.ndarray, motion: Motion) -> None:
         """One epoch's residual slope and curvature in the offset, on its inliers (disparity_offset.py)."""
-        mc = self.config.motion
         i = which
-        b, a = ssr_slope_curvature(np.concatenate([motion.angles, motion.T]), tracks.prev_left[i], tracks.prev_right[i, 0],
-                                   tracks.cur_left[i], tracks.cur_right[i], self.rig, self.disparity_offset.delta,
-                                   mc.disparity_offset_step, motion.residual_rms, mc.stereo_rows, mc.weighting)  # fmt: skip
-        self.disparity_offset.add(b, a)
+        prev = np.column_stack([tracks.prev_left[i], tracks.prev_right[i, 0]]).astype(float)
+        cur = np.column_stack([tracks.cur_left[i], tracks.cur_right[i, 0]]).astype(float)
+        delta_k, info_k = two_view_offset(np.concatenate([motion.angles, motion.T]), prev, cur, self.rig,
+                                          self.disparity_offset.delta)  # fmt: skip
+        self.disparity_offset.add(delta_k, info_k)
 
     def blank_reason(self, frame: StereoFrame) -> str | None:
         """Why a frame cannot be tracked (a uniform image), naming the file, or None."""

@@ -1,4 +1,4 @@
-"""The stereo disparity offset, estimated online from the reprojection residuals
+"""The stereo disparity offset, estimated online from the two stereo pairs of each epoch
 (stereovo/disparity_offset.py): recovered on synthetic tracks whatever its value (property, with a
 mutant), the scale bias it causes removed, the start value's prior acting as stated."""
 
@@ -49,7 +49,7 @@ def run_epochs(delta_true: float, seed: int, epochs: int, config: Config, estima
     vo = StereoOdometry(RIG, config)
     if estimate_cls is not None:
         mc = config.motion
-        vo.disparity_offset = estimate_cls(mc.disparity_offset_prior_epochs, mc.disparity_offset)
+        vo.disparity_offset = estimate_cls(mc.disparity_offset_prior_epochs, mc.disparity_offset, mc.disparity_offset_floor)
     rng = np.random.default_rng(seed)
     tracks, _ = epoch_tracks(rng, delta_true)
     vo.motion_from_tracks(tracks, 0, 0.0)
@@ -63,40 +63,42 @@ def run_epochs(delta_true: float, seed: int, epochs: int, config: Config, estima
     return vo, np.array(scale_errors)
 
 
-def _config(prior_epochs: float = 0.0, estimate: bool = True) -> Config:
+def _config(prior_epochs: float = 0.0, estimate: bool = True, floor: float = 0.0) -> Config:
     cfg = Config()
     cfg.motion.estimate_disparity_offset = estimate
     cfg.motion.disparity_offset_prior_epochs = prior_epochs
+    cfg.motion.disparity_offset_floor = floor
     return cfg
 
 
 DELTAS = st.floats(-0.5, 0.5)
-CRITERION_BIAS = 0.015  # px: the SSR minimiser's bias at SIGMA_PX (-0.0095 +- 0.002 px, 8 seeds at delta 0)
+
 SEEDS = st.integers(0, 2**31 - 1)
 
 
 @settings(max_examples=5, deadline=None, database=None, suppress_health_check=[HealthCheck.too_slow])
 @given(DELTAS, SEEDS)
 def test_the_offset_is_recovered_whatever_its_value(delta_true, seed):
-    """With no prior the estimate is the data's: within 4 of its own standard errors of the truth,
-    plus the criterion's own bias (module docstring: -0.01 px at this noise, measured over 8 seeds)."""
+    """With no prior the estimate is the data's: within 4 of its own standard errors of the truth
+    (over 24 seeds at delta 0 its mean was +0.0006 +- 0.0013 px: no bias to allow for)."""
     vo, _ = run_epochs(delta_true, seed, 40, _config())
     est = vo.disparity_offset
-    assert abs(est.delta - delta_true) <= 4 * est.sigma + CRITERION_BIAS, (est.delta, delta_true, est.sigma)
+    assert abs(est.delta - delta_true) <= 4 * est.sigma, (est.delta, delta_true, est.sigma)
 
 
-class SlopeSignFlipped(DisparityOffsetEstimate):
-    """The mutant: the residual's slope with the wrong sign (each step walks uphill)."""
+class WrongWay(DisparityOffsetEstimate):
+    """The mutant: each epoch's estimate reflected about the running value (the offset's correction
+    applied with the wrong sign, so every epoch pushes away from the truth)."""
 
-    def add(self, slope: float, curvature: float) -> None:
-        super().add(-slope, curvature)
+    def add(self, delta_k: float, info_k: float) -> None:
+        super().add(2 * self.delta - delta_k, info_k)
 
 
-def test_the_recovery_property_catches_a_flipped_slope():
+def test_the_recovery_property_catches_a_wrong_way_update():
     def broken(case) -> bool:
         delta_true, seed = case
-        vo, _ = run_epochs(delta_true, seed, 40, _config(), SlopeSignFlipped)
-        return abs(vo.disparity_offset.delta - delta_true) > 4 * vo.disparity_offset.sigma + CRITERION_BIAS
+        vo, _ = run_epochs(delta_true, seed, 40, _config(), WrongWay)
+        return abs(vo.disparity_offset.delta - delta_true) > 4 * vo.disparity_offset.sigma
 
     found = find(st.tuples(DELTAS.filter(lambda d: abs(d) > 0.1), SEEDS), broken,
                  settings=settings(max_examples=10, deadline=None, database=None, phases=[Phase.generate]))  # fmt: skip
@@ -106,7 +108,7 @@ def test_the_recovery_property_catches_a_flipped_slope():
 def test_estimating_the_offset_removes_the_scale_bias_it_causes():
     """An unknown 0.3 px offset (the pair sees more disparity than there is) puts every point nearer
     and makes the motions shorter, by about 1.3 % here; estimated, the later epochs keep a tenth of it
-    at most (the criterion's own bias leaves about 0.1 %)."""
+    at most."""
     _, off = run_epochs(0.3, 11, 60, _config(estimate=False))
     _, on = run_epochs(0.3, 11, 60, _config())
     assert off.mean() < -0.005
@@ -131,7 +133,16 @@ def test_a_fixed_offset_is_applied_and_not_estimated():
     assert abs(errors.mean()) < abs(unknown.mean()) / 5
 
 
-@pytest.mark.parametrize("key, value", [("disparity_offset_step", 0.0), ("disparity_offset_prior_epochs", -1.0)])
+def test_the_estimate_is_applied_only_beyond_the_floor():
+    """Below the floor the estimate runs but the offset applied stays at the start value."""
+    small, _ = run_epochs(0.015, 7, 40, _config(floor=0.03))
+    large, _ = run_epochs(0.1, 7, 40, _config(floor=0.03))
+    assert small.disparity_offset.delta == 0.0 and 0.0 < small.disparity_offset.estimate < 0.03
+    assert large.disparity_offset.delta == large.disparity_offset.estimate
+    assert abs(large.disparity_offset.estimate - 0.1) < 4 * large.disparity_offset.sigma
+
+
+@pytest.mark.parametrize("key, value", [("disparity_offset_prior_epochs", -1.0), ("disparity_offset", float("nan"))])
 def test_bad_offset_settings_are_refused_by_name(key, value):
     from stereovo.errors import StereoVOError
 
