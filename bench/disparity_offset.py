@@ -4,14 +4,15 @@ For each extract (the three real ones, their clean and kitti-profile twins from 
 and the clean scenario drives the suite rendered) the front end runs once with the offset fixed at
 zero, keeping every epoch's tracks; then, on those tracks:
 
-1. the reference-free criterion: the inliers' whitened sum of squared residuals, motion re-fitted,
-   summed over the drive, at fixed offsets from -0.6 to +0.6 px (relative to its minimum): where it
-   is lowest is where the images put the offset, with no reference involved;
+1. the whole drive's estimate, no prior, no reference: the information-weighted mean of every epoch's
+   own maximum-likelihood offset (stereovo.disparity_offset.two_view_offset), from the zero-offset
+   motions;
 2. the sensitivity: VO's horizontal RMS and final error / distance against the reference with the
    offset fixed at -0.3 ... +0.3 px (what the reference says the offset is worth);
 3. the online estimate (``[motion] estimate_disparity_offset``, the default): the front end run
-   again with it, its value over the drive and at the end with its standard error, VO's errors, and
-   libviso2's on the same frames (real extracts), by the same evaluator.
+   again with it, its value at the end with its standard error and the value applied (beyond the
+   0.03 px floor), VO's errors, and libviso2's on the same frames (real extracts), by the same
+   evaluator.
 
 Writes results/kitti/disparity_offset.md, .json and .png.
 
@@ -31,11 +32,9 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.base import stream
 from stereovo.evaluation import drive_metrics
-from stereovo.motion import STEREO_ROWS, gauss_newton, triangulation_whitening
 from stereovo.odometry import StereoOdometry, accumulate
-from stereovo.disparity_offset import stereo_observations
+from stereovo.disparity_offset import two_view_offset
 
-GRID = np.round(np.linspace(-0.6, 0.6, 13), 2)
 FIXED = (-0.3, -0.15, 0.0, 0.15, 0.3)
 LIBVISO2 = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt",
             "odometry 00": "odometry_00.txt"}  # fmt: skip
@@ -67,12 +66,11 @@ def errors(ds, motions) -> tuple[float, float]:
     return m.relative_horizontal_error_pct, m.final_horizontal_error_pct
 
 
-def criterion(ds, motions, tracks, cfg: Config) -> list[float]:
-    """Sum over epochs of the whitened SSR / sigma^2 of each epoch's zero-offset inliers, motion
-    re-fitted at each offset of GRID (relative to the smallest)."""
-    rows = STEREO_ROWS[cfg.motion.stereo_rows]
-    total = np.zeros(len(GRID))
+def batch_estimate(ds, motions, tracks, cfg: Config) -> tuple[float, float]:
+    """The whole drive's offset from the zero-offset run, no prior: the information-weighted mean of
+    every epoch's own estimate (stereovo.disparity_offset.two_view_offset) and its standard error."""
     vo = StereoOdometry(ds.rig, cfg)
+    num = den = 0.0
     for m, tr in zip(motions, tracks):
         if not m.ok or tr is None:
             continue
@@ -81,13 +79,12 @@ def criterion(ds, motions, tracks, cfg: Config) -> list[float]:
         if isinstance(est, str):
             continue
         i = which[est.inliers]
-        for j, d in enumerate(GRID):
-            X, o, p = stereo_observations(tr.prev_left[i], tr.prev_right[i, 0], tr.cur_left[i], tr.cur_right[i], ds.rig, d)
-            with np.errstate(all="ignore"):
-                W = triangulation_whitening(est.params, p, ds.rig, cfg.motion.stereo_rows)
-                _, _, L = gauss_newton(est.params, X, o[:, rows], ds.rig, 5, W, rows)
-            total[j] += float(L @ L) / est.residual_rms**2
-    return list(total / total.min())
+        p = np.column_stack([tr.prev_left[i], tr.prev_right[i, 0]]).astype(float)
+        c = np.column_stack([tr.cur_left[i], tr.cur_right[i, 0]]).astype(float)
+        d, info = two_view_offset(est.params, p, c, ds.rig, 0.0)
+        if info > 0:
+            num, den = num + info * d, den + info
+    return (num / den, 1.0 / np.sqrt(den)) if den > 0 else (float("nan"), float("inf"))
 
 
 def fixed_offsets(ds, tracks) -> dict[float, tuple[float, float]]:
@@ -108,12 +105,12 @@ def measure(label: str, path: Path, kitti_root: Path | None) -> dict:
     off_motions, tracks, _ = front_end(ds, config(False))
     on_motions, _, vo = front_end(ds, config(True))
     res = {"drive": path.name, "frames": len(ds),
-           "criterion": criterion(ds, off_motions, tracks, config(False)),
+           "batch": batch_estimate(ds, off_motions, tracks, config(False)),
            "fixed": {str(d): e for d, e in fixed_offsets(ds, tracks).items()},
            "off": errors(ds, off_motions), "on": errors(ds, on_motions),
-           "estimate": [m.disparity_offset for m in on_motions[1:]],
-           "final": vo.disparity_offset.delta, "sigma": vo.disparity_offset.sigma}  # fmt: skip
-    res["criterion_min"] = float(GRID[int(np.argmin(res["criterion"]))])
+           "applied": [m.disparity_offset for m in on_motions[1:]],
+           "final": vo.disparity_offset.estimate, "final_applied": vo.disparity_offset.delta,
+           "sigma": vo.disparity_offset.sigma}  # fmt: skip
     if kitti_root is not None and label in LIBVISO2:
         from stereovo.scoring import eval_pose_file
 
@@ -132,30 +129,27 @@ def cached_twin(scenario: str, profile: str) -> Path | None:
 
 
 def markdown(results: dict) -> str:
-    out = ["# The stereo disparity offset: found on the real extracts, absent from the simulated world", "",
+    out = ["# The stereo disparity offset on the real KITTI extracts and the simulated drives", "",
            "Written by `python -m bench.disparity_offset` (module docstring: method; stereovo/disparity_offset.py: the estimator).",
            "The offset delta (px) is added to every right-image column before eq. 2 triangulates: a right camera yawed by psi",
            "against its calibration needs delta = fx psi (0.1 px = 0.14 mrad on KITTI). Errors: VO horizontal RMS / final",
            "horizontal error, per cent of the distance, against each drive's reference (OXTS poses, the odometry pose file,",
            "exact truth in simulation).", "",
            "## What the images say and what the reference says", "",
-           "`residuals lowest at`: the offset where the whole drive's reprojection residuals are smallest (no reference); "
-           "`estimated online`: the default's estimate at the end of the drive (+- its standard error); then VO with the "
-           "offset fixed at 0 (the previous default) and estimated, and libviso2 on the same frames.", "",
-           "| drive | frames | residuals lowest at (px) | estimated online (px) | VO, offset 0 | VO, estimated | RMS ratio | libviso2 |",
-           "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+           "`whole drive`: every epoch's own estimate, information-weighted, no prior (+- its standard error; no reference); "
+           "`online`: the default's running estimate at the end of the drive, and the value applied then (the estimate beyond "
+           "the 0.03 px floor, else 0); then VO with the offset fixed at 0 (the previous default) and with the default, and "
+           "libviso2 on the same frames.", "",
+           "| drive | frames | whole drive (px) | online (px) | applied (px) | VO, offset 0 | VO, default | RMS ratio | libviso2 |",
+           "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
     for label, r in results.items():
         lib = f"{r['libviso2'][0]:.3f} / {r['libviso2'][1]:.3f}" if "libviso2" in r else "n/a"
-        out.append(f"| {label} | {r['frames']} | {r['criterion_min']:+.2f} | {r['final']:+.3f} +- {r['sigma']:.3f} | "
+        out.append(f"| {label} | {r['frames']} | {r['batch'][0]:+.3f} +- {r['batch'][1]:.3f} | {r['final']:+.3f} +- {r['sigma']:.3f} | {r['final_applied']:+.3f} | "
                    f"{r['off'][0]:.3f} / {r['off'][1]:.3f} | {r['on'][0]:.3f} / {r['on'][1]:.3f} | {r['on'][0] / r['off'][0]:.2f} | {lib} |")  # fmt: skip
     out += ["", "## Sensitivity: VO with the offset fixed (RMS / final, per cent)", "",
             "| drive | " + " | ".join(f"{d:+.2f} px" for d in FIXED) + " |", "| --- | " + " | ".join("---:" for _ in FIXED) + " |"]
     for label, r in results.items():
         out.append(f"| {label} | " + " | ".join(f"{r['fixed'][str(d)][0]:.3f} / {r['fixed'][str(d)][1]:.3f}" for d in FIXED) + " |")
-    out += ["", "## The residual criterion over the offset (whole drive, relative to its minimum)", "",
-            "| drive | " + " | ".join(f"{d:+.1f}" for d in GRID) + " |", "| --- | " + " | ".join("---:" for _ in GRID) + " |"]
-    for label, r in results.items():
-        out.append(f"| {label} | " + " | ".join(f"{c:.4f}" for c in r["criterion"]) + " |")
     out += ["", "![the online estimate over each drive; RMS against a fixed offset](disparity_offset.png)", ""]
     return "\n".join(out)
 
@@ -169,10 +163,10 @@ def figure(path: Path, results: dict) -> None:
     fig, (a, b) = plt.subplots(1, 2, figsize=(12, 4.5))
     for label, r in results.items():
         style = "-" if not label.startswith(("twin", "sim")) else ":"
-        line, = a.plot(r["estimate"], style, label=label)
+        line, = a.plot(r["applied"], style, label=label)
         b.plot(FIXED, [r["fixed"][str(d)][0] / r["fixed"]["0.0"][0] for d in FIXED], style, color=line.get_color(),
                marker="o", label=label)  # fmt: skip
-    a.set(xlabel="epoch", ylabel="disparity offset estimate (px)", title="online estimate")
+    a.set(xlabel="epoch", ylabel="disparity offset applied (px)", title="the default's offset over each drive")
     b.set(xlabel="fixed disparity offset (px)", ylabel="VO horizontal RMS / RMS at 0", title="what the reference says")
     a.grid(alpha=0.3), b.grid(alpha=0.3), b.legend(fontsize=7)
     fig.tight_layout()
