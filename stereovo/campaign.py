@@ -195,9 +195,10 @@ def _size(where: str, value: Any) -> Optional[tuple[int, int]]:
 
 
 def load_campaign(path: Path | str, seeds: Optional[int] = None, frames: Optional[int] = None,
-                  size: Optional[tuple[int, int]] = None) -> CampaignSpec:
+                  size: Optional[tuple[int, int]] = None, profiles: Optional[list[str]] = None) -> CampaignSpec:
     """Read and check a campaign file, every scenario, configuration and profile included, before any
-    drive is simulated. ``seeds``, ``frames`` and ``size`` override the file's (a quick look)."""
+    drive is simulated. ``seeds``, ``frames``, ``size`` and ``profiles`` override the file's (a quick
+    look, or one profile of several)."""
     from sim.scenario import ScenarioError, load_scenario
 
     path = Path(path)
@@ -218,7 +219,7 @@ def load_campaign(path: Path | str, seeds: Optional[int] = None, frames: Optiona
     if n_frames is not None and (isinstance(n_frames, bool) or not isinstance(n_frames, int) or n_frames < 2):
         raise _err(path, f"frames must be a whole number of at least 2, got {n_frames!r}")
     wh = size if size is not None else _size(f"campaign {path}", data.get("size"))
-    profiles = data.get("profiles", [CLEAN])
+    profiles = data.get("profiles", [CLEAN]) if profiles is None else list(profiles)
     if not isinstance(profiles, list) or not profiles or not all(isinstance(p, str) for p in profiles):
         raise _err(path, f"profiles must be a non-empty list of names, got {profiles!r}")
     known = known_profiles()

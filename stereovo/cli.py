@@ -169,6 +169,7 @@ def campaign(
     seeds: Optional[int] = typer.Option(None, help="world seeds 0..N-1 per scenario, instead of the file's"),
     frames: Optional[int] = typer.Option(None, help="frames per drive, instead of the file's"),
     size: Optional[str] = typer.Option(None, metavar="WxH", help="image size, instead of the file's"),
+    profile: Optional[list[str]] = typer.Option(None, "--profile", help="realism profile(s) to run, instead of the file's (repeatable)"),
     keep_drives: bool = typer.Option(False, "--keep-drives", help="keep the simulated drives in OUT/drives (default: deleted after use)"),
     limit: Optional[int] = typer.Option(None, help="run at most this many drives now (the rest on a later run)"),
     memory_limit: str = typer.Option("3GiB", help="memory per local worker (Dask's format)"),
@@ -179,7 +180,7 @@ def campaign(
 
     wh = None if size is None else _parse_size(size)
     try:
-        spec = load_campaign(file, seeds=seeds, frames=frames, size=wh)
+        spec = load_campaign(file, seeds=seeds, frames=frames, size=wh, profiles=profile or None)
         s = run_campaign(spec, out, workers=workers, scheduler=scheduler, keep_drives=keep_drives, limit=limit,
                          memory_limit=memory_limit, console=console, progress=progress)  # fmt: skip
     except StereoVOError as exc:

@@ -48,6 +48,10 @@ def test_the_campaign_file_is_checked_before_any_drive(tmp_path):
     assert spec.configs[0].frontend_hash == spec.configs[1].frontend_hash
     assert spec.configs[0].config_hash != spec.configs[1].config_hash
     assert len(load_campaign(tiny_campaign(tmp_path), seeds=3).drives) == 6
+    both = tiny_campaign(tmp_path, profiles=["clean", "kitti"])
+    assert {d.profile for d in load_campaign(both, profiles=["kitti"]).drives} == {"kitti"}
+    with pytest.raises(StereoVOError, match="realism profile.*'foggy'.*unknown to the simulator"):
+        load_campaign(both, profiles=["foggy"])
     with pytest.raises(StereoVOError, match="unknown keys.*'sedes'"):
         load_campaign(tiny_campaign(tmp_path, extra="sedes = 3\n"))
     with pytest.raises(StereoVOError, match="realism profile.*'foggy'.*unknown to the simulator"):
