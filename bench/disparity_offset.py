@@ -9,7 +9,9 @@ zero, keeping every epoch's tracks; then, on those tracks:
    motions;
 2. the sensitivity: VO's horizontal RMS and final error / distance against the reference with the
    offset fixed at -0.3 ... +0.3 px (what the reference says the offset is worth);
-3. the online estimate (``[motion] estimate_disparity_offset``, the default): the front end run
+3. where the points are: each epoch fitted again from the left or right half of the image, or from
+   near, middle or far points alone, its yaw rate against the whole fit's (the search that led here);
+4. the online estimate (``[motion] estimate_disparity_offset``, the default): the front end run
    again with it, its value at the end with its standard error and the value applied (beyond the
    0.03 px floor), VO's errors, and libviso2's on the same frames (real extracts), by the same
    evaluator.
@@ -99,6 +101,44 @@ def fixed_offsets(ds, tracks) -> dict[float, tuple[float, float]]:
     return out
 
 
+SUBSETS = {
+    "left half": lambda X, prev, rig: prev[:, 0] < rig.u0,
+    "right half": lambda X, prev, rig: prev[:, 0] >= rig.u0,
+    "Z < 12 m": lambda X, prev, rig: X[:, 2] < 12.0,
+    "12-25 m": lambda X, prev, rig: (X[:, 2] >= 12.0) & (X[:, 2] < 25.0),
+    "Z > 25 m": lambda X, prev, rig: X[:, 2] >= 25.0,
+}
+
+
+def yaw_rate_by_subset(ds, motions, tracks, cfg: Config) -> dict[str, tuple[float, float, int]]:
+    """Each epoch's motion fitted again from a subset of its points alone (left or right half of the
+    image, near, middle or far), the offset as in the run: the subset's yaw rate minus the whole
+    fit's (mrad/s, camera yaw about the down axis; mean, standard error, epochs). Unbiased subsets of
+    one rigid scene agree; a disagreement is a bias that depends on where the points are."""
+    from scipy.spatial.transform import Rotation
+
+    from stereovo.motion import MotionEstimator, motion_from_estimate
+
+    vo = StereoOdometry(ds.rig, cfg)
+    out: dict[str, list[float]] = {k: [] for k in SUBSETS}
+    for m, tr in zip(motions, tracks):
+        if not m.ok or tr is None:
+            continue
+        X_p, obs, prev, _ = vo.observations(tr)
+        whole = Rotation.from_matrix(m.T_c_p[:3, :3]).as_rotvec()[1]
+        for name, select in SUBSETS.items():
+            keep = select(X_p, prev, ds.rig)
+            if keep.sum() < 15:
+                continue
+            est = MotionEstimator(ds.rig, cfg.motion).estimate(X_p[keep], obs[keep], None, prev[keep])
+            if isinstance(est, str):
+                continue
+            part = Rotation.from_matrix(motion_from_estimate(0, 0.0, m.dt, est, 0).T_c_p[:3, :3]).as_rotvec()[1]
+            out[name].append(-(part - whole) / m.dt * 1e3)  # the points' rotation is the camera's inverse
+    return {k: (float(np.mean(v)), float(np.std(v) / np.sqrt(len(v))), len(v)) if v else (float("nan"),) * 2 + (0,)
+            for k, v in out.items()}  # fmt: skip
+
+
 def measure(label: str, path: Path, kitti_root: Path | None) -> dict:
     print(f"{label}: {path}")
     ds = open_dataset(path)
@@ -106,6 +146,7 @@ def measure(label: str, path: Path, kitti_root: Path | None) -> dict:
     on_motions, _, vo = front_end(ds, config(True))
     res = {"drive": path.name, "frames": len(ds),
            "batch": batch_estimate(ds, off_motions, tracks, config(False)),
+           "subsets": yaw_rate_by_subset(ds, off_motions, tracks, config(False)),
            "fixed": {str(d): e for d, e in fixed_offsets(ds, tracks).items()},
            "off": errors(ds, off_motions), "on": errors(ds, on_motions),
            "applied": [m.disparity_offset for m in on_motions[1:]],
@@ -150,6 +191,12 @@ def markdown(results: dict) -> str:
             "| drive | " + " | ".join(f"{d:+.2f} px" for d in FIXED) + " |", "| --- | " + " | ".join("---:" for _ in FIXED) + " |"]
     for label, r in results.items():
         out.append(f"| {label} | " + " | ".join(f"{r['fixed'][str(d)][0]:.3f} / {r['fixed'][str(d)][1]:.3f}" for d in FIXED) + " |")
+    out += ["", "## Where the points are: each epoch fitted from a subset of its points alone (offset 0)", "",
+            "The subset's yaw rate minus the whole fit's, mrad/s (camera yaw about the down axis, + = right), mean +- standard "
+            "error over the epochs. Subsets of one rigid scene seen without bias agree.", "",
+            "| drive | " + " | ".join(SUBSETS) + " |", "| --- | " + " | ".join("---:" for _ in SUBSETS) + " |"]
+    for label, r in results.items():
+        out.append(f"| {label} | " + " | ".join(f"{r['subsets'][k][0]:+.2f} +- {r['subsets'][k][1]:.2f}" for k in SUBSETS) + " |")
     out += ["", "![the online estimate over each drive; RMS against a fixed offset](disparity_offset.png)", ""]
     return "\n".join(out)
 
