@@ -82,10 +82,10 @@ class MotionConfig:
     estimate_disparity_offset: bool = True
     disparity_offset: float = 0.0  # px, added to every right-image column
     disparity_offset_prior_epochs: float = 10.0  # weight of the start value, in epochs' information
-    # px: the estimate is applied only once it is farther than this from the start value. On rendered
-    # drives of an exactly calibrated rig it ends at -0.003 to -0.016 px (an effect of the renderer and
-    # tracker, not an offset: applying it doubled VO's 0.01-0.06 % errors there), on the KITTI extracts
-    # at +0.05 to -0.26 px
+    # px: the estimate is applied only once it is farther than this from the start value. On the clean
+    # rendered drives of an exactly calibrated rig it ends at -0.012 to +0.004 px (an effect of the
+    # renderer and tracker, not an offset: applying it doubled VO's 0.01-0.06 % errors there), on the
+    # KITTI extracts at +0.04 to -0.25 px
     disparity_offset_floor: float = 0.03
 
 

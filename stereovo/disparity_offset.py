@@ -14,9 +14,12 @@ the motion, delta and every point free (:func:`two_view_offset`), which gives th
 delta_k and its information I_k; the running estimate is their information-weighted mean with the
 start value as a prior worth ``prior_epochs`` times the first epoch's information:
 
-    delta = (sum_k I_k delta_k + n_prior I_1 delta_0) / (sum_k I_k + n_prior I_1).
+    delta = (sum_k I_k delta_k + n_prior I_1 delta_0) / (sum_k I_k + n_prior I_1),
 
-Each epoch's motion is estimated with the running delta of the epochs before it. Hand-written: no
+applied once it is more than ``floor`` from delta_0: on the clean rendered drives of an exactly
+calibrated rig the estimate ends -0.012 to +0.004 px, an effect of rendering and tracking that is no
+offset (applying it doubled VO's 0.01-0.06 % errors there), where the KITTI extracts give +0.04 to
+-0.25 px. Each epoch's motion is estimated with the running delta of the epochs before it. Hand-written: no
 library estimates a stereo rig's disparity offset from a VO's own tracks.
 """
 
@@ -57,8 +60,8 @@ def two_view_offset(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: 
 
     The maximum-likelihood fit of the two stereo pairs with equal pixel noise on all six (uL, vL, uR)
     of a point: unknowns the motion p (eq. 1), delta, and every point X_i (in the previous camera),
-    so that neither pair's noise is carried into the other as a fixed triangulation would (that
-    biases delta by about -0.01 px at KITTI's 0.15 px of noise; tests/test_disparity_offset.py).
+    so that neither pair's noise is carried into the other as points triangulated from the previous
+    pair alone would (unbiased on synthetic tracks: tests/test_disparity_offset.py).
     Gauss-Newton with the points eliminated (Schur complement, 3x3 blocks batched): per point the
     residuals r = obs + delta (0, 0, 1) - pred, pred = (uL, vL, uR) of X_i in the previous pair and
     of R X_i + T in the current one. The information is the reduced normal matrix's, delta given p
