@@ -54,17 +54,23 @@ def test_motions_come_back_as_they_were_saved(tmp_path):
     A = rng.normal(size=(6, 6))
     motions = [
         Motion(0, 0.0, 0.0, status=MotionStatus.FIRST, message="first frame"),
-        Motion(1, 0.1, 0.1, rng.normal(size=3), rng.normal(size=3), A @ A.T, 120, 150, 0.31),
+        Motion(1, 0.1, 0.1, rng.normal(size=3), rng.normal(size=3), A @ A.T, 120, 150, 0.31, disparity_offset=0.12),
         Motion(2, 0.2, 0.1, tracks=3, status=MotionStatus.FEW_FEATURES, message="frame 2: 3 usable stereo tracks"),
     ]
     save_motions(tmp_path / "motions.npz", motions)
     back = load_motions(tmp_path / "motions.npz")
     assert len(back) == 3 and back[2].R_pnp is None and back[0].status is MotionStatus.FIRST
     for a, b in zip(motions, back):
-        assert (a.index, a.t, a.dt, a.inliers, a.tracks, a.status, a.message) == (b.index, b.t, b.dt, b.inliers, b.tracks, b.status, b.message)
+        assert (a.index, a.t, a.dt, a.inliers, a.tracks, a.status, a.message, a.disparity_offset) == \
+            (b.index, b.t, b.dt, b.inliers, b.tracks, b.status, b.message, b.disparity_offset)
         np.testing.assert_array_equal(a.angles, b.angles)
         np.testing.assert_array_equal(a.T, b.T)
     np.testing.assert_array_equal(motions[1].R_pnp, back[1].R_pnp)
+    # a file written before the disparity offset existed reads with the offset 0
+    z = dict(np.load(tmp_path / "motions.npz"))
+    del z["disparity_offset"]
+    np.savez(tmp_path / "old.npz", **z)
+    assert [m.disparity_offset for m in load_motions(tmp_path / "old.npz")] == [0.0, 0.0, 0.0]
 
 
 def test_kitti_and_tum_pose_files_read_back(tmp_path):
