@@ -100,6 +100,8 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         "flagged_epochs": [{"index": m.index, "status": m.status.value, "message": m.message} for m in result.flagged],
         "nhc_applied_fraction": float(result.nhc_applied[1:].mean()) if len(ds) > 1 else 0.0,
         "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
+        # the stereo disparity offset the last epoch was triangulated with (stereovo/disparity_offset.py)
+        "disparity_offset_px": float(result.motions[-1].disparity_offset) if result.motions else 0.0,
         "initial_velocity": "the reference's first interval" if ds.reference is not None else
                             f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
     }  # fmt: skip
@@ -138,5 +140,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
             console.print(f"[yellow]{len(result.flagged)} flagged epoch(s)[/]; first: {escape(result.flagged[0].message)}")
         if gnss is not None:
             console.print(f"GNSS: {escape(extra['gnss']['source'])}; {len(extra['outages'])} outage(s) in outages.md")
+        if extra["disparity_offset_px"] != config.motion.disparity_offset:
+            console.print(f"stereo disparity offset estimated: {extra['disparity_offset_px']:+.3f} px")
         console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
     return metrics

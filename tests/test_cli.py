@@ -59,6 +59,10 @@ def test_run_writes_every_file_with_sane_values(which, kitti_raw_drive, kitti_od
     poses = np.loadtxt(tmp_path / "poses_vo_nhc.txt")
     assert poses.shape == (frames, 12)
     assert "Stereo VO" in r.output and "Horizontal RMS" in r.output  # the results table
+    # the disparity offset the front end estimated (results/kitti/disparity_offset.md: -0.25 / +0.04 px)
+    offset = data["meta"]["disparity_offset_px"]
+    assert offset < -0.15 if which == "raw" else 0.03 < offset < 0.1
+    assert f"stereo disparity offset estimated: {offset:+.3f} px" in r.output
 
 
 def _copy_odometry(src, dst, frames=12):
