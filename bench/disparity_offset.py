@@ -23,25 +23,26 @@ Writes results/kitti/disparity_offset.md, .json and .png.
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import REPO, argument_parser, extract_paths, scenario_drives, write_results
+from bench.extracts import EXTRACTS, argument_parser, extract_paths, scenario_drives, write_results
+from bench.fidelity import DRIVES as FIDELITY_DRIVES
+from bench.vo_real import EXTRACTS as VO_REAL_EXTRACTS
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.base import stream
 from stereovo.evaluation import drive_metrics
 from stereovo.odometry import StereoOdometry, accumulate
-from stereovo.disparity_offset import two_view_offset
+from stereovo.simulated import cache_root
+from stereovo.disparity_offset import epoch_offset
 
 FIXED = (-0.3, -0.15, 0.0, 0.15, 0.3)
-LIBVISO2 = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt",
-            "odometry 00": "odometry_00.txt"}  # fmt: skip
-TWINS = {"raw 0039": "twin_2011_09_26_drive_0039", "raw 0005": "twin_2011_09_26_drive_0005",
-         "odometry 00": "twin_odometry_00"}  # fmt: skip
+#: per extract (bench.extracts' names): libviso2's pose file (bench.vo_real) and the twin's scenario
+#: (bench.fidelity), matched by the extract's path under the KITTI root
+LIBVISO2 = {name: anchor for name, rel in EXTRACTS.items() for r, anchor in VO_REAL_EXTRACTS.values() if r == rel}
+TWINS = {name: scenario for name, rel in EXTRACTS.items() for _, r, scenario in FIDELITY_DRIVES.values() if r == rel}
 
 
 def config(estimate: bool, offset: float = 0.0) -> Config:
@@ -80,10 +81,7 @@ def batch_estimate(ds, motions, tracks, cfg: Config) -> tuple[float, float]:
         est = vo.estimator.estimate(X_p, obs, np.concatenate([m.angles, m.T]), prev)
         if isinstance(est, str):
             continue
-        i = which[est.inliers]
-        p = np.column_stack([tr.prev_left[i], tr.prev_right[i, 0]]).astype(float)
-        c = np.column_stack([tr.cur_left[i], tr.cur_right[i, 0]]).astype(float)
-        d, info = two_view_offset(est.params, p, c, ds.rig, 0.0)
+        d, info = epoch_offset(est.params, tr, which[est.inliers], ds.rig, 0.0)
         if info > 0:
             num, den = num + info * d, den + info
     return (num / den, 1.0 / np.sqrt(den)) if den > 0 else (float("nan"), float("inf"))
@@ -164,8 +162,7 @@ def measure(label: str, path: Path, kitti_root: Path | None) -> dict:
 
 def cached_twin(scenario: str, profile: str) -> Path | None:
     """The newest twin drive the fidelity benchmark rendered (bench.fidelity), if any."""
-    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "fidelity"
-    hits = sorted(cache.glob(f"{scenario}-{profile}-*/*/*_sync"), key=lambda p: p.stat().st_mtime)
+    hits = sorted((cache_root() / "fidelity").glob(f"{scenario}-{profile}-*/*/*_sync"), key=lambda p: p.stat().st_mtime)
     return hits[-1] if hits else None
 
 

@@ -29,7 +29,7 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.geometry import euler_rotation
-from stereovo.motion import STEREO_ROWS, gauss_newton
+from stereovo.motion import STEREO_ROWS
 
 
 def stereo_observations(prev_left: np.ndarray, prev_right_u: np.ndarray, cur_left: np.ndarray,
@@ -48,10 +48,17 @@ MAX_STEP = 2.0  # px: an epoch's own estimate this far from the running one is a
 
 
 def _stereo_pixels(X: np.ndarray, rig: StereoRig) -> np.ndarray:
-    """(uL, vL, uR) of points X (n, 3) in a left camera frame (eq. 2)."""
-    iz = 1.0 / X[:, 2]
-    uL = rig.fx * X[:, 0] * iz + rig.u0
-    return np.column_stack([uL, rig.fy * X[:, 1] * iz + rig.v0, uL - rig.fx * rig.baseline * iz])
+    """(uL, vL, uR) of points X (n, 3) in a left camera frame: eq. 2, the rig's projection."""
+    return np.column_stack([rig.project(X), rig.project(X, right=True)[:, 0]])
+
+
+def epoch_offset(params: np.ndarray, tracks, inliers: np.ndarray, rig: StereoRig, delta: float) -> tuple[float, float]:
+    """:func:`two_view_offset` of one epoch's ``tracks`` (a StereoTracks) at the indices ``inliers``,
+    from the motion ``params`` fitted at ``delta``."""
+    i = inliers
+    prev = np.column_stack([tracks.prev_left[i], tracks.prev_right[i, 0]]).astype(float)
+    cur = np.column_stack([tracks.cur_left[i], tracks.cur_right[i, 0]]).astype(float)
+    return two_view_offset(params, prev, cur, rig, delta)
 
 
 def two_view_offset(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: StereoRig, delta: float,

@@ -9,7 +9,7 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.config import Config
-from stereovo.disparity_offset import DisparityOffsetEstimate, stereo_observations, two_view_offset
+from stereovo.disparity_offset import DisparityOffsetEstimate, epoch_offset, stereo_observations
 from stereovo.geometry import inv_T
 from stereovo.motion import MotionEstimator, motion_from_estimate
 from stereovo.tracking import StereoTracker, StereoTracks
@@ -51,15 +51,6 @@ class StereoOdometry:
                                              tracks.cur_right, self.rig, self.disparity_offset.delta)  # fmt: skip
         keep = np.flatnonzero((X_p[:, 2] > 0.5) & (X_p[:, 2] < self.config.motion.max_depth))
         return X_p[keep], obs[keep], prev[keep], keep
-
-    def _update_disparity_offset(self, tracks: StereoTracks, which: np.ndarray, motion: Motion) -> None:
-        """One epoch's residual slope and curvature in the offset, on its inliers (disparity_offset.py)."""
-        i = which
-        prev = np.column_stack([tracks.prev_left[i], tracks.prev_right[i, 0]]).astype(float)
-        cur = np.column_stack([tracks.cur_left[i], tracks.cur_right[i, 0]]).astype(float)
-        delta_k, info_k = two_view_offset(np.concatenate([motion.angles, motion.T]), prev, cur, self.rig,
-                                          self.disparity_offset.delta)  # fmt: skip
-        self.disparity_offset.add(delta_k, info_k)
 
     def blank_reason(self, frame: StereoFrame) -> str | None:
         """Why a frame cannot be tracked (a uniform image), naming the file, or None."""
@@ -112,8 +103,9 @@ class StereoOdometry:
         motion.disparity_offset = self.disparity_offset.delta
         if motion.ok:
             self._last_params = np.concatenate([motion.angles, motion.T])
-            if self.config.motion.estimate_disparity_offset:
-                self._update_disparity_offset(tracks, which[est.inliers], motion)
+            if self.config.motion.estimate_disparity_offset:  # from this epoch's inliers
+                self.disparity_offset.add(*epoch_offset(self._last_params, tracks, which[est.inliers], self.rig,
+                                                        self.disparity_offset.delta))  # fmt: skip
         else:
             self._last_params = None
             motion.message = f"frame {index}: {motion.message}"

@@ -24,12 +24,16 @@ EXTRACTS = {  # name -> (drive under the KITTI root, libviso2's poses on the sam
 _RUNS: dict = {}
 
 
+def front_end(ds, config: Config) -> list:
+    vo = StereoOdometry(ds.rig, config)
+    return [vo.step(f) for f in stream(ds)]
+
+
 def run_vo(path):
     """The front end over a whole extract (once per extract and session)."""
     if path not in _RUNS:
         ds = open_dataset(path)
-        vo = StereoOdometry(ds.rig, Config())
-        _RUNS[path] = ds, [vo.step(f) for f in stream(ds)]
+        _RUNS[path] = ds, front_end(ds, Config())
     return _RUNS[path]
 
 
@@ -75,21 +79,23 @@ MARGIN = 1.02
 BEHIND_LIBVISO2: dict[str, str] = {}
 
 
-@pytest.mark.parametrize("name", list(EXTRACTS))
-def test_final_and_rms_error_at_most_libviso2s_on_the_same_frames(name, kitti, request):
+def ours_and_libviso2(kitti, name, ds, motions):
+    """Our VO's metrics and libviso2's on the same frames, by the same evaluator (skips without its poses)."""
     from stereovo.evaluation import drive_metrics
     from stereovo.scoring import eval_pose_file
 
-    if name in BEHIND_LIBVISO2:
-        request.applymarker(pytest.mark.xfail(strict=True, reason=BEHIND_LIBVISO2[name]))
-    path = extract(kitti, name)
     anchor = kitti / "anchors" / "libviso2" / EXTRACTS[name][1]
     if not anchor.is_file():
         pytest.skip(f"{anchor} not found")
-    ds, motions = run_vo(path)
     ref = ds.reference.T_enu_cam0
-    ours = drive_metrics(accumulate(ref[0], motions[1:]), ref)
-    theirs = eval_pose_file(anchor, path)["estimate"]
+    return drive_metrics(accumulate(ref[0], motions[1:]), ref), eval_pose_file(anchor, extract(kitti, name))["estimate"]
+
+
+@pytest.mark.parametrize("name", list(EXTRACTS))
+def test_final_and_rms_error_at_most_libviso2s_on_the_same_frames(name, kitti, request):
+    if name in BEHIND_LIBVISO2:
+        request.applymarker(pytest.mark.xfail(strict=True, reason=BEHIND_LIBVISO2[name]))
+    ours, theirs = ours_and_libviso2(kitti, name, *run_vo(extract(kitti, name)))
     for what in ("final_horizontal_error_pct", "relative_horizontal_error_pct"):
         a, b = getattr(ours, what), getattr(theirs, what)
         assert a <= MARGIN * b, f"{name}: {what} ours {a:.3f} %, libviso2 {b:.3f} % (x {MARGIN})"
@@ -98,21 +104,10 @@ def test_final_and_rms_error_at_most_libviso2s_on_the_same_frames(name, kitti, r
 def test_without_the_disparity_offset_raw_0005_falls_behind_libviso2(kitti):
     """The comparison above can fail: with the offset not estimated (the mutant, the previous default)
     raw 0005 ends above libviso2's final error and RMS."""
-    from stereovo.evaluation import drive_metrics
-    from stereovo.scoring import eval_pose_file
-
-    path = extract(kitti, "raw")
-    anchor = kitti / "anchors" / "libviso2" / EXTRACTS["raw"][1]
-    if not anchor.is_file():
-        pytest.skip(f"{anchor} not found")
-    ds = open_dataset(path)
+    ds = open_dataset(extract(kitti, "raw"))
     cfg = Config()
     cfg.motion.estimate_disparity_offset = False
-    vo = StereoOdometry(ds.rig, cfg)
-    motions = [vo.step(f) for f in stream(ds)]
-    ref = ds.reference.T_enu_cam0
-    ours = drive_metrics(accumulate(ref[0], motions[1:]), ref)
-    theirs = eval_pose_file(anchor, path)["estimate"]
+    ours, theirs = ours_and_libviso2(kitti, "raw", ds, front_end(ds, cfg))
     assert ours.final_horizontal_error_pct > MARGIN * theirs.final_horizontal_error_pct
     assert ours.relative_horizontal_error_pct > MARGIN * theirs.relative_horizontal_error_pct
 
@@ -166,8 +161,7 @@ def test_odometry_reference_start_is_not_a_car_motion(kitti_odometry_seq):
 
 def test_odometry_vo_within_two_percent_where_the_reference_is_consistent(kitti_odometry_seq):
     ds = open_dataset(kitti_odometry_seq).limit(15)
-    vo = StereoOdometry(ds.rig, Config())
-    motions = [vo.step(f) for f in stream(ds)]
+    motions = front_end(ds, Config())
     ref = ds.reference.T_enu_cam0
     T = accumulate(ref[0], motions[1:])
     err = float(np.linalg.norm(T[-1, :2, 3] - ref[-1, :2, 3]))
