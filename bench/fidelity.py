@@ -223,16 +223,16 @@ def vo_statistics(ds, motions: list[Motion]) -> dict[str, float]:
 
 # ---- the twins --------------------------------------------------------------------------------
 def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path) -> Path:
-    from sim.drive import simulate
-    from sim.scenario import load_scenario
-
     import hashlib
+
+    from sim.drive import simulate, simulator_version
+    from sim.scenario import load_scenario
 
     from sim.sensor import describe, realism_from
 
     sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml", kitti_root)
     strengths = json.dumps(describe(realism_from({**sc.realism, "profile": profile})), sort_keys=True)
-    out = cache / f"{scenario}-{profile}-{hashlib.sha256((sc.fingerprint() + strengths).encode()).hexdigest()[:12]}"
+    out = cache / f"{scenario}-{profile}-{hashlib.sha256((sc.fingerprint() + strengths + simulator_version()).encode()).hexdigest()[:12]}"
     t0 = time.perf_counter()
     drive = simulate(sc, out, progress=False, kitti_root=kitti_root, realism=profile)
     print(f"  {scenario} ({profile}): {drive} ({time.perf_counter() - t0:.0f} s)")

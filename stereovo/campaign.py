@@ -270,10 +270,17 @@ def source_hash(root: Path = REPO) -> str:
 
 @lru_cache(maxsize=1)
 def code_version() -> str:
-    """The package version and the sources' hash: the part of a record's key that says which code made it."""
+    """The package version, the sources' hash and the simulator's MuJoCo (a new MuJoCo renders and
+    steps the same scenario differently): the part of a record's key that says which code made it."""
+    from importlib.metadata import PackageNotFoundError, version
+
     from stereovo import __version__
 
-    return f"{__version__}+{source_hash()}"
+    try:
+        mujoco = version("mujoco")
+    except PackageNotFoundError:
+        mujoco = "none"
+    return f"{__version__}+{source_hash()}.mujoco{mujoco}"
 
 
 def git_describe() -> Optional[str]:

@@ -42,12 +42,14 @@ def cache_root() -> Path:
 
 def drive_key(scenario: Path) -> str:
     """Scenario content (the simulator's own fingerprint, which leaves [expectations] out, so
-    editing expectations keeps the drive), seed and simulator version."""
-    import sim
+    editing expectations keeps the drive), seed and simulator version, MuJoCo's included: a drive
+    the simulator would refuse to resume (``sim.drive`` checks the same string) gets its own key, so
+    a new MuJoCo renders new drives beside the old cache instead of failing on it."""
+    from sim.drive import simulator_version
     from sim.scenario import load_scenario
 
     sc = load_scenario(scenario)
-    h = hashlib.sha256(f"{sc.fingerprint()};seed={sc.seed};sim={sim.__version__}".encode())
+    h = hashlib.sha256(f"{sc.fingerprint()};seed={sc.seed};sim={simulator_version()}".encode())
     return h.hexdigest()[:12]
 
 

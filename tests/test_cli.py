@@ -714,3 +714,21 @@ def test_a_speed_that_is_no_number_is_refused_before_the_vo(kitti_odometry_seq, 
     seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=3)
     r = runner.invoke(app, ["run", str(seq), "--out", str(tmp_path / "out"), "--initial-speed", "nan", "--no-progress"])
     assert r.exit_code == 2 and "--initial-speed nan" in r.stderr, r.output
+
+
+def test_a_cached_drive_of_another_mujoco_is_left_aside_not_refused(tmp_path, monkeypatch):
+    """Old code: the suite's cache key held the simulator's version but not MuJoCo's, so a cache
+    written under MuJoCo 4.0.1 made every scenario test fail with 'was written with simulator = ...'
+    once 4.1.0 was installed. The cache's drive for the new MuJoCo must be another folder, and the
+    old folder must be left as it was. Nothing is rendered: only the keys are compared."""
+    pytest.importorskip("sim.gl", reason="the simulator needs MuJoCo")
+    import sim.drive
+    from stereovo import simulated
+
+    monkeypatch.setenv("STEREOVO_CACHE", str(tmp_path))
+    scenario = SCENARIOS / "turn_90.toml"
+    old_key = simulated.drive_key(scenario)
+    monkeypatch.setattr(sim.drive.mujoco, "__version__", sim.drive.mujoco.__version__ + ".post1")
+    new_key = simulated.drive_key(scenario)
+    assert new_key != old_key
+    assert simulated.drive_key(scenario) == new_key  # a key, not a draw

@@ -169,7 +169,9 @@ def test_reference_from_T_ecef_cam0_round_trips():
     packets = np.array([packet(49.011, 8.4236, 115.0, 0.0, 0.0, 0.3), packet(49.0111, 8.4237, 115.0, 0.0, 0.0, 0.31)])
     ref = Reference.from_oxts(packets, T_CAM0_IMU)
     again = Reference.from_T_ecef_cam0(ref.T_ecef_cam0)
-    assert again.T_enu_cam0 == pytest.approx(ref.T_enu_cam0, abs=1e-9)
+    # ECEF coordinates are ~6.4e6 m, where float64 resolves 0.93 nm: the ENU -> ECEF -> geodetic ->
+    # ENU round trip may lose a few of those steps (1.4 nm with pymap3d 3.2), not more
+    assert again.T_enu_cam0 == pytest.approx(ref.T_enu_cam0, abs=8 * np.spacing(6.4e6))
 
 
 # --- on the real raw extract --------------------------------------------------------------------------
