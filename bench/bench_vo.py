@@ -38,11 +38,11 @@ def current_rss_mib() -> float:
     return float("nan")
 
 
-def run(ds: StereoDataset, laps: int, prefetch: int, cfg: Config | None = None) -> dict:
+def run(ds: StereoDataset, laps: int, prefetch: int, cfg: Config | None = None, overlap: bool = True) -> dict:
     """Frames/s over ``laps`` passes of the dataset (a fresh odometry each lap), RSS per lap."""
     times, rss, failed = [], [], 0
     for _ in range(laps):
-        vo = StereoOdometry(ds.rig, cfg or Config())
+        vo = StereoOdometry(ds.rig, cfg or Config(), overlap=overlap)
         t0 = time.perf_counter()
         for item in stream(ds, prefetch=prefetch):
             if isinstance(item, ImageError):
@@ -58,10 +58,13 @@ def run(ds: StereoDataset, laps: int, prefetch: int, cfg: Config | None = None) 
 
 
 def stage_times(ds: StereoDataset, cfg: Config, frames: int = 100) -> dict[str, float]:
-    """Where a frame's time goes (ms per frame, one pass, decoding inline): PNG decoding of the pair,
-    Shi-Tomasi corners, the KLT passes, RANSAC + Gauss-Newton, and the rest (bucketing, checks)."""
-    vo = StereoOdometry(ds.rig, cfg)
-    spent = {"decode": 0.0, "corners": 0.0, "klt": 0.0, "motion": 0.0}
+    """Where a frame's time goes (ms per frame, one pass, decoding inline, one thread): PNG decoding of
+    the pair, Shi-Tomasi corners, the KLT passes, RANSAC + Gauss-Newton, the disparity offset's fit,
+    and the rest (bucketing, checks, triangulation)."""
+    import stereovo.odometry
+
+    vo = StereoOdometry(ds.rig, cfg, overlap=False)
+    spent = {"decode": 0.0, "corners": 0.0, "klt": 0.0, "motion": 0.0, "offset": 0.0}
 
     def timed(key, fn):
         def wrapper(*a, **k):
@@ -76,13 +79,18 @@ def stage_times(ds: StereoDataset, cfg: Config, frames: int = 100) -> dict[str, 
     vo.tracker._detect = timed("corners", vo.tracker._detect)
     vo.tracker._klt = timed("klt", vo.tracker._klt)
     vo.estimator.estimate = timed("motion", vo.estimator.estimate)
+    fit = stereovo.odometry.epoch_offset
+    stereovo.odometry.epoch_offset = timed("offset", fit)
     n = min(frames, len(ds))
     t_all = time.perf_counter()
-    for i in range(n):
-        t = time.perf_counter()
-        frame = ds[i]
-        spent["decode"] += time.perf_counter() - t
-        vo.step(frame)
+    try:
+        for i in range(n):
+            t = time.perf_counter()
+            frame = ds[i]
+            spent["decode"] += time.perf_counter() - t
+            vo.step(frame)
+    finally:
+        stereovo.odometry.epoch_offset = fit
     total = time.perf_counter() - t_all
     out = {k: 1e3 * v / n for k, v in spent.items()}
     out["other"] = 1e3 * total / n - sum(out.values())
@@ -132,9 +140,12 @@ def main() -> None:
         stages = []
         for name, ds in datasets:
             size = f"{ds.rig.width}x{ds.rig.height}"
-            for prefetch, cfg, mode in ((0, None, "decode inline"), (4, None, "decode on a prefetch thread"),
-                                        (4, whole, "prefetch; corners searched over the whole image")):  # fmt: skip
-                r = run(ds, args.laps, prefetch, cfg)
+            for prefetch, cfg, overlap, mode in (
+                (0, None, False, "decode inline, one thread"), (4, None, False, "decode on a prefetch thread"),
+                (4, None, True, "prefetch; new corners found during the motion estimate (default)"),
+                (4, whole, True, "default; corners searched over the whole image"),
+            ):  # fmt: skip
+                r = run(ds, args.laps, prefetch, cfg, overlap)
                 rows.append((name, size, mode, r))
                 print(f"{name:38s} {size:>10s} {mode:36s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
                       f"RSS per lap {', '.join(f'{x:.0f}' for x in r['rss_mib'])} MiB  failed epochs {r['failed']}")
@@ -151,7 +162,7 @@ def main() -> None:
         f"Machine: {machine()}; load average at the start {load0:.2f} (the 2 cores may be shared). One process; PNG "
         f"decoding counted; median over {args.laps} passes of each sequence.",
         "",
-        "| sequence | size | decoding | ms/frame | passes: fastest-slowest (ms) | frames/s | RSS after each pass (MiB) |",
+        "| sequence | size | threads | ms/frame | passes: fastest-slowest (ms) | frames/s | RSS after each pass (MiB) |",
         "| --- | --- | --- | ---: | ---: | ---: | --- |",
     ]
     for name, size, mode, r in rows:
@@ -160,15 +171,16 @@ def main() -> None:
                      f"{', '.join(f'{x:.0f}' for x in r['rss_mib'])} |")  # fmt: skip
     lines += [
         "",
-        "Where the time goes, default configuration, one pass with decoding inline (ms per frame):",
+        "Where the time goes, default configuration, one pass with decoding inline on one thread (ms per frame):",
         "",
-        "| sequence | size | PNG decoding (2 images) | Shi-Tomasi corners | KLT (4 passes) | RANSAC + Gauss-Newton | other | total |",
-        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |",
+        "| sequence | size | PNG decoding (2 images) | Shi-Tomasi corners | KLT (4 passes) | RANSAC + Gauss-Newton | disparity-offset fit | other | total |",
+        "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |",
     ]
     for name, size, st in stages:
         lines.append(f"| {name} | {size} | {st['decode']:.1f} | {st['corners']:.1f} | {st['klt']:.1f} | {st['motion']:.1f} | "
-                     f"{st['other']:.1f} | {st['total']:.1f} |")  # fmt: skip
-    lines += ["", f"Peak RSS of the benchmark process: {peak:.0f} MiB. Targets: >= 30 frames/s at KITTI size, >= 10 frames/s at 1384x1032; "
+                     f"{st['offset']:.1f} | {st['other']:.1f} | {st['total']:.1f} |")  # fmt: skip
+    lines += ["", f"Peak RSS of the benchmark process: {peak:.0f} MiB. Targets: >= 45 frames/s at KITTI size (the issue's: the speed before the "
+              "disparity offset), >= 10 frames/s at 1384x1032; "
               "libviso2 measured on these machines: 35 ms/frame at 1242x375 with PNG decoding, 106 ms at 1384x1032."]
     print(f"wrote {update_section('vo', chr(10).join(lines))}")
 

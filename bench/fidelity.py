@@ -47,7 +47,6 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
 from stereovo.evaluation import drive_metrics
-from stereovo.motion import motion_from_estimate
 from stereovo.odometry import StereoOdometry
 from stereovo.pipeline import run as run_pipeline
 from stereovo.types import Motion, MotionStatus

@@ -33,7 +33,6 @@ import sys
 from dataclasses import asdict
 from pathlib import Path
 
-import numpy as np
 
 REPO = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(REPO))

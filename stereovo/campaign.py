@@ -409,7 +409,8 @@ def drive_task(drive: DriveSpec, configs: list[ConfigSpec], version: str, campai
         records = []
         for front in dict.fromkeys(c.frontend_hash for c in configs):
             group = [c for c in configs if c.frontend_hash == front]
-            motions, vo_seconds = run_vo(ds, Config.from_dict(group[0].data, group[0].name), progress=False)
+            motions, vo_seconds = run_vo(ds, Config.from_dict(group[0].data, group[0].name), progress=False,
+                                         overlap=False)  # one thread per worker: the workers fill the cores  # fmt: skip
             for c in group:
                 rec = base_record(drive, c, version, campaign)
                 try:

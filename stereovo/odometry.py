@@ -5,6 +5,8 @@ The VO-only trajectory is the accumulation of the motions: ``T_w_c(k) = T_w_c(k-
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import numpy as np
 
 from stereovo.camera import StereoRig
@@ -30,9 +32,15 @@ def accumulate(T_w_c0: np.ndarray, motions: list[Motion]) -> np.ndarray:
 
 
 class StereoOdometry:
-    """Frame-to-frame stereo VO (paper, section 2): tracking, triangulation, RANSAC + Gauss-Newton."""
+    """Frame-to-frame stereo VO (paper, section 2): tracking, triangulation, RANSAC + Gauss-Newton.
 
-    def __init__(self, rig: StereoRig, config: Config | None = None):
+    ``overlap``: the new corners of a pair (:meth:`StereoTracker.replenish`, which neither the
+    motion nor the disparity offset needs) are found on a second thread while the epoch's motion and
+    offset are estimated (OpenCV and numpy's larger operations release the GIL). The motions are the
+    same as without it: the next pair's tracking waits for both.
+    """
+
+    def __init__(self, rig: StereoRig, config: Config | None = None, overlap: bool = True):
         self.rig = rig
         self.config = config or Config()
         self.tracker = StereoTracker(self.config.tracking)
@@ -43,6 +51,7 @@ class StereoOdometry:
         mc = self.config.motion
         self.disparity_offset = DisparityOffsetEstimate(mc.disparity_offset_prior_epochs, mc.disparity_offset,
                                                         mc.disparity_offset_floor)  # fmt: skip
+        self._replenisher = ThreadPoolExecutor(1, thread_name_prefix="stereovo-replenish") if overlap else None
 
     def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Previous-frame points (triangulated, eq. 2 inverted, the disparity offset undone), current
@@ -85,9 +94,16 @@ class StereoOdometry:
         reason = self.blank_reason(frame)
         if reason is not None:
             return self.skip(frame.index, frame.t, reason)
-        tracks = self.tracker.process(frame.left, frame.right, self._predict_left())
+        tracks, survivors = self.tracker.track(frame.left, frame.right, self._predict_left())
         self.last_tracks = tracks
-        return self.motion_from_tracks(tracks, frame.index, frame.t)
+        if self._replenisher is None:
+            self.tracker.replenish(frame.left, frame.right, survivors)
+            return self.motion_from_tracks(tracks, frame.index, frame.t)
+        replenished = self._replenisher.submit(self.tracker.replenish, frame.left, frame.right, survivors)
+        try:
+            return self.motion_from_tracks(tracks, frame.index, frame.t)
+        finally:
+            replenished.result()  # the next pair is tracked from these features; raises what replenishing raised
 
     def motion_from_tracks(self, tracks: StereoTracks, index: int, t: float) -> Motion:
         """Eq. 1-4 on one epoch's stereo tracks (the first call only starts the clock), then the

@@ -106,10 +106,12 @@ def check_tracked(dataset: StereoDataset, motions: list[Motion], final: bool = T
     )
 
 
-def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: str = "VO") -> tuple[list[Motion], float]:
+def run_vo(dataset: StereoDataset, config: Config, progress: bool = True, desc: str = "VO",
+           overlap: bool = True) -> tuple[list[Motion], float]:  # fmt: skip
     """The front end over the whole dataset: one Motion per frame (bad frames flagged, never fatal
-    unless no epoch in the first ``ABORT_UNTRACKED_AFTER`` after the first produced a motion)."""
-    vo = StereoOdometry(dataset.rig, config)
+    unless no epoch in the first ``ABORT_UNTRACKED_AFTER`` after the first produced a motion).
+    ``overlap``: :class:`StereoOdometry`'s second thread (off where each core runs its own drive)."""
+    vo = StereoOdometry(dataset.rig, config, overlap=overlap)
     motions: list[Motion] = []
     t0 = time.perf_counter()
     bar = tqdm(total=len(dataset), desc=desc, unit="frame", disable=not progress, leave=False)

@@ -192,17 +192,26 @@ class StereoTracker:
 
     # -- one frame -------------------------------------------------------------------------------
     def process(self, left: np.ndarray, right: np.ndarray, predicted_left: np.ndarray | None = None) -> StereoTracks:
-        """Track the previous frame's stereo features into this pair; replenish; return the tracks.
+        """Track the previous frame's stereo features into this pair (:meth:`track`), replenish
+        (:meth:`replenish`), return the tracks."""
+        tracks, survivors = self.track(left, right, predicted_left)
+        self.replenish(left, right, survivors)
+        return tracks
+
+    def track(self, left: np.ndarray, right: np.ndarray,
+              predicted_left: np.ndarray | None = None) -> tuple[StereoTracks, StereoFeatures]:  # fmt: skip
+        """The previous frame's stereo features tracked into this pair: the epoch's tracks, and the
+        features that survive (their current positions), for :meth:`replenish`.
 
         KLT passes: previous-left -> current-left (temporal); current-left -> current-right (stereo,
         guessed with the previous disparity); current-right -> previous-right, which closes the circle
         prev-left -> cur-left -> cur-right -> prev-right and must land on the previous right match
-        (a wrong stereo match of the previous frame fails here too); then new corners in the buckets
-        the survivors leave free, matched left -> right.
+        (a wrong stereo match of the previous frame fails here too).
 
         ``predicted_left`` (one row per current feature, e.g. the previous motion applied to the
         triangulated points) seeds the temporal pass, which then needs fewer pyramid levels; every
-        pass that starts from a guess uses ``klt_levels_guided``.
+        pass that starts from a guess uses ``klt_levels_guided``. Reads the tracker's state, changes
+        none of it: the motion of the tracks may be estimated while :meth:`replenish` runs.
         """
         c = self.cfg
         prev = self.features
@@ -226,9 +235,13 @@ class StereoTracker:
             ok &= ok_b & (np.linalg.norm(back_r - cand.right, axis=1) <= c.circular_threshold)
             tracks = StereoTracks(cand.ids[ok], cand.left[ok], cand.right[ok], cur_l[ok], cur_r[ok])
             survivors = StereoFeatures(cand.ids[ok], cur_l[ok], cur_r[ok], cand.age[ok] + 1)
+        return tracks, survivors
+
+    def replenish(self, left: np.ndarray, right: np.ndarray, survivors: StereoFeatures) -> None:
+        """This pair becomes the previous one: its features are the survivors and new corners in the
+        buckets they leave free, matched left -> right (:meth:`_new_features`)."""
         self.features = StereoFeatures.concat(survivors, self._new_features(left, right, survivors))
         self._prev_images = (left, right)
-        return tracks
 
     def _new_features(self, left: np.ndarray, right: np.ndarray, survivors: StereoFeatures) -> StereoFeatures:
         """Corners in the buckets that have room, matched into the right image.

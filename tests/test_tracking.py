@@ -126,3 +126,24 @@ def test_quality_threshold_is_relative_to_the_whole_image_not_to_the_cells_searc
     # the faint half has corners of its own, which a per-region threshold would have let in
     local = cv2.goodFeaturesToTrack(img[:, W // 2 :], 200, cfg.quality_level, cfg.min_distance, blockSize=cfg.block_size)
     assert local is not None and len(local) > 50
+
+
+def test_replenishing_on_a_second_thread_changes_no_motion():
+    """``StereoOdometry(overlap=True)`` finds a pair's new corners on a second thread while the
+    epoch's motion and disparity offset are estimated. The motions must be exactly those of the
+    sequential front end: a race (the next pair tracked from features not yet replenished, or the
+    tracker's state read while it is written) changes the tracks and so the motions."""
+    rig = StereoRig(718.856, 718.856, 607.19, 185.22, 0.5372, W, H)
+    base = texture(11)
+    frames = [StereoFrame(i, 0.1 * i, shifted(base, 2.5 * i, 0.3 * i), shifted(base, 2.5 * i + 20 + 0.2 * i, 0.3 * i))
+              for i in range(8)]  # fmt: skip
+    runs = {}
+    for overlap in (False, True):
+        vo = StereoOdometry(rig, overlap=overlap)
+        runs[overlap] = [vo.step(f) for f in frames]
+    sequential, overlapped = runs[False], runs[True]
+    assert all(m.ok for m in sequential[1:])
+    for a, b in zip(sequential, overlapped):
+        assert (a.status, a.inliers, a.tracks) == (b.status, b.inliers, b.tracks)
+        np.testing.assert_array_equal(a.T_c_p, b.T_c_p)
+        assert a.disparity_offset == b.disparity_offset
