@@ -135,41 +135,6 @@ def _two_view_fit(params, prev, cur, rig, delta, iterations):
     return float(theta[6]), float(info)
 
 
-def _two_view_fit_old(params, prev, cur, rig, delta, iterations):
-    """:func:`two_view_offset`'s Gauss-Newton."""
-    rows = STEREO_ROWS["left"]
-    e3 = np.array([0.0, 0.0, 1.0])
-    theta = np.concatenate([params, [delta]])
-    X = rig.triangulate(prev[:, :2], prev[:, 2] + delta)
-    for it in range(iterations + 1):
-        R, dR = euler_rotation(theta[:3], derivatives=True)
-        Xc = X @ R.T + theta[3:6]
-        r = np.concatenate([prev + theta[6] * e3 - _stereo_pixels(X, rig),
-                            cur + theta[6] * e3 - _stereo_pixels(Xc, rig)], axis=1)  # (n, 6)  # fmt: skip
-        dPc = rig.projection_jacobian(Xc)[:, rows]  # (n, 3, 3)
-        J_X = np.concatenate([rig.projection_jacobian(X)[:, rows], dPc @ R], axis=1)  # d pred / d X_i: (n, 6, 3)
-        dXc = np.empty((len(X), 3, 6))
-        dXc[:, :, :3] = np.einsum("kij,nj->nik", dR, X)  # d Xc / d angle_k = (dR/d angle_k) X
-        dXc[:, :, 3:] = np.eye(3)
-        J_t = np.zeros((len(X), 6, 7))  # d pred / d (p, delta)
-        J_t[:, 3:, :6] = dPc @ dXc
-        J_t[:, [2, 5], 6] = -1.0
-        A = np.swapaxes(J_X, 1, 2) @ J_X
-        B = np.swapaxes(J_X, 1, 2) @ J_t
-        A_inv = np.linalg.inv(A)
-        S = np.sum(np.swapaxes(J_t, 1, 2) @ J_t - np.swapaxes(B, 1, 2) @ A_inv @ B, axis=0)
-        g_X = (np.swapaxes(J_X, 1, 2) @ r[..., None])[..., 0]
-        g_t = np.sum((np.swapaxes(J_t, 1, 2) @ r[..., None])[..., 0] - (np.swapaxes(B, 1, 2) @ (A_inv @ g_X[..., None]))[..., 0], axis=0)
-        if it == iterations:
-            break
-        d_t = np.linalg.solve(S + 1e-12 * np.trace(S) * np.eye(7), g_t)
-        theta = theta + d_t
-        X = X + (A_inv @ (g_X - (B @ d_t))[..., None])[..., 0]
-    sigma2 = float(np.sum(r**2)) / max(3 * len(X) - 7, 1)
-    info = (S[6, 6] - S[6, :6] @ np.linalg.solve(S[:6, :6], S[:6, 6])) / max(sigma2, 1e-12)
-    return float(theta[6]), float(info)
-
-
 def _inv3(A: np.ndarray) -> np.ndarray:
     """Inverses of 3x3 matrices A (n, 3, 3) by their adjugate: numpy's batched inverse calls LAPACK
     once per matrix, seven times slower at this size. A singular block raises like np.linalg.inv."""
