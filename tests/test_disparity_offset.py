@@ -148,3 +148,16 @@ def test_bad_offset_settings_are_refused_by_name(key, value):
 
     with pytest.raises(StereoVOError, match=rf"\[motion\] {key} must be"):
         Config.from_dict({"motion": {key: value}})
+
+
+def test_point_block_inverse_matches_lapack_and_refuses_a_singular_block():
+    """The fit inverts its 3x3 point blocks by their adjugate (faster than LAPACK per block)."""
+    from stereovo.disparity_offset import _inv3
+
+    rng = np.random.default_rng(3)
+    J = rng.normal(size=(50, 6, 3))
+    A = np.swapaxes(J, 1, 2) @ J
+    np.testing.assert_allclose(_inv3(A), np.linalg.inv(A), rtol=1e-10, atol=1e-12)
+    A[7] = np.outer([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])  # rank one
+    with pytest.raises(np.linalg.LinAlgError):
+        _inv3(A)
