@@ -3,8 +3,10 @@
     python -m bench.gnss_outages [--sim-drives DRIVES ...] [--motions RUNS] [--kitti-root ROOT] [--out results/gnss]
 
 Writes OUT/outages.md, OUT/outages.json and a figure per drive (OUT/<case>.png: horizontal error
-against the time since each outage began, all outages of the drive overlaid). The image profile is
-the CLEAN one (no realism profile yet). The cases:
+against the time since each outage began, all outages of the drive overlaid). Each simulated case
+is scored on the render it is given, with whatever image profile and size that render was made
+with (its sim_meta.json: ``python -m sim ... --realism kitti --size 1242x375`` for KITTI-like
+frames); the report names them. The cases:
 
 - ``gnss_tunnel`` (scenarios/gnss_tunnel.toml, rendered into DRIVES/gnss_tunnel with ``python -m sim``;
   its gnss/ stream is the simulator's DGPS): 30 s and 60 s outages on a 1.4 km straight, 120 s through
@@ -82,8 +84,17 @@ def run_case(name: str, drive: Path, motions_file: Path, config: Config, out: Pa
     rows = outage_metrics(res.timestamps, ds.reference.T_enu_cam0, estimates, fixes.outages)
     plot_outage_errors(out / f"{name.replace(' ', '_')}{suffix}.png", res.timestamps, ds.reference.T_enu_cam0, estimates, fixes.outages,
                        f"{name}: horizontal error through the GNSS outages")  # fmt: skip
-    return {"case": name, "receiver": fixes.receiver, "fixes": len(fixes), "source": "from_reference" if config.gnss.from_reference else "gnss/",
+    return {"case": name, "images": image_profile(drive), "receiver": fixes.receiver, "fixes": len(fixes), "source": "from_reference" if config.gnss.from_reference else "gnss/",
             "rejected_by_gate": {k: v.rejected for k, v in res.extra["gnss"].logs.items()}, "outages": rows}  # fmt: skip
+
+
+def image_profile(drive: Path) -> str:
+    """What the drive's images are: the simulator's realism profile and size, or real frames."""
+    meta = drive / "sim_meta.json"
+    if not meta.is_file():
+        return "real"
+    m = json.loads(meta.read_text())
+    return f"{(m.get('realism') or {}).get('profile', 'clean')} profile, {m['size'][0]}x{m['size'][1]}"
 
 
 def verdicts(cases: list[dict]) -> list[str]:
@@ -97,7 +108,7 @@ def verdicts(cases: list[dict]) -> list[str]:
             cut = 1.0 - e["vo_nhc_gnss"]["error_end_m"] / e["vo_gnss"]["error_end_m"]
             kind = "mostly straight" if o["mostly_straight"] else f"through turns ({o['turning_deg']:.0f} deg)"
             ok_pct, ok_cut = pct <= TARGET_PCT, cut >= TARGET_CUT
-            lines.append(f"- {c['case']} {o['window_s'][0]:g}-{o['window_s'][1]:g} s ({o['duration_s']:.0f} s, {o['distance_m']:.0f} m, {kind}): "
+            lines.append(f"- {c['case']} ({c['images']}) {o['window_s'][0]:.1f}-{o['window_s'][1]:.1f} s ({o['duration_s']:.0f} s, {o['distance_m']:.0f} m, {kind}): "
                          f"VO+NHC+GNSS {e['vo_nhc_gnss']['error_end_m']:.2f} m = {pct:.2f} % of the distance "
                          f"({'met' if ok_pct else 'NOT met'}, target <= {TARGET_PCT} %); {100 * cut:.0f} % below VO+GNSS "
                          f"({'met' if ok_cut else 'NOT met'}, target >= {100 * TARGET_CUT:.0f} %"
@@ -162,8 +173,8 @@ def main(argv: list[str] | None = None) -> int:
             skipped.append(f"raw 0039: no KITTI extract at {raw}")
 
     text = ["# GNSS outages (issue 17)", "",
-            "`python -m bench.gnss_outages` (bench/gnss_outages.py). Image profile: **clean** (the KITTI realism profile "
-            "is not in yet). Estimators: `vo` VO alone (accumulated motions, no GNSS), `vo_nhc` VO+NHC without GNSS, "
+            "`python -m bench.gnss_outages` (bench/gnss_outages.py). Images: "
+            + "; ".join(f"{c['case']} **{c['images']}**" for c in cases) + ". Estimators: `vo` VO alone (accumulated motions, no GNSS), `vo_nhc` VO+NHC without GNSS, "
             "`vo_gnss` the filter with NHC disabled and GNSS, `vo_nhc_gnss` the filter with NHC and GNSS. Errors are "
             "horizontal, against the reference, at the last epoch before the first fix back (end) and the largest in "
             "the outage (max). raw 0039's GNSS is its own OXTS record plus DGPS noise: only its outage scores the "
@@ -172,11 +183,11 @@ def main(argv: list[str] | None = None) -> int:
     text += verdicts(cases) or ["- no outage of 60 s in the cases run"]
     text += [""]
     for c in cases:
-        text += [outage_table(c["outages"], f"{c['case']}: {c['receiver']} at 1 Hz ({c['source']}), {c['fixes']} fixes, "
+        text += [outage_table(c["outages"], f"{c['case']} ({c['images']}): {c['receiver']} at 1 Hz ({c['source']}), {c['fixes']} fixes, "
                                             f"rejected by the gate {c['rejected_by_gate']}")]  # fmt: skip
     if skipped:
         text += ["## Not run", ""] + [f"- {s}" for s in skipped] + [""]
-    write_text_atomic(args.out / f"{args.stem}.json", json.dumps({"profile": "clean", "config": config_name, "cases": cases,
+    write_text_atomic(args.out / f"{args.stem}.json", json.dumps({"config": config_name, "cases": cases,
                                                                    "skipped": skipped}, indent=2))  # fmt: skip
     write_text_atomic(args.out / f"{args.stem}.md", "\n".join(text))
     print("\n".join(text))

@@ -76,7 +76,7 @@ def outage_table(outages: list[dict[str, Any]], title: str = "") -> str:
         a, b = o["window_s"]
         for name, e in o["estimators"].items():
             pct = "n/a" if e["error_end_pct_of_distance"] is None else f"{e['error_end_pct_of_distance']:.2f}"
-            lines.append(f"| {a:g}-{b:g} | {o['duration_s']:.1f} | {o['distance_m']:.0f} | {o['turning_deg']:.0f} | {name} | "
+            lines.append(f"| {a:.1f}-{b:.1f} | {o['duration_s']:.1f} | {o['distance_m']:.0f} | {o['turning_deg']:.0f} | {name} | "
                          f"{e['error_start_m']:.2f} | {e['error_end_m']:.2f} | {pct} | {e['error_max_m']:.2f} |")  # fmt: skip
     return "\n".join(lines) + "\n"
 
