@@ -125,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--kitti-root", type=Path, default=Path(os.environ.get("STEREOVO_KITTI", REPO.parent / "shared" / "kitti")))
     ap.add_argument("--work", type=Path, default=REPO / "runs" / "bench-gnss", help="linked drive copies and the tunnel's motions")
     ap.add_argument("--out", type=Path, default=REPO / "results" / "gnss")
-    ap.add_argument("--allow-vo", action="store_true", help="run the front end where no motions are kept (the tunnel: minutes)")
+    ap.add_argument("--allow-vo", action="store_true", help="run the front end where no motions are kept (minutes a drive), keeping them there")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run (default: all found)")
     ap.add_argument("--config", type=Path, default=None, help="a TOML configuration for the simulated cases (e.g. "
                     "configs/sim_rear_axle.toml); raw 0039 keeps the defaults. [gnss] enabled is set")
@@ -163,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
         if name == "gnss_urban_canyon":
             same_route(REPO / "scenarios" / "gnss_urban_canyon.toml", REPO / "scenarios" / "residential_1.toml")
         copy = gnss_copy(_drive_in(src), args.work / name, spec, seed)
-        cases.append(run_case(name, copy, args.motions / base / "motions.npz", cfg, args.out, False, sfx))
+        cases.append(run_case(name, copy, args.motions / base / "motions.npz", cfg, args.out, args.allow_vo, sfx))
     raw = args.kitti_root / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if want("raw 0039"):
         if raw.is_dir():
