@@ -38,23 +38,39 @@ def current_rss_mib() -> float:
     return float("nan")
 
 
-def run(ds: StereoDataset, laps: int, prefetch: int, cfg: Config | None = None, overlap: bool = True) -> dict:
-    """Frames/s over ``laps`` passes of the dataset (a fresh odometry each lap), RSS per lap."""
-    times, rss, failed = [], [], 0
+def one_pass(ds: StereoDataset, prefetch: int, cfg: Config | None, overlap: bool) -> tuple[float, int]:
+    """Seconds per frame of one pass over the dataset (a fresh odometry), and its failed epochs."""
+    vo = StereoOdometry(ds.rig, cfg or Config(), overlap=overlap)
+    failed = 0
+    t0 = time.perf_counter()
+    for item in stream(ds, prefetch=prefetch):
+        if isinstance(item, ImageError):
+            failed += 1
+            continue
+        m = vo.step(item)
+        failed += m.status.value not in ("ok", "first")
+    return (time.perf_counter() - t0) / len(ds), failed
+
+
+def run_modes(ds: StereoDataset, laps: int, modes: list[tuple[int, Config | None, bool]]) -> list[dict]:
+    """Frames/s of each mode (prefetch, configuration, overlap) over ``laps`` passes, the modes taken
+    in turn within each lap so that a shared machine's drifting speed weighs on all alike; RSS after
+    each pass."""
+    times: list[list[float]] = [[] for _ in modes]
+    rss: list[list[float]] = [[] for _ in modes]
+    failed = [0] * len(modes)
     for _ in range(laps):
-        vo = StereoOdometry(ds.rig, cfg or Config(), overlap=overlap)
-        t0 = time.perf_counter()
-        for item in stream(ds, prefetch=prefetch):
-            if isinstance(item, ImageError):
-                failed += 1
-                continue
-            m = vo.step(item)
-            failed += m.status.value not in ("ok", "first")
-        times.append((time.perf_counter() - t0) / len(ds))
-        rss.append(current_rss_mib())
-    per_frame = float(np.median(times))
-    return {"frames": len(ds) * laps, "ms_per_frame": 1e3 * per_frame, "ms_range": (1e3 * min(times), 1e3 * max(times)),
-            "fps": 1.0 / per_frame, "rss_mib": rss, "failed": failed}  # fmt: skip
+        for i, (prefetch, cfg, overlap) in enumerate(modes):
+            t, f = one_pass(ds, prefetch, cfg, overlap)
+            times[i].append(t)
+            rss[i].append(current_rss_mib())
+            failed[i] += f
+    out = []
+    for t, r, f in zip(times, rss, failed):
+        per_frame = float(np.median(t))
+        out.append({"frames": len(ds) * laps, "ms_per_frame": 1e3 * per_frame, "ms_range": (1e3 * min(t), 1e3 * max(t)),
+                    "fps": 1.0 / per_frame, "rss_mib": r, "failed": f})  # fmt: skip
+    return out
 
 
 def stage_times(ds: StereoDataset, cfg: Config, frames: int = 100) -> dict[str, float]:
@@ -140,12 +156,10 @@ def main() -> None:
         stages = []
         for name, ds in datasets:
             size = f"{ds.rig.width}x{ds.rig.height}"
-            for prefetch, cfg, overlap, mode in (
-                (0, None, False, "decode inline, one thread"), (4, None, False, "decode on a prefetch thread"),
-                (4, None, True, "prefetch; new corners found during the motion estimate (default)"),
-                (4, whole, True, "default; corners searched over the whole image"),
-            ):  # fmt: skip
-                r = run(ds, args.laps, prefetch, cfg, overlap)
+            modes = [(0, None, False, "decode inline, one thread"), (4, None, False, "decode on a prefetch thread"),
+                     (4, None, True, "prefetch; new corners found during the motion estimate (default)"),
+                     (4, whole, True, "default; corners searched over the whole image")]  # fmt: skip
+            for (_, _, _, mode), r in zip(modes, run_modes(ds, args.laps, [m[:3] for m in modes])):
                 rows.append((name, size, mode, r))
                 print(f"{name:38s} {size:>10s} {mode:36s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
                       f"RSS per lap {', '.join(f'{x:.0f}' for x in r['rss_mib'])} MiB  failed epochs {r['failed']}")
@@ -160,7 +174,7 @@ def main() -> None:
         "## VO front end + motion estimation (`python -m bench.bench_vo`)",
         "",
         f"Machine: {machine()}; load average at the start {load0:.2f} (the 2 cores may be shared). One process; PNG "
-        f"decoding counted; median over {args.laps} passes of each sequence.",
+        f"decoding counted; median over {args.laps} passes of each sequence, the modes taken in turn in each pass.",
         "",
         "| sequence | size | threads | ms/frame | passes: fastest-slowest (ms) | frames/s | RSS after each pass (MiB) |",
         "| --- | --- | --- | ---: | ---: | ---: | --- |",
