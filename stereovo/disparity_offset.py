@@ -81,7 +81,9 @@ def two_view_offset(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: 
     """
     try:
         with np.errstate(all="ignore"):
-            delta_k, info = _two_view_fit(params, prev, cur, rig, delta, iterations)
+            theta, S, sigma2 = _two_view_fit(params, prev, cur, rig, delta, iterations)
+            delta_k = float(theta[6])
+            info = float((S[6, 6] - S[6, :6] @ np.linalg.solve(S[:6, :6], S[:6, 6])) / max(sigma2, 1e-12))
     except np.linalg.LinAlgError:
         return float("nan"), 0.0
     if not (np.isfinite(delta_k) and np.isfinite(info)) or abs(delta_k - delta) > MAX_STEP:
@@ -89,8 +91,20 @@ def two_view_offset(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: 
     return delta_k, info
 
 
-def _two_view_fit(params, prev, cur, rig, delta, iterations):
-    """:func:`two_view_offset`'s Gauss-Newton. Per point i the Jacobians J_X (6x3, d pred / d X_i)
+def two_view_motion(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: StereoRig, delta: float,
+                    iterations: int = 5) -> tuple[np.ndarray, np.ndarray]:
+    """The same maximum-likelihood fit with delta held: the motion (eq. 1's six parameters) with
+    every point free, and its covariance sigma^2 S^-1 (the points marginalised). Not the front
+    end's estimate (RANSAC + Gauss-Newton on triangulated points, eq. 3-4): bench.two_view measures
+    the two side by side."""
+    with np.errstate(all="ignore"):
+        theta, S, sigma2 = _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta=False)
+    return theta[:6], sigma2 * np.linalg.inv(S[:6, :6])
+
+
+def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = True):
+    """:func:`two_view_offset`'s Gauss-Newton (delta held where not ``free_delta``): returns the
+    parameters (p, delta), the reduced normal matrix S and the residual variance. Per point i the Jacobians J_X (6x3, d pred / d X_i)
     and J_t (6x7, d pred / d (p, delta)); the normal equations' blocks A_i = J_X^T J_X,
     B_i = J_X^T J_t, and the reduced (Schur) system over (p, delta):
 
@@ -127,12 +141,15 @@ def _two_view_fit(params, prev, cur, rig, delta, iterations):
         g_t = J_t2.T @ r.reshape(-1) - C2.T @ g_X.reshape(-1)  # B^T A^-1 g_X = C^T g_X (A symmetric)
         if it == iterations:
             break
-        d_t = np.linalg.solve(S + 1e-12 * np.trace(S) * np.eye(7), g_t)
+        if free_delta:
+            d_t = np.linalg.solve(S + 1e-12 * np.trace(S) * np.eye(7), g_t)
+        else:
+            d_t = np.zeros(7)
+            d_t[:6] = np.linalg.solve(S[:6, :6] + 1e-12 * np.trace(S[:6, :6]) * np.eye(6), g_t[:6])
         theta = theta + d_t
         X = X + (A_inv @ g_X[:, :, None])[:, :, 0] - C @ d_t
-    sigma2 = float(np.sum(r**2)) / max(3 * n - 7, 1)
-    info = (S[6, 6] - S[6, :6] @ np.linalg.solve(S[:6, :6], S[:6, 6])) / max(sigma2, 1e-12)
-    return float(theta[6]), float(info)
+    sigma2 = float(np.sum(r**2)) / max(3 * n - (7 if free_delta else 6), 1)
+    return theta, S, sigma2
 
 
 def _inv3(A: np.ndarray) -> np.ndarray:

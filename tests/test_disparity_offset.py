@@ -161,3 +161,28 @@ def test_point_block_inverse_matches_lapack_and_refuses_a_singular_block():
     A[7] = np.outer([1.0, 2.0, 3.0], [1.0, 2.0, 3.0])  # rank one
     with pytest.raises(np.linalg.LinAlgError):
         _inv3(A)
+
+
+def test_two_view_motion_recovers_the_motion_within_its_own_covariance():
+    """``two_view_motion`` (the offset's fit with delta held; bench.two_view compares it with the
+    front end's estimate): on synthetic epochs with the offset known, its translation errs by what
+    its covariance says (the NEES summed over 40 epochs within chi-square's 99 % band for 120 dof);
+    started from a guessed motion and left unrefined (mutant: 0 iterations) it does not."""
+    from scipy.stats import chi2
+
+    from stereovo.disparity_offset import two_view_motion
+
+    rng = np.random.default_rng(21)
+    nees = {5: 0.0, 0: 0.0}
+    for _ in range(40):
+        tracks, T = epoch_tracks(rng, 0.2)
+        prev = np.column_stack([tracks.prev_left, tracks.prev_right[:, 0]]).astype(float)
+        cur = np.column_stack([tracks.cur_left, tracks.cur_right[:, 0]]).astype(float)
+        guess = np.r_[0.0, 0.0, 0.0, 0.0, 0.0, -1.0]
+        for iterations in nees:
+            p, cov = two_view_motion(guess, prev, cur, RIG, 0.2, iterations=iterations)
+            e = p[3:] - T
+            nees[iterations] += float(e @ np.linalg.solve(cov[3:, 3:], e))
+    low, high = chi2.ppf([0.005, 0.995], 3 * 40)
+    assert low < nees[5] < high
+    assert nees[0] > high
