@@ -226,7 +226,6 @@ def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path) -> P
 
     from sim.drive import simulate, simulator_version
     from sim.scenario import load_scenario
-
     from sim.sensor import describe, realism_from
 
     sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml", kitti_root)

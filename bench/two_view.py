@@ -29,7 +29,7 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.base import stream
 from stereovo.diagnostics import motion_errors
-from stereovo.disparity_offset import two_view_motion
+from stereovo.disparity_offset import epoch_pixels, two_view_motion
 from stereovo.evaluation import drive_metrics
 from stereovo.odometry import StereoOdometry, accumulate
 from stereovo.simulated import cache_root
@@ -63,9 +63,7 @@ def front_end_and_two_view(ds) -> tuple[list[Motion], list[Motion], list[Motion]
                 two_view.append(m)
                 continue
             params, tr, i = seen["epoch"]
-            prev = np.column_stack([tr.prev_left[i], tr.prev_right[i, 0]]).astype(float)
-            cur = np.column_stack([tr.cur_left[i], tr.cur_right[i, 0]]).astype(float)
-            p, cov = two_view_motion(params, prev, cur, ds.rig, m.disparity_offset)
+            p, cov = two_view_motion(params, *epoch_pixels(tr, i), ds.rig, m.disparity_offset)
             same_cov.append(Motion(m.index, m.t, m.dt, angles=m.angles, T=m.T, R_pnp=cov, inliers=m.inliers, tracks=m.tracks))
             two_view.append(Motion(m.index, m.t, m.dt, angles=p[:3], T=p[3:], R_pnp=cov, inliers=m.inliers, tracks=m.tracks))
     finally:

@@ -55,10 +55,15 @@ def _stereo_pixels(X: np.ndarray, rig: StereoRig) -> np.ndarray:
 def epoch_offset(params: np.ndarray, tracks, inliers: np.ndarray, rig: StereoRig, delta: float) -> tuple[float, float]:
     """:func:`two_view_offset` of one epoch's ``tracks`` (a StereoTracks) at the indices ``inliers``,
     from the motion ``params`` fitted at ``delta``."""
-    i = inliers
-    prev = np.column_stack([tracks.prev_left[i], tracks.prev_right[i, 0]]).astype(float)
-    cur = np.column_stack([tracks.cur_left[i], tracks.cur_right[i, 0]]).astype(float)
-    return two_view_offset(params, prev, cur, rig, delta)
+    return two_view_offset(params, *epoch_pixels(tracks, inliers), rig, delta)
+
+
+def epoch_pixels(tracks, inliers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The two stereo pairs' (uL, vL, uR) of one epoch's ``tracks`` at the indices ``inliers``,
+    right columns as measured: the ``prev`` and ``cur`` of :func:`two_view_offset`."""
+    prev = np.column_stack([tracks.prev_left[inliers], tracks.prev_right[inliers, 0]]).astype(float)
+    cur = np.column_stack([tracks.cur_left[inliers], tracks.cur_right[inliers, 0]]).astype(float)
+    return prev, cur
 
 
 def two_view_offset(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: StereoRig, delta: float,
@@ -104,9 +109,11 @@ def two_view_motion(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: 
 
 def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = True):
     """:func:`two_view_offset`'s Gauss-Newton (delta held where not ``free_delta``): returns the
-    parameters (p, delta), the reduced normal matrix S and the residual variance. Per point i the Jacobians J_X (6x3, d pred / d X_i)
-    and J_t (6x7, d pred / d (p, delta)); the normal equations' blocks A_i = J_X^T J_X,
-    B_i = J_X^T J_t, and the reduced (Schur) system over (p, delta):
+    parameters (p, delta), the reduced normal matrix S and the residual variance.
+
+    Per point i the Jacobians J_X (6x3, d pred / d X_i) and J_t (6x7, d pred / d (p, delta)); the
+    normal equations' blocks A_i = J_X^T J_X, B_i = J_X^T J_t, and the reduced (Schur) system over
+    (p, delta):
 
         S = sum_i (J_t^T J_t - B_i^T A_i^-1 B_i),   g = sum_i (J_t^T r_i - B_i^T A_i^-1 J_X^T r_i).
 
