@@ -17,33 +17,35 @@ def euler_rotation(angles: np.ndarray, derivatives: bool = False):
     With ``derivatives`` also dR/d[alpha, beta, gamma], shape (..., 3, 3, 3), the derivative index
     first (the Jacobian of eq. 3). Written out rather than scipy's ``from_euler("XYZ", ...)``
     (intrinsic X, Y', Z'', the same matrix): that costs ~40 us per call, batches no derivatives,
-    and runs in every epoch of the filter and every RANSAC hypothesis; tests check the two agree.
+    and runs in every epoch of the filter and every Gauss-Newton step of every RANSAC hypothesis;
+    the product is expanded entry by entry (a dozen array operations instead of building and
+    multiplying three matrices); tests check it against scipy and finite differences.
     """
     angles = np.asarray(angles, dtype=float)
     shape = angles.shape[:-1]
-    c, s = np.cos(angles), np.sin(angles)
-
-    def axis_mats(k: int, i: int, j: int):
-        """Rotation about axis k and its derivative; (i, j) the other two axes in right-hand order."""
-        R = np.zeros(shape + (3, 3))
-        R[..., k, k] = 1.0
-        R[..., i, i] = R[..., j, j] = c[..., k]
-        R[..., i, j], R[..., j, i] = -s[..., k], s[..., k]
-        if not derivatives:
-            return R, None
-        dR = np.zeros(shape + (3, 3))
-        dR[..., i, i] = dR[..., j, j] = -s[..., k]
-        dR[..., i, j], dR[..., j, i] = -c[..., k], c[..., k]
-        return R, dR
-
-    Rx, dRx = axis_mats(0, 1, 2)
-    Ry, dRy = axis_mats(1, 2, 0)
-    Rz, dRz = axis_mats(2, 0, 1)
-    R = Rx @ Ry @ Rz
+    if shape:  # a batch: each entry an array
+        (ca, cb, cg), (sa, sb, sg) = np.moveaxis(np.cos(angles), -1, 0), np.moveaxis(np.sin(angles), -1, 0)
+        zero, assemble = np.zeros_like(ca), lambda entries: np.stack(entries, axis=-1)
+    else:  # one rotation: Python floats, ten times cheaper than 0-d arrays
+        (ca, cb, cg), (sa, sb, sg) = np.cos(angles).tolist(), np.sin(angles).tolist()
+        zero, assemble = 0.0, np.array
+    # Rx @ Ry @ Rz expanded: Ry @ Rz, whose last two rows Rx mixes
+    cbcg, cbsg, sbcg, sbsg = cb * cg, cb * sg, sb * cg, sb * sg
+    r = [cbcg, -cbsg, sb,
+         ca * sg + sa * sbcg, ca * cg - sa * sbsg, -sa * cb,
+         sa * sg - ca * sbcg, sa * cg + ca * sbsg, ca * cb]  # fmt: skip
+    R = assemble(r).reshape(shape + (3, 3))
     if not derivatives:
         return R
-    RyRz = Ry @ Rz
-    return R, np.stack([dRx @ RyRz, Rx @ dRy @ Rz, Rx @ Ry @ dRz], axis=-3)
+    dR = assemble([
+        # d/d alpha = E_x R (E_x the generator of rotations about x): rows 0, -R[2], R[1]
+        zero, zero, zero, -r[6], -r[7], -r[8], r[3], r[4], r[5],
+        # d/d beta = Rx (E_y Ry) Rz
+        -sbcg, sbsg, cb, sa * cbcg, -sa * cbsg, sa * sb, -ca * cbcg, ca * cbsg, -ca * sb,
+        # d/d gamma = R E_z: columns R[:, 1], -R[:, 0], 0
+        r[1], -r[0], zero, r[4], -r[3], zero, r[7], -r[6], zero,
+    ]).reshape(shape + (3, 3, 3))  # fmt: skip
+    return R, dR
 
 
 def R_to_euler(R: np.ndarray) -> np.ndarray:

@@ -38,26 +38,29 @@ STEREO_ROWS = {"left": [0, 1, 2], "separate": [0, 1, 2, 3]}
 def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool = True, rows: list[int] | None = None):
     """Predicted (uL, vL, uR, vR) of points X_p after the motion ``params`` (eq. 1-2), and d/dparams.
 
-    params (..., 6); X_p (..., n, 3). Returns pred (..., n, 4) and H (..., n, 4, 6) (or None);
-    ``rows`` selects rows of (uL, vL, uR, vR) (``STEREO_ROWS``), all four by default.
+    params (..., 6); X_p (..., n, 3). Returns pred (..., n, r) and H (..., n, r, 6) (or None);
+    ``rows`` selects r rows of (uL, vL, uR, vR) (``STEREO_ROWS``), all four by default.
     """
-    R, dR = euler_rotation(params[..., :3], derivatives=True)
+    rows = STEREO_ROWS["separate"] if rows is None else list(rows)
+    R, dR = euler_rotation(params[..., :3], derivatives=True) if jacobian else (euler_rotation(params[..., :3]), None)
     Xc = X_p @ np.swapaxes(R, -1, -2) + params[..., None, 3:]
-    x, y, z = Xc[..., 0], Xc[..., 1], Xc[..., 2]
-    iz = 1.0 / z
-    fx, fy, b = rig.fx, rig.fy, rig.baseline
-    uL = fx * x * iz + rig.u0
-    v = fy * y * iz + rig.v0
-    uR = uL - fx * b * iz
-    rows = STEREO_ROWS["separate"] if rows is None else rows
-    pred = np.stack([uL, v, uR, v], axis=-1)[..., rows]
+    iz = 1.0 / Xc[..., 2]
+    fx_iz = rig.fx * iz
+    uL = Xc[..., 0] * fx_iz + rig.u0
+    columns = {0: uL, 1: rig.fy * Xc[..., 1] * iz + rig.v0, 2: uL - rig.baseline * fx_iz}
+    columns[3] = columns[1]
+    pred = np.stack([columns[k] for k in rows], axis=-1)
     if not jacobian:
         return pred, None
     dP = rig.projection_jacobian(Xc)  # d(pred)/d(Xc): rows uL, v, uR, v (eq. 2, left and right camera)
-    dXc = np.empty(z.shape + (3, 6))
-    dXc[..., :3] = np.moveaxis(X_p[..., None, :, :] @ np.swapaxes(dR, -1, -2), -3, -1)  # d Xc_i / d angle_k
-    dXc[..., 3:] = np.eye(3)
-    return pred, dP[..., rows, :] @ dXc
+    dP = dP[..., : len(rows), :] if rows == list(range(len(rows))) else dP[..., rows, :]
+    # d Xc / d angle_k = dR_k X_p: one product with dR laid out as (..., j, (k, i)), giving
+    # (..., n, k, i); d Xc / d T = I, so those columns of H are dP itself
+    dXc_da = (X_p @ np.moveaxis(dR, -1, -3).reshape(*dR.shape[:-3], 3, 9)).reshape(*Xc.shape, 3)
+    H = np.empty(dP.shape[:-1] + (6,))
+    H[..., :3] = dP @ np.swapaxes(dXc_da, -1, -2)
+    H[..., 3:] = dP
+    return pred, H
 
 
 def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarray | None = None,

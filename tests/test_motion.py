@@ -57,6 +57,19 @@ def test_rotation_derivatives_match_finite_differences():
         np.testing.assert_allclose(dR[k], num, atol=1e-8)
 
 
+def test_batched_rotation_and_derivatives_equal_one_at_a_time():
+    """euler_rotation expands its product one way for a batch (arrays) and another for one rotation
+    (floats): both must give the same matrices and derivatives."""
+    a = np.random.default_rng(3).uniform(-3, 3, (4, 5, 3))
+    R, dR = euler_rotation(a, derivatives=True)
+    assert R.shape == (4, 5, 3, 3) and dR.shape == (4, 5, 3, 3, 3)
+    for idx in np.ndindex(4, 5):
+        R1, dR1 = euler_rotation(a[idx], derivatives=True)
+        np.testing.assert_allclose(R[idx], R1, atol=1e-15)
+        np.testing.assert_allclose(dR[idx], dR1, atol=1e-15)
+        np.testing.assert_allclose(R1, scipy_R(a[idx]), atol=1e-15)
+
+
 def test_design_matrix_matches_finite_differences():
     rng = np.random.default_rng(1)
     X, p = scene(rng, 30), random_motion(rng)
