@@ -188,34 +188,42 @@ def sim_scenarios(scenario_dir: Path = REPO / "scenarios") -> list[Path]:
 
 def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_root: Path | None = None,
               console: Console | None = None, scratch: Path = Path("runs") / "bench-sim",
-              scenarios: list[Path] | None = None, reuse_motions: bool = False) -> dict[str, Path]:
-    """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables."""
+              scenarios: list[Path] | None = None, reuse_motions: bool = False, realism: str | None = None,
+              size: tuple[int, int] | None = None) -> dict[str, Path]:
+    """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables.
+
+    ``realism`` (a profile name) and ``size`` (W, H) render every route that way instead of as its
+    scenario says; such drives and runs are kept apart (``<name>-<profile>-<W>x<H>``)."""
     from stereovo.app import run_drive
     from stereovo.paper_tables import paper_key_for, write_bench_report
     from stereovo.simulated import complete_drive, simulated_drive
 
     console = console or Console()
     runs, keys, missing, diagnostics = {}, {}, [], {}
+    variant = "".join([f"-{realism}" if realism else "", f"-{size[0]}x{size[1]}" if size else ""])
     for scenario in scenarios or sim_scenarios():
         name = scenario.stem
-        console.rule(name)
+        console.rule(name + variant)
         try:
-            done = complete_drive(drives_dir / name)
-            if reuse_motions and done is not None and (scratch / name / "motions.npz").exists():
+            done = complete_drive(drives_dir / (name + variant))
+            if reuse_motions and done is not None and (scratch / (name + variant) / "motions.npz").exists():
                 drive = done  # the filter alone runs again: no need to re-check the drive
             else:
-                drive = simulated_drive(scenario, drives_dir / name, kitti_root, progress=True)
+                drive = simulated_drive(scenario, drives_dir / (name + variant), kitti_root, progress=True,
+                                        realism=realism, size=size)  # fmt: skip
         except (FileNotFoundError, StereoVOError, ValueError) as exc:
             console.print(f"[yellow]skipped {name}:[/] {escape(str(exc))}")
             missing.append(f"{name} ({exc})")
             continue
-        metrics = run_drive(drive, scratch / name, config, title=name, reuse_motions=reuse_motions)
-        _keep_small(scratch / name, out / name)
+        metrics = run_drive(drive, scratch / (name + variant), config, title=name + variant, reuse_motions=reuse_motions)
+        _keep_small(scratch / (name + variant), out / name)
         runs[name], keys[name] = metrics, paper_key_for(name)
-        diagnostics[name] = rate_diagnostics(drive, scratch / name, config)
+        diagnostics[name] = rate_diagnostics(drive, scratch / (name + variant), config)
     if not runs:
         raise StereoVOError("no simulated route could be run")
     title = "Simulated drives: VO and VO+NHC against exact ground truth"
+    if realism or size:
+        title += f" ({', '.join(filter(None, [f'{realism} realism profile' if realism else '', f'{size[0]}x{size[1]}' if size else '']))})"
     if config is not None:
         title += f" (configuration {Path(config).name})"
     paths = write_bench_report(out, runs, title, keys, missing, extra={"rate_diagnostics": diagnostics})

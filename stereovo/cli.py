@@ -135,13 +135,31 @@ def bench(
     drives_dir: Path = typer.Option(Path("drives"), help="where simulated drives are generated and cached"),
     config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration"),
     reuse_motions: bool = typer.Option(False, help="re-run only the filter on the motion streams of an earlier bench"),
+    realism: Optional[str] = typer.Option(None, help="with --sim: render the routes with this realism profile (clean, kitti; default: each scenario's)"),
+    size: Optional[str] = typer.Option(None, metavar="WxH", help="with --sim: image size instead of the scenarios' (e.g. 1242x375, KITTI's)"),
+    only: Optional[list[str]] = typer.Option(None, help="with --sim: only these routes (scenario names, repeatable, e.g. --only residential_1)"),
 ) -> None:
     """The paper's tables on its three KITTI drives (--kitti-root), on the simulated routes (--sim), or the
     KITTI odometry benchmark's sequences (--kitti-odometry)."""
-    from stereovo.bench import bench_kitti, bench_kitti_odometry, bench_sim
+    from stereovo.bench import bench_kitti, bench_kitti_odometry, bench_sim, sim_scenarios
 
     if kitti_odometry is not None and (kitti_root is not None or sim):
         _fail(StereoVOError("--kitti-odometry runs alone: give it without --kitti-root and --sim"))
+    if not sim and (realism is not None or size is not None or only):
+        _fail(StereoVOError("--realism, --size and --only choose the simulated routes: give them with --sim"))
+    wh = None if size is None else _parse_size(size)
+    if realism is not None:
+        from sim.sensor import PROFILES  # no MuJoCo here: the name is checked before any route is simulated
+
+        if realism not in PROFILES:
+            _fail(StereoVOError(f"--realism {realism!r}: not a realism profile (known: {', '.join(sorted(PROFILES))})"))
+    scenarios = None
+    if only:
+        known = {p.stem: p for p in sim_scenarios()}
+        unknown = [n for n in only if n not in known]
+        if unknown:
+            _fail(StereoVOError(f"--only {', '.join(unknown)}: not a simulated route (known: {', '.join(sorted(known))})"))
+        scenarios = [known[n] for n in only]
     if kitti_root is None and not sim and kitti_odometry is None:
         _fail(StereoVOError("give --kitti-root ROOT (the paper's KITTI drives), --sim (with --kitti-root for the replays) "
                             "or --kitti-odometry ROOT (the odometry sequences with poses)"))  # fmt: skip
@@ -152,7 +170,7 @@ def bench(
         elif sim:
             root = kitti_root or (Path(os.environ["STEREOVO_KITTI"]) if os.environ.get("STEREOVO_KITTI") else None)
             paths = bench_sim(out or REPO / "results" / "sim", drives_dir, config, kitti_root=root, console=console,
-                              reuse_motions=reuse_motions)  # fmt: skip
+                              scenarios=scenarios, reuse_motions=reuse_motions, realism=realism, size=wh)  # fmt: skip
         else:
             paths = bench_kitti(kitti_root, out or REPO / "results" / "kitti", config, console=console, reuse_motions=reuse_motions)
     except StereoVOError as exc:

@@ -66,14 +66,18 @@ def complete_drive(root: Path) -> Path | None:
     return next((p for p in sorted(Path(root).glob("*/*_drive_*_sync")) if is_complete(p)), None)
 
 
-def simulated_drive(scenario: Path, root: Path | None = None, kitti_root: Path | None = None, progress: bool = False) -> Path:
+def simulated_drive(scenario: Path, root: Path | None = None, kitti_root: Path | None = None, progress: bool = False,
+                    realism: str | None = None, size: tuple[int, int] | None = None) -> Path:
     """The scenario's drive under ``root`` (default: the cache, keyed by :func:`drive_key`), simulated
     on first use (resumable; a finished one is returned as it is). ``kitti_root``: where replay
-    scenarios find their OXTS records."""
+    scenarios find their OXTS records; ``realism`` and ``size`` override the scenario's (give a
+    ``root`` of their own: the default cache key knows neither)."""
     from sim import simulate
 
+    if root is None and (realism is not None or size is not None):
+        raise ValueError("simulated_drive: a realism profile or size of its own needs a root of its own")
     out = cache_root() / "drives" / f"{scenario.stem}-{drive_key(scenario)}" if root is None else Path(root)
-    return simulate(scenario, out, progress=progress, kitti_root=kitti_root)
+    return simulate(scenario, out, progress=progress, kitti_root=kitti_root, realism=realism, size=size)
 
 
 # --- the scenario suite's scenarios ----------------------------------------------------------------

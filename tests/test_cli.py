@@ -301,6 +301,18 @@ def test_help_states_the_size_limits_and_that_out_is_replaced():
         assert "replaced whole" in text, (cmd, text)
 
 
+@pytest.mark.parametrize("args, message", [
+    (["--sim", "--realism", "foggy"], "--realism 'foggy': not a realism profile (known: clean, kitti)"),
+    (["--sim", "--only", "residential_9"], "--only residential_9: not a simulated route"),
+    (["--sim", "--size", "12x4"], "--size 12x4: each side must be 16 to 8192 pixels"),
+    (["--kitti-root", "somewhere", "--realism", "kitti"], "--realism, --size and --only choose the simulated routes"),
+])  # fmt: skip
+def test_bench_sim_options_are_checked_before_any_route_is_simulated(args, message, tmp_path):
+    r = invoke("bench", *args, "--drives-dir", tmp_path / "drives", "--out", tmp_path / "out")
+    assert r.exit_code == 2 and message in r.output, r.output
+    assert not (tmp_path / "drives").exists() and not (tmp_path / "out").exists()
+
+
 @pytest.mark.parametrize("size", ["100000x100000", "20000x16", "8x8"])
 def test_simulate_refuses_sizes_beyond_the_cap_before_rendering(size, tmp_path, monkeypatch):
     """Old code: 100000x100000 ended in a MemoryError and left a skeleton drive that blocked the same
@@ -732,3 +744,20 @@ def test_a_cached_drive_of_another_mujoco_is_left_aside_not_refused(tmp_path, mo
     new_key = simulated.drive_key(scenario)
     assert new_key != old_key
     assert simulated.drive_key(scenario) == new_key  # a key, not a draw
+
+
+def test_bench_sim_renders_each_route_with_the_profile_and_size_asked_for(tmp_path, monkeypatch):
+    """--realism / --size reach the simulator, and such drives go to folders of their own."""
+    import stereovo.simulated
+
+    seen = []
+
+    def fake(scenario, root, kitti_root=None, progress=False, realism=None, size=None):
+        seen.append((scenario.stem, Path(root).name, realism, size))
+        raise FileNotFoundError("not simulated in this test")
+
+    monkeypatch.setattr(stereovo.simulated, "simulated_drive", fake)
+    r = invoke("bench", "--sim", "--realism", "kitti", "--size", "1242x375", "--only", "residential_2",
+               "--drives-dir", tmp_path / "drives", "--out", tmp_path / "out")  # fmt: skip
+    assert r.exit_code == 2 and "no simulated route could be run" in r.output, r.output
+    assert seen == [("residential_2", "residential_2-kitti-1242x375", "kitti", (1242, 375))]
