@@ -19,7 +19,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import FixedFormatter, FixedLocator, NullFormatter
 
 from stereovo.plotting import style
-from stereovo.verdict import HELPS, HURTS, PairedRatio, paired_ratio, verdict, verdict_line
+from stereovo.verdict import HELPS, HURTS, NO_EFFECT, PairedRatio, paired_ratio, verdict, verdict_line
 
 Group = tuple[str, str, str]  # (scenario, profile, configuration)
 
@@ -35,6 +35,28 @@ def groups(rows: list[dict]) -> dict[Group, list[dict]]:
 
 def group_ratios(rows: list[dict]) -> dict[Group, PairedRatio]:
     return {g: paired_ratio([r["vo_rel_pct"] for r in rs], [r["vo_nhc_rel_pct"] for r in rs]) for g, rs in groups(rows).items()}
+
+
+def expected_verdict_mismatches(scenario: str, expected: dict, ratios: dict[Group, PairedRatio]) -> list[str]:
+    """Where a campaign's ratios contradict a scenario's ``[expectations.nhc_verdict]``: one line each.
+
+    ``expected``: ``configuration`` (the campaign's name for it), ``campaign`` (only named here), and
+    one verdict per realism profile (``clean = "no detectable effect"``, ...). A profile the campaign
+    did not run, or too few drives to decide, is a mismatch too: the expectation rests on nothing.
+    """
+    known = {HELPS, HURTS, NO_EFFECT}
+    config = expected.get("configuration", "default")
+    profiles = {k: v for k, v in expected.items() if k not in ("campaign", "configuration")}
+    out = [f"{scenario}: nhc_verdict.{k} = {v!r} is none of {sorted(known)}" for k, v in profiles.items() if v not in known]
+    if not profiles:
+        out.append(f"{scenario}: nhc_verdict names no realism profile (e.g. clean = \"no detectable effect\")")
+    for profile, want in profiles.items():
+        pr = ratios.get((scenario, profile, config))
+        if pr is None:
+            out.append(f"{scenario} ({profile}, {config}): campaign {expected.get('campaign', '?')!r} has no drive of it")
+        elif verdict(pr) != want:
+            out.append(f"{scenario} ({profile}, {config}): expected {want!r}, the campaign gives {verdict_line(pr)}")
+    return out
 
 
 def _median(x: list) -> float:
@@ -102,7 +124,7 @@ def write_report(table, out: Path, name: str, description: str = "", planned: in
     """DIR/report.md and DIR/figures/*.png from the records (a pyarrow Table); returns report.md."""
     rows = table.to_pylist()
     by_group = groups(rows)
-    ratios = {g: paired_ratio([r["vo_rel_pct"] for r in rs], [r["vo_nhc_rel_pct"] for r in rs]) for g, rs in by_group.items()}
+    ratios = group_ratios(rows)
     figures = out / "figures"
     figures.mkdir(parents=True, exist_ok=True)
     ok = [r for r in rows if r["status"] == "ok"]
