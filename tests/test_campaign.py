@@ -74,6 +74,7 @@ def test_the_repository_campaigns_load():
     assert {d.scenario for d in gain.drives} == suite and len(gain.drives) == len(suite) * MIN_PAIRS * len(profiles)
     assert {d.profile for d in gain.drives} == profiles
     assert [c.name for c in gain.configs] == ["default", "rear_axle"]
+    assert {d.size for d in gain.drives} == {(640, 480)}  # the size its committed records were made at
     long = load_campaign(REPO / "campaigns" / "long_routes.toml")
     assert {d.scenario for d in long.drives} == {"residential_1", "residential_2", "residential_3"}
     assert len({d.seed for d in long.drives}) >= MIN_PAIRS

@@ -89,8 +89,8 @@ def test_the_campaign_run_today_gives_the_stated_verdicts(campaign, tmp_path):
     if campaign == "(none)":
         pytest.skip("no scenario states an NHC verdict")
     committed = pq.read_table(REPO / "results" / "campaigns" / campaign / "records.parquet").to_pylist()
-    (w, h), seeds = {(r["width"], r["height"]) for r in committed}.pop(), len({r["seed"] for r in committed})
-    spec = load_campaign(REPO / "campaigns" / f"{campaign}.toml", seeds=seeds, size=(w, h))
+    (w, h), = {(r["width"], r["height"]) for r in committed}  # fmt: skip
+    spec = load_campaign(REPO / "campaigns" / f"{campaign}.toml", seeds=len({r["seed"] for r in committed}), size=(w, h))
     run_campaign(spec, tmp_path / campaign, workers=2)
     ratios = group_ratios(pq.read_table(tmp_path / campaign / "records.parquet").to_pylist())
     problems = [line for name, expected in stated_verdicts()[campaign].items()
