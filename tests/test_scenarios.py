@@ -12,6 +12,10 @@ A new scenario is a new file: its [expectations] say what the estimators must re
     straight_segments_known_issue = "..."  # a known failure of the straight-segment property (strict xfail)
     suite = "default"               # or "slow": the long routes, run with -m slow / the benchmark
 
+    [expectations.nhc_verdict]      # where one drive cannot decide: a campaign's verdict per realism
+    campaign = "nhc_gain"           # profile (tests/test_campaign_verdicts.py checks it)
+    clean = "no detectable effect"  # helps / hurts / no detectable effect
+
 Long scenarios are marked slow (``pytest -m slow``); the default run holds the short ones.
 """
 
