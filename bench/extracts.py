@@ -1,7 +1,8 @@
 """What the real-data benchmarks share: the KITTI extracts by name, the cached clean scenario drives
 beside them, their command-line options and how their tables are written (whole, never half).
 
-Used by ``bench.vo_bias``, ``bench.nhc_real`` and ``bench.sweep_vo_real``.
+Used by ``bench.vo_bias``, ``bench.nhc_real``, ``bench.sweep_vo_real``, ``bench.two_view`` and
+``bench.peak_locking``.
 """
 
 from __future__ import annotations
@@ -20,6 +21,9 @@ EXTRACTS = {
     "raw 0005": "raw/2011_09_26/2011_09_26_drive_0005_sync",
     "odometry 00": "odometry/sequences/00",
 }
+#: the rendered twins of raw 0039 with exact truth, clean and with the kitti profile: label -> (scenario, profile)
+TWINS = {"twin of raw 0039, clean": ("twin_2011_09_26_drive_0039", "clean"),
+         "twin of raw 0039, kitti": ("twin_2011_09_26_drive_0039", "kitti")}  # fmt: skip
 #: the clean scenario drives measured beside them, where the scenario suite has rendered them
 SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
 
@@ -46,6 +50,14 @@ def argument_parser(doc: str) -> argparse.ArgumentParser:
 def extract_paths(root: Path) -> dict[str, Path]:
     """The extracts found under a KITTI root, by name."""
     return {name: root / rel for name, rel in EXTRACTS.items() if (root / rel).is_dir()}
+
+
+def twin_drives(root: Path) -> dict[str, Path]:
+    """The :data:`TWINS`, by label, from bench.fidelity's cache (rendered there on first use)."""
+    from bench.fidelity import render_twin
+    from stereovo.simulated import cache_root
+
+    return {label: render_twin(scenario, profile, root, cache_root() / "fidelity") for label, (scenario, profile) in TWINS.items()}
 
 
 def write_results(out: Path, stem: str, payload, text: str) -> None:

@@ -26,15 +26,12 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extract_paths, write_results
+from bench.extracts import argument_parser, extract_paths, twin_drives, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.base import stream
 from stereovo.odometry import StereoOdometry
-from stereovo.simulated import cache_root
 
-TWINS = {"twin of raw 0039, clean": ("twin_2011_09_26_drive_0039", "clean"),
-         "twin of raw 0039, kitti": ("twin_2011_09_26_drive_0039", "kitti")}  # fmt: skip
 #: flow shorter than this has a fractional part the scene itself makes non-uniform
 MIN_FLOW_PX = 3.0
 BINS = 20
@@ -90,10 +87,7 @@ def main() -> None:
     args = ap.parse_args()
     drives = dict(extract_paths(args.kitti_root))
     if not args.no_twins:
-        from bench.fidelity import render_twin
-
-        for label, (scenario, profile) in TWINS.items():
-            drives[label] = render_twin(scenario, profile, args.kitti_root, cache_root() / "fidelity")
+        drives |= twin_drives(args.kitti_root)
     if not drives:
         raise SystemExit(f"no KITTI extract under {args.kitti_root} and no twins: nothing to measure")
     res = {}

@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 import stereovo.odometry as odometry
-from bench.extracts import argument_parser, extract_paths, write_results
+from bench.extracts import argument_parser, extract_paths, twin_drives, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.datasets.base import stream
@@ -32,12 +32,7 @@ from stereovo.diagnostics import motion_errors
 from stereovo.disparity_offset import epoch_pixels, two_view_motion
 from stereovo.evaluation import drive_metrics
 from stereovo.odometry import StereoOdometry, accumulate
-from stereovo.simulated import cache_root
 from stereovo.types import Motion
-
-TWINS = {"twin of raw 0039, clean": ("twin_2011_09_26_drive_0039", "clean"),
-         "twin of raw 0039, kitti": ("twin_2011_09_26_drive_0039", "kitti")}  # fmt: skip
-
 
 def front_end_and_two_view(ds) -> tuple[list[Motion], list[Motion], list[Motion]]:
     """The front end's motions; the same motions with the two-view covariance as R_pnp; the
@@ -92,10 +87,7 @@ def main() -> None:
     args = ap.parse_args()
     drives: dict[str, tuple[Path, bool]] = {k: (p, False) for k, p in extract_paths(args.kitti_root).items()}
     if not args.no_twins:
-        from bench.fidelity import render_twin
-
-        for label, (scenario, profile) in TWINS.items():
-            drives[label] = (render_twin(scenario, profile, args.kitti_root, cache_root() / "fidelity"), True)
+        drives |= {label: (path, True) for label, path in twin_drives(args.kitti_root).items()}
     if not drives:
         raise SystemExit(f"no KITTI extract under {args.kitti_root} and no twins: nothing to measure")
     res = {}

@@ -200,30 +200,32 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
 
     console = console or Console()
     runs, keys, missing, diagnostics = {}, {}, [], {}
-    variant = "".join([f"-{realism}" if realism else "", f"-{size[0]}x{size[1]}" if size else ""])
+    size_tag = f"{size[0]}x{size[1]}" if size else None
+    variant = "".join(f"-{t}" for t in (realism, size_tag) if t)
     for scenario in scenarios or sim_scenarios():
         name = scenario.stem
-        console.rule(name + variant)
+        key = name + variant  # the drive's and the run's folder
+        console.rule(key)
         try:
-            done = complete_drive(drives_dir / (name + variant))
-            if reuse_motions and done is not None and (scratch / (name + variant) / "motions.npz").exists():
+            done = complete_drive(drives_dir / key)
+            if reuse_motions and done is not None and (scratch / key / "motions.npz").exists():
                 drive = done  # the filter alone runs again: no need to re-check the drive
             else:
-                drive = simulated_drive(scenario, drives_dir / (name + variant), kitti_root, progress=True,
-                                        realism=realism, size=size)  # fmt: skip
+                drive = simulated_drive(scenario, drives_dir / key, kitti_root, progress=True, realism=realism, size=size)
         except (FileNotFoundError, StereoVOError, ValueError) as exc:
             console.print(f"[yellow]skipped {name}:[/] {escape(str(exc))}")
             missing.append(f"{name} ({exc})")
             continue
-        metrics = run_drive(drive, scratch / (name + variant), config, title=name + variant, reuse_motions=reuse_motions)
-        _keep_small(scratch / (name + variant), out / name)
+        metrics = run_drive(drive, scratch / key, config, title=key, reuse_motions=reuse_motions)
+        _keep_small(scratch / key, out / name)
         runs[name], keys[name] = metrics, paper_key_for(name)
-        diagnostics[name] = rate_diagnostics(drive, scratch / (name + variant), config)
+        diagnostics[name] = rate_diagnostics(drive, scratch / key, config)
     if not runs:
         raise StereoVOError("no simulated route could be run")
     title = "Simulated drives: VO and VO+NHC against exact ground truth"
-    if realism or size:
-        title += f" ({', '.join(filter(None, [f'{realism} realism profile' if realism else '', f'{size[0]}x{size[1]}' if size else '']))})"
+    described = [t for t in (f"{realism} realism profile" if realism else None, size_tag) if t]
+    if described:
+        title += f" ({', '.join(described)})"
     if config is not None:
         title += f" (configuration {Path(config).name})"
     paths = write_bench_report(out, runs, title, keys, missing, extra={"rate_diagnostics": diagnostics})

@@ -35,12 +35,22 @@ def stated_verdicts() -> dict[str, dict[str, dict]]:
     return out
 
 
-def committed_ratios(campaign: str):
+def committed_rows(campaign: str) -> list[dict]:
     import pyarrow.parquet as pq
 
     path = REPO / "results" / "campaigns" / campaign / "records.parquet"
     assert path.is_file(), f"an [expectations.nhc_verdict] names campaign {campaign!r}, but {path} is not in the repository"
-    return group_ratios(pq.read_table(path).to_pylist())
+    return pq.read_table(path).to_pylist()
+
+
+def committed_ratios(campaign: str):
+    return group_ratios(committed_rows(campaign))
+
+
+def mismatches(campaign: str, ratios) -> list[str]:
+    """Every stated verdict of ``campaign`` the ratios contradict, one line each."""
+    return [line for name, expected in stated_verdicts()[campaign].items()
+            for line in expected_verdict_mismatches(name, expected, ratios)]  # fmt: skip
 
 
 def test_the_short_manoeuvres_state_campaign_verdicts():
@@ -55,18 +65,14 @@ def test_committed_campaign_records_give_the_stated_verdicts(campaign):
     if campaign == "(none)":
         pytest.skip("no scenario states an NHC verdict")
     assert (REPO / "campaigns" / f"{campaign}.toml").is_file(), f"campaigns/{campaign}.toml not found"
-    ratios = committed_ratios(campaign)
-    problems = [line for name, expected in stated_verdicts()[campaign].items()
-                for line in expected_verdict_mismatches(name, expected, ratios)]  # fmt: skip
+    problems = mismatches(campaign, committed_ratios(campaign))
     assert not problems, "\n".join(problems)
 
 
 def test_mutation_swapped_estimators_contradict_the_stated_verdicts():
     """The check can fail: records with VO and VO+NHC swapped turn the misaligned mount's "hurts"
     into "helps", and it says so, naming the scenario, profile and configuration."""
-    import pyarrow.parquet as pq
-
-    rows = pq.read_table(REPO / "results" / "campaigns" / "nhc_gain" / "records.parquet").to_pylist()
+    rows = committed_rows("nhc_gain")
     for r in rows:
         r["vo_rel_pct"], r["vo_nhc_rel_pct"] = r["vo_nhc_rel_pct"], r["vo_rel_pct"]
     expected = stated_verdicts()["nhc_gain"]["misaligned_mount"]
@@ -88,11 +94,9 @@ def test_the_campaign_run_today_gives_the_stated_verdicts(campaign, tmp_path):
 
     if campaign == "(none)":
         pytest.skip("no scenario states an NHC verdict")
-    committed = pq.read_table(REPO / "results" / "campaigns" / campaign / "records.parquet").to_pylist()
+    committed = committed_rows(campaign)
     (w, h), = {(r["width"], r["height"]) for r in committed}  # fmt: skip
     spec = load_campaign(REPO / "campaigns" / f"{campaign}.toml", seeds=len({r["seed"] for r in committed}), size=(w, h))
     run_campaign(spec, tmp_path / campaign, workers=2)
-    ratios = group_ratios(pq.read_table(tmp_path / campaign / "records.parquet").to_pylist())
-    problems = [line for name, expected in stated_verdicts()[campaign].items()
-                for line in expected_verdict_mismatches(name, expected, ratios)]  # fmt: skip
+    problems = mismatches(campaign, group_ratios(pq.read_table(tmp_path / campaign / "records.parquet").to_pylist()))
     assert not problems, "\n".join(problems)

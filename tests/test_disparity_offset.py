@@ -170,14 +170,13 @@ def test_two_view_motion_recovers_the_motion_within_its_own_covariance():
     started from a guessed motion and left unrefined (mutant: 0 iterations) it does not."""
     from scipy.stats import chi2
 
-    from stereovo.disparity_offset import two_view_motion
+    from stereovo.disparity_offset import epoch_pixels, two_view_motion
 
     rng = np.random.default_rng(21)
     nees = {5: 0.0, 0: 0.0}
     for _ in range(40):
         tracks, T = epoch_tracks(rng, 0.2)
-        prev = np.column_stack([tracks.prev_left, tracks.prev_right[:, 0]]).astype(float)
-        cur = np.column_stack([tracks.cur_left, tracks.cur_right[:, 0]]).astype(float)
+        prev, cur = epoch_pixels(tracks, np.arange(len(tracks)))
         guess = np.r_[0.0, 0.0, 0.0, 0.0, 0.0, -1.0]
         for iterations in nees:
             p, cov = two_view_motion(guess, prev, cur, RIG, 0.2, iterations=iterations)
