@@ -115,11 +115,15 @@ class FilterConfig:
     order: Literal["update_first", "mechanise_first"] = "update_first"
     # Beyond the paper (stereovo/model_error.py): VO's per-epoch error beyond R_pnp, estimated from
     # the NHC innovations of the last model_error_window NHC epochs (none before
-    # model_error_min_epochs) and added to R_pnp's translation block as a floor. It is zero where
-    # VO errs no more than R_pnp says (the clean simulated drives); False: the paper's filter.
+    # model_error_min_epochs): R_pnp scaled as a whole by up to model_error_scale_cap^2 (its
+    # correlations kept), the rest added to its translation block as a floor. It is zero where VO
+    # errs no more than R_pnp says (the clean simulated drives); False: the paper's filter.
     adaptive_model_error: bool = True
     model_error_window: int = 100  # NHC epochs
     model_error_min_epochs: int = 10
+    # the factor on R_pnp's sigmas that exact truth measures on the rendered long routes with the
+    # kitti profile (NEES 16.9-18.4 against 6: 1.68-1.75); 1: all of the excess in the floor
+    model_error_scale_cap: float = 1.7
 
 
 @dataclass
@@ -236,6 +240,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),
     ("filter", "model_error_window"): (1, True), ("filter", "model_error_min_epochs"): (1, True),
+    ("filter", "model_error_scale_cap"): (1.0, True),
     ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
     ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),
     ("zupt", "speed"): (0.0, True), ("zupt", "chi2"): (0.0, False), ("zupt", "sigma"): (0.0, False),

@@ -101,7 +101,7 @@ class VONHCFilter:
         self.omega_ec_c = np.zeros(3) if omega0 is None else np.asarray(omega0, dtype=float).copy()
         fc = cfg.filter
         if model_error is None and fc.adaptive_model_error:
-            model_error = ModelErrorEstimate(fc.model_error_window, fc.model_error_min_epochs)
+            model_error = ModelErrorEstimate(fc.model_error_window, fc.model_error_min_epochs, fc.model_error_scale_cap)
         self.model_error = model_error
         vo = VOUpdate(fc, model_error)
         estimated = cfg.mount_yaw if self.ekf.mount_yaw is not None else None

@@ -22,8 +22,24 @@ with MAD the median absolute deviation from the median, so that a few bad epochs
 spread is taken about the innovations' own centre: a steady lateral bias is not counted. A bias
 along VO's own error structure (the lateral-translation / yaw ambiguity that R_pnp's correlation
 describes) is exactly what the paper's NHC removes through that correlation, and must keep it.
-The model error added to R_pnp is a floor sigma_t^2 on each translation component (PNP_PARAM_ORDER),
-sigma_t = sigma_v dt. NHC observes no rotation error; a rotation floor in the ratio measured on raw
+Where the spread exceeds that prediction, its excess is split in two (the model below, ``covariance``):
+
+    R_pnp' = k^2 R_pnp + diag(0, 0, 0, sigma_t^2, sigma_t^2, sigma_t^2),   sigma_t = sigma_v dt,
+    k^2 = min(max((spread^2 - sigma_nhc^2) / P, 1), scale_cap^2),
+    sigma_v^2 = spread^2 - sigma_nhc^2 - k^2 P,
+
+with P = median over the window of R_pnp's own lateral-velocity variance of the innovation. The first
+part says R_pnp is too small as a whole, its correlations right: what exact truth measures on the
+rendered drives with KITTI-like images, where VO's motion errors follow R_pnp's structure (the
+lateral-velocity / yaw-rate correlation -0.93 to -0.94 against R_pnp's -0.89 to -0.90) but their
+NEES averages 16.9-18.4 instead of 6 on the three long routes (a factor 1.68-1.75 on the sigmas;
+1.51-1.57 with clean images): errors common to many features of a pair (peak-locking of the rendered
+edges, results/kitti/peak_locking.md) that eq. 4's residual variance cannot see. Scaled so, the
+lateral-velocity / yaw-rate correlation is kept and NHC corrects the heading through it as the paper
+intends. ``scale_cap`` (default 1.7, the kitti profile's measured factor) bounds that part; the rest
+of the excess is taken as lateral error independent of the rotation (the floor), as on raw 0039,
+where the spread is 5-9 x R_pnp's and the measured correlation of the errors +0.14 to +0.17.
+``scale_cap = 1`` is the former estimate (all of the excess in the floor). NHC observes no rotation error; a rotation floor in the ratio measured on raw
 0039 (0.19 mrad / 4.8 mm = 0.04 rad/m; 0.02 and 0.08 tried too) changed no figure on any real or
 simulated drive to two digits, so there is none. The estimate uses past epochs only, and is zero
 until ``min_epochs`` NHC epochs have been seen, so a drive whose VO is as good as R_pnp says (the
@@ -57,39 +73,60 @@ def significant_excess(n: int) -> float:
 
 
 class ModelErrorEstimate:
-    """Running estimate of VO's lateral-velocity error beyond R_pnp, as a floor added to R_pnp."""
+    """Running estimate of VO's error beyond R_pnp: a scale k^2 of R_pnp and a lateral floor."""
 
-    def __init__(self, window: int, min_epochs: int):
+    def __init__(self, window: int, min_epochs: int, scale_cap: float = 1.0):
+        if not scale_cap >= 1.0:
+            raise ValueError(f"scale_cap = {scale_cap}: at least 1 (1: no scaling, the floor takes all of the excess)")
         self.min_epochs = int(min_epochs)
+        self.scale_cap = float(scale_cap)
         self._y: deque[float] = deque(maxlen=int(window))
         self._S0: deque[float] = deque(maxlen=int(window))
-        self._sigma: float | None = None  # sigma_v of the samples as they are (None: to be computed)
+        self._R_nhc: deque[float] = deque(maxlen=int(window))
+        self._estimated: tuple[float, float] | None = None  # (k^2, sigma_v) of the samples (None: to be computed)
+
+    @property
+    def R_pnp_scale(self) -> float:
+        """k^2: the factor R_pnp is too small by as a whole; 1 until min_epochs or without an excess."""
+        return self._estimate()[0]
 
     @property
     def lateral_velocity_sigma(self) -> float:
-        """sigma_v (m/s): VO's lateral-velocity error beyond what R_pnp says; 0 until min_epochs."""
-        if self._sigma is None:  # the medians only when a sample came in (the floor is asked every epoch)
-            self._sigma = self._estimate()
-        return self._sigma
+        """sigma_v (m/s): VO's lateral-velocity error beyond k^2 R_pnp; 0 until min_epochs."""
+        return self._estimate()[1]
 
-    def _estimate(self) -> float:
+    def _estimate(self) -> tuple[float, float]:
+        if self._estimated is None:  # the medians only when a sample came in (asked every epoch)
+            self._estimated = self._split()
+        return self._estimated
+
+    def _split(self) -> tuple[float, float]:
         if len(self._y) < self.min_epochs:
-            return 0.0
+            return 1.0, 0.0
         y = np.asarray(self._y)
         spread2 = (MAD_TO_SIGMA * float(np.median(np.abs(y - np.median(y))))) ** 2
         S0 = float(np.median(self._S0))
         if spread2 < significant_excess(len(y)) * S0:  # as R_pnp predicts, within the estimate's own noise
-            return 0.0
-        return float(np.sqrt(spread2 - S0))
+            return 1.0, 0.0
+        R_nhc = float(np.median(self._R_nhc))
+        P = max(S0 - R_nhc, 1e-30)  # R_pnp's own share of the predicted spread
+        k2 = min(max((spread2 - R_nhc) / P, 1.0), self.scale_cap**2)
+        return k2, float(np.sqrt(max(spread2 - R_nhc - k2 * P, 0.0)))
+
+    def covariance(self, R_pnp: np.ndarray, dt: float) -> np.ndarray:
+        """R_pnp' = k^2 R_pnp + floor(dt), the motion covariance the VO update applies (PNP_PARAM_ORDER)."""
+        return self.R_pnp_scale * R_pnp + self.floor(dt)
 
     def floor(self, dt: float) -> np.ndarray:
         """The 6x6 model-error covariance for an epoch of ``dt`` seconds, in PNP_PARAM_ORDER."""
         sigma_t = self.lateral_velocity_sigma * dt
         return np.diag([0.0] * 3 + [sigma_t**2] * 3)
 
-    def add(self, innovation: float, S0: float) -> None:
-        """One NHC epoch: its innovation y (m/s) and the variance S_0 R_pnp and sigma_nhc predict for it."""
-        if np.isfinite(innovation) and np.isfinite(S0):
+    def add(self, innovation: float, S0: float, R_nhc: float = 0.0) -> None:
+        """One NHC epoch: its innovation y (m/s), the variance S_0 R_pnp and sigma_nhc predict for it,
+        and sigma_nhc^2 (``R_nhc``), the part of S_0 that is not VO's."""
+        if np.isfinite(innovation) and np.isfinite(S0) and np.isfinite(R_nhc):
             self._y.append(float(innovation))
             self._S0.append(float(S0))
-            self._sigma = None
+            self._R_nhc.append(float(R_nhc))
+            self._estimated = None

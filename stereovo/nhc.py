@@ -152,4 +152,5 @@ class NHCUpdate:
             return
         m = self._last
         H0 = m.H[:1, :DIM_X] @ H_VO.T  # the innovation's dependence on (v_c, omega_ec_c)
-        self.model_error.add(float(result.y[0]), float((H0 @ self.vo.R_pnp_rates @ H0.T)[0, 0] + m.R[0, 0]))
+        R_nhc = float(m.R[0, 0])
+        self.model_error.add(float(result.y[0]), float((H0 @ self.vo.R_pnp_rates @ H0.T)[0, 0]) + R_nhc, R_nhc)

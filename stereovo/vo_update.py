@@ -1,4 +1,4 @@
-"""The VO measurement of eq. 15-16 as a measurement model, with the model-error floor on R_pnp.
+"""The VO measurement of eq. 15-16 as a measurement model, with the model error on R_pnp.
 
 The nominal v_c and omega_ec_c of an epoch ARE the VO values (eq. 6, 9), so Z = 0: the update
 only shapes P, coupling dv_c and domega_ec_c through R_pnp's translation-rotation block (eq. 15).
@@ -34,7 +34,7 @@ def check_motion(m: Motion) -> None:
 
 
 class VOUpdate:
-    """Eq. 15-16 each OK epoch; ``R_pnp_rates`` keeps R = A R_pnp A^T without the floor (NHC's S_0)."""
+    """Eq. 15-16 each OK epoch; ``R_pnp_rates`` keeps R = A R_pnp A^T without the model error (NHC's S_0)."""
 
     name = "vo"
     stage = "rates"
@@ -43,7 +43,7 @@ class VOUpdate:
         self.cfg = cfg
         self.model_error = model_error
         self.R_pnp_rates: np.ndarray | None = None  # this epoch's A R_pnp A^T (eq. 15)
-        self.R: np.ndarray | None = None  # this epoch's R as applied (floor included)
+        self.R: np.ndarray | None = None  # this epoch's R as applied (model error included)
 
     def measurement(self, ctx: UpdateContext) -> Measurement:
         m = ctx.motion
@@ -51,9 +51,9 @@ class VOUpdate:
         angles = np.asarray(m.angles, dtype=float)
         vo = vo_measurement(angles, ctx.dt, m.R_pnp, self.cfg.use_pnp_correlation)
         self.R_pnp_rates = vo.R
-        floor = self.model_error.floor(ctx.dt) if self.model_error is not None else None
-        if floor is not None and floor.any():
-            vo = vo_measurement(angles, ctx.dt, m.R_pnp + floor, self.cfg.use_pnp_correlation)
+        me = self.model_error
+        if me is not None and (me.R_pnp_scale != 1.0 or me.lateral_velocity_sigma > 0.0):
+            vo = vo_measurement(angles, ctx.dt, me.covariance(m.R_pnp, ctx.dt), self.cfg.use_pnp_correlation)
         self.R = vo.R
         return vo
 
