@@ -76,11 +76,10 @@ def render(variant: str, drives: Path) -> Path:
     return sorted(root.glob("*/*_sync"))[0]
 
 
-def statistics(drive: Path, klt_window: int | None = None) -> dict:
+def statistics(drive: Path, klt_window: int) -> dict:
     ds = open_dataset(drive)
     cfg = Config()
-    if klt_window is not None:
-        cfg.tracking.klt_window = klt_window
+    cfg.tracking.klt_window = klt_window
     motions, _ = run_vo(ds, cfg, progress=False)
     rates, cov = motion_rates(motions)
     ref = pose_increment_rates(ds.reference.T_enu_cam0, ds.timestamps)
@@ -134,7 +133,7 @@ def main(argv: list[str] | None = None) -> int:
         drive = render(variant, args.drives)
         for window in (default_window, *WINDOWS.get(variant, ())):
             print(f"VO on {variant}, KLT window {window} px", flush=True)
-            rows[f"{variant} @ {window}"] = statistics(drive, None if window == default_window else window)
+            rows[f"{variant} @ {window}"] = statistics(drive, window)
     write_results(args.out, "yaw_bias_sources", rows, markdown(rows))
     return 0
 

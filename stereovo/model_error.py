@@ -13,10 +13,10 @@ drive worse (issue: NHC on real drives).
 The filter itself can see the excess: on the epochs where NHC applies, the car's lateral velocity is
 zero to within sigma_nhc, so the NHC innovation y spreads by about what R_pnp predicts for the
 lateral velocity plus sigma_nhc^2 (S_0), unless VO errs more than R_pnp says. Innovation-based
-covariance matching (Mehra 1970, "On the identification of variances and adaptive Kalman filtering"):
+covariance matching (Mehra 1970, "On the identification of variances and adaptive Kalman filtering")
+compares the innovations' spread over the last ``window`` NHC epochs with that prediction:
 
-    sigma_v^2 = (1.4826 MAD(y))^2 - median(S_0)      over the last ``window`` NHC epochs,
-                0 where that spread is under significant_excess(n) * median(S_0)
+    spread^2 = (1.4826 MAD(y))^2,   an excess only where spread^2 >= significant_excess(n) * median(S_0),
 
 with MAD the median absolute deviation from the median, so that a few bad epochs do not decide. The
 spread is taken about the innovations' own centre: a steady lateral bias is not counted. A bias
@@ -39,8 +39,9 @@ lateral-velocity / yaw-rate correlation is kept and NHC corrects the heading thr
 intends. ``scale_cap`` (default 1.7, the kitti profile's measured factor) bounds that part; the rest
 of the excess is taken as lateral error independent of the rotation (the floor), as on raw 0039,
 where the spread is 5-9 x R_pnp's and the measured correlation of the errors +0.14 to +0.17.
-``scale_cap = 1`` is the former estimate (all of the excess in the floor). NHC observes no rotation error; a rotation floor in the ratio measured on raw
-0039 (0.19 mrad / 4.8 mm = 0.04 rad/m; 0.02 and 0.08 tried too) changed no figure on any real or
+``scale_cap = 1`` is the former estimate (all of the excess in the floor, sigma_v^2 = spread^2 -
+median(S_0)). NHC observes no rotation error; a rotation floor in the ratio measured on raw 0039
+(0.19 mrad / 4.8 mm = 0.04 rad/m; 0.02 and 0.08 tried too) changed no figure on any real or
 simulated drive to two digits, so there is none. The estimate uses past epochs only, and is zero
 until ``min_epochs`` NHC epochs have been seen, so a drive whose VO is as good as R_pnp says (the
 clean world) keeps the paper's filter.

@@ -45,13 +45,6 @@ def test_an_excess_within_the_cap_scales_r_pnp_and_the_rest_is_the_floor():
         ModelErrorEstimate(window=10, min_epochs=1, scale_cap=0.5)
 
 
-def _nhc_over_vo_cap(drive, motions, cap: float) -> float:
-    cfg = Config()
-    cfg.filter.model_error_scale_cap = cap
-    r = run_filter(drive.T_ecef_cam0[0], motions, cfg)
-    return rms(horizontal_errors(r.T_ecef_cam0_vo_nhc, drive.reference)) / rms(horizontal_errors(r.T_ecef_cam0_vo, drive.reference))
-
-
 def test_an_r_pnp_too_small_as_a_whole_keeps_its_correlation_for_nhc():
     """VO errs along R_pnp's structure, R_pnp 1.6 times too small in every sigma (as exact truth
     measures on the rendered drives with KITTI-like images), with a lateral bias along that structure
@@ -63,8 +56,8 @@ def test_an_r_pnp_too_small_as_a_whole_keeps_its_correlation_for_nhc():
     for seed in range(4):
         drive = make_drive([straight(400, 8)], VONoise(sigma_px=0.5 * k, seed=seed, lateral_bias_sigmas=1.0))
         small = [m if m.R_pnp is None else dataclasses.replace(m, R_pnp=m.R_pnp / k**2) for m in drive.motions]
-        default.append(_nhc_over_vo_cap(drive, small, Config().filter.model_error_scale_cap))
-        mutant.append(_nhc_over_vo_cap(drive, small, 1.0))
+        default.append(_nhc_over_vo(drive, small, adaptive=True))
+        mutant.append(_nhc_over_vo(drive, small, adaptive=True, scale_cap=1.0))
     assert Config().filter.model_error_scale_cap >= k
     assert all(d < m for d, m in zip(default, mutant)), (default, mutant)
     assert np.exp(np.mean(np.log(default))) < 0.6 * np.exp(np.mean(np.log(mutant))), (default, mutant)
@@ -115,9 +108,12 @@ def _kitti_like(motions, rng, sigma_rotation=0.2e-3, sigma_translation=4.7e-3, l
     return out
 
 
-def _nhc_over_vo(drive, motions, adaptive: bool) -> float:
+def _nhc_over_vo(drive, motions, adaptive: bool, scale_cap: float | None = None) -> float:
+    """VO+NHC / VO horizontal RMS; ``scale_cap`` None: the default's."""
     cfg = Config()
     cfg.filter.adaptive_model_error = adaptive
+    if scale_cap is not None:
+        cfg.filter.model_error_scale_cap = scale_cap
     r = run_filter(drive.T_ecef_cam0[0], motions, cfg)
     return rms(horizontal_errors(r.T_ecef_cam0_vo_nhc, drive.reference)) / rms(horizontal_errors(r.T_ecef_cam0_vo, drive.reference))
 
