@@ -60,6 +60,7 @@ def front_end(ds, cfg: Config):
         m = vo.step(f)
         motions.append(m)
         tracks.append(None if m.status.value == "bad_frame" else vo.last_tracks)
+    vo.finish()  # the last epoch's fit joins the estimate
     return motions, tracks, vo
 
 

@@ -19,7 +19,8 @@ start value as a prior worth ``prior_epochs`` times the first epoch's informatio
 applied once it is more than ``floor`` from delta_0: on the clean rendered drives of an exactly
 calibrated rig the estimate ends -0.012 to +0.004 px, an effect of rendering and tracking that is no
 offset (applying it doubled VO's 0.01-0.06 % errors there), where the KITTI extracts give +0.04 to
--0.25 px. Each epoch's motion is estimated with the running delta of the epochs before it. Hand-written: no
+-0.25 px. Each epoch's motion is estimated with the running delta of the epochs before the previous
+one (the previous epoch's fit runs while the next pair is tracked: stereovo/odometry.py). Hand-written: no
 library estimates a stereo rig's disparity offset from a VO's own tracks.
 """
 
@@ -45,6 +46,9 @@ def stereo_observations(prev_left: np.ndarray, prev_right_u: np.ndarray, cur_lef
 
 
 MAX_STEP = 2.0  # px: an epoch's own estimate this far from the running one is a failed fit
+#: Gauss-Newton iterations of the front end's per-epoch fit, which starts at the epoch's fitted
+#: motion: 3 move delta_k by under 0.01 px from 5 on the KITTI extracts, and VO's RMS there by under 1 %
+ONLINE_ITERATIONS = 3
 
 
 def _stereo_pixels(X: np.ndarray, rig: StereoRig) -> np.ndarray:
@@ -55,7 +59,7 @@ def _stereo_pixels(X: np.ndarray, rig: StereoRig) -> np.ndarray:
 def epoch_offset(params: np.ndarray, tracks, inliers: np.ndarray, rig: StereoRig, delta: float) -> tuple[float, float]:
     """:func:`two_view_offset` of one epoch's ``tracks`` (a StereoTracks) at the indices ``inliers``,
     from the motion ``params`` fitted at ``delta``."""
-    return two_view_offset(params, *epoch_pixels(tracks, inliers), rig, delta)
+    return two_view_offset(params, *epoch_pixels(tracks, inliers), rig, delta, ONLINE_ITERATIONS)
 
 
 def epoch_pixels(tracks, inliers: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -5,7 +5,7 @@ The VO-only trajectory is the accumulation of the motions: ``T_w_c(k) = T_w_c(k-
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 
 import numpy as np
 
@@ -35,9 +35,12 @@ class StereoOdometry:
     """Frame-to-frame stereo VO (paper, section 2): tracking, triangulation, RANSAC + Gauss-Newton.
 
     ``overlap``: the new corners of a pair (:meth:`StereoTracker.replenish`, which neither the
-    motion nor the disparity offset needs) are found on a second thread while the epoch's motion and
-    offset are estimated (OpenCV and numpy's larger operations release the GIL). The motions are the
-    same as without it: the next pair's tracking waits for both.
+    motion nor the disparity offset needs) are found on a second thread while the epoch's motion is
+    estimated, and the epoch's own disparity-offset fit runs there while the next pair is tracked
+    (OpenCV and numpy's larger operations release the GIL). That fit joins the running estimate
+    after the next epoch's motion, with or without the overlap: epoch k is estimated with the offset
+    of the epochs before k - 1 (a running mean over the drive, which one epoch moves by a fraction
+    of its standard error), so the motions are the same either way.
     """
 
     def __init__(self, rig: StereoRig, config: Config | None = None, overlap: bool = True):
@@ -52,6 +55,7 @@ class StereoOdometry:
         self.disparity_offset = DisparityOffsetEstimate(mc.disparity_offset_prior_epochs, mc.disparity_offset,
                                                         mc.disparity_offset_floor)  # fmt: skip
         self._replenisher = ThreadPoolExecutor(1, thread_name_prefix="stereovo-replenish") if overlap else None
+        self._offset_fit = None  # the last epoch's disparity-offset fit (a Future), not yet in the estimate
 
     def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Previous-frame points (triangulated, eq. 2 inverted, the disparity offset undone), current
@@ -117,12 +121,33 @@ class StereoOdometry:
         est = self.estimator.estimate(X_p, obs, self._last_params, prev_obs)
         motion = motion_from_estimate(index, t, dt, est, len(tracks))
         motion.disparity_offset = self.disparity_offset.delta
+        self._join_offset_fit()
         if motion.ok:
             self._last_params = np.concatenate([motion.angles, motion.T])
             if self.config.motion.estimate_disparity_offset:  # from this epoch's inliers
-                self.disparity_offset.add(*epoch_offset(self._last_params, tracks, which[est.inliers], self.rig,
-                                                        self.disparity_offset.delta))  # fmt: skip
+                self._start_offset_fit(self._last_params, tracks, which[est.inliers])
         else:
             self._last_params = None
             motion.message = f"frame {index}: {motion.message}"
         return motion
+
+    def _start_offset_fit(self, params: np.ndarray, tracks: StereoTracks, inliers: np.ndarray) -> None:
+        """This epoch's own disparity-offset fit (:func:`epoch_offset`), on the second thread where
+        there is one; it joins the running estimate after the next epoch's motion."""
+        args = (params, tracks, inliers, self.rig, self.disparity_offset.delta)
+        if self._replenisher is None:
+            future: Future = Future()
+            future.set_result(epoch_offset(*args))
+        else:
+            future = self._replenisher.submit(epoch_offset, *args)
+        self._offset_fit = future
+
+    def _join_offset_fit(self) -> None:
+        """Add the pending epoch's fit to the running estimate (raises what the fit raised)."""
+        if self._offset_fit is not None:
+            fit, self._offset_fit = self._offset_fit, None
+            self.disparity_offset.add(*fit.result())
+
+    def finish(self) -> None:
+        """Add the last epoch's disparity-offset fit to the estimate (its value at the drive's end)."""
+        self._join_offset_fit()

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from stereovo.camera import StereoRig
-from stereovo.config import TrackingConfig
+from stereovo.config import Config, TrackingConfig
 from stereovo.odometry import StereoOdometry
 from stereovo.tracking import StereoTracker
 from stereovo.types import MotionStatus, StereoFrame
@@ -130,19 +130,27 @@ def test_quality_threshold_is_relative_to_the_whole_image_not_to_the_cells_searc
 
 def test_replenishing_on_a_second_thread_changes_no_motion():
     """``StereoOdometry(overlap=True)`` finds a pair's new corners on a second thread while the
-    epoch's motion and disparity offset are estimated. The motions must be exactly those of the
-    sequential front end: a race (the next pair tracked from features not yet replenished, or the
-    tracker's state read while it is written) changes the tracks and so the motions."""
+    epoch's motion is estimated, and fits the epoch's disparity offset there while the next pair is
+    tracked. The motions must be exactly those of the sequential front end: a race (the next pair
+    tracked from features not yet replenished, the tracker's state read while it is written, or an
+    offset fit joining the estimate at another epoch) changes the tracks and so the motions. The
+    offset's floor is 0 here, so that every epoch's fit moves the offset applied."""
     rig = StereoRig(718.856, 718.856, 607.19, 185.22, 0.5372, W, H)
     base = texture(11)
     frames = [StereoFrame(i, 0.1 * i, shifted(base, 2.5 * i, 0.3 * i), shifted(base, 2.5 * i + 20 + 0.2 * i, 0.3 * i))
               for i in range(8)]  # fmt: skip
-    runs = {}
+    cfg = Config()
+    cfg.motion.disparity_offset_floor = 0.0
+    runs, final = {}, {}
     for overlap in (False, True):
-        vo = StereoOdometry(rig, overlap=overlap)
+        vo = StereoOdometry(rig, cfg, overlap=overlap)
         runs[overlap] = [vo.step(f) for f in frames]
+        vo.finish()
+        final[overlap] = (vo.disparity_offset.estimate, vo.disparity_offset.epochs)
     sequential, overlapped = runs[False], runs[True]
     assert all(m.ok for m in sequential[1:])
+    assert len({m.disparity_offset for m in sequential[2:]}) > 1  # the offset applied moves
+    assert final[True] == final[False] and final[False][1] == len(frames) - 1
     for a, b in zip(sequential, overlapped):
         assert (a.status, a.inliers, a.tracks) == (b.status, b.inliers, b.tracks)
         np.testing.assert_array_equal(a.T_c_p, b.T_c_p)
