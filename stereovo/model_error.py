@@ -96,6 +96,12 @@ class ModelErrorEstimate:
         """sigma_v (m/s): VO's lateral-velocity error beyond k^2 R_pnp; 0 until min_epochs."""
         return self._estimate()[1]
 
+    @property
+    def acts(self) -> bool:
+        """Whether :meth:`covariance` differs from R_pnp: a scale or a floor was estimated."""
+        k2, sigma_v = self._estimate()
+        return k2 != 1.0 or sigma_v > 0.0
+
     def _estimate(self) -> tuple[float, float]:
         if self._estimated is None:  # the medians only when a sample came in (asked every epoch)
             self._estimated = self._split()

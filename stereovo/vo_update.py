@@ -52,7 +52,7 @@ class VOUpdate:
         vo = vo_measurement(angles, ctx.dt, m.R_pnp, self.cfg.use_pnp_correlation)
         self.R_pnp_rates = vo.R
         me = self.model_error
-        if me is not None and (me.R_pnp_scale != 1.0 or me.lateral_velocity_sigma > 0.0):
+        if me is not None and me.acts:  # else R_pnp as it is: no second measurement to build
             vo = vo_measurement(angles, ctx.dt, me.covariance(m.R_pnp, ctx.dt), self.cfg.use_pnp_correlation)
         self.R = vo.R
         return vo

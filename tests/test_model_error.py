@@ -70,6 +70,7 @@ def test_estimate_is_zero_where_the_innovations_are_as_predicted():
     for y in rng.normal(0.0, np.sqrt(S0), 100):
         est.add(y, S0)
     assert est.lateral_velocity_sigma == 0.0  # within the estimate's own noise of what R_pnp predicts
+    assert not est.acts and np.array_equal(est.covariance(np.eye(6), 0.1), np.eye(6))
 
 
 def test_estimate_waits_for_min_epochs_and_ignores_non_finite_samples():
@@ -77,9 +78,9 @@ def test_estimate_waits_for_min_epochs_and_ignores_non_finite_samples():
     for k in range(9):
         est.add((-1.0) ** k, 1e-4)
     est.add(float("nan"), 1e-4)
-    assert est.lateral_velocity_sigma == 0.0 and not est.floor(0.1).any()
+    assert est.lateral_velocity_sigma == 0.0 and not est.floor(0.1).any() and not est.acts
     est.add(-1.0, 1e-4)
-    assert est.lateral_velocity_sigma > 0.9
+    assert est.lateral_velocity_sigma > 0.9 and est.acts
 
 
 def test_a_steady_bias_is_not_counted_as_spread():
