@@ -164,7 +164,7 @@ def simulate(
     """
     from dataclasses import replace
 
-    from sim.sensor import SensorPipeline, describe, realism_from, render_rig, scene_options
+    from sim.sensor import SensorPipeline, describe, integrate_pixels, realism_from, render_rig, render_size_rig, scene_options
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
     if realism is not None:
@@ -192,6 +192,7 @@ def simulate(
     writer = DriveWriter(out, sc.date, sc.drive, rig)
     sensor = SensorPipeline(profile, rig, seed, writer.dir / "sensor")
     rig_true = render_rig(rig, profile)  # where the renderer puts the cameras (a baseline error unknown to the files)
+    rig_true = render_size_rig(rig_true, profile)  # at the supersampled size where the pixels integrate the light
     n_total = max(n_req, writer.count_existing_pairs())
     if frame_times is not None:
         n_total = min(n_total, len(frame_times))
@@ -225,7 +226,7 @@ def simulate(
                     textures = ensure_textures(texture_cache(out))
                     windows = RenderWindows(world, textures, rig_true, SceneOptions(moving_cars=sc.traffic.moving_cars, **scene_options(profile)))
                 _render_frame(renderer, windows, tr, traffic, world, sc, k, t)
-                left, right = renderer.render_pair()
+                left, right = (integrate_pixels(img, rig) for img in renderer.render_pair())
                 gain = 1.0 + sc.camera.exposure_variation * math.sin(2 * math.pi * t / 23.0) * math.sin(2 * math.pi * t / 61.0 + 0.7)
                 rng = np.random.default_rng([seed, k]) if sc.camera.noise_sigma > 0 else None
                 left, right = _post(left, gain, sc.camera.noise_sigma, rng), _post(right, gain, sc.camera.noise_sigma, rng)

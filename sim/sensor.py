@@ -18,6 +18,11 @@ switched off by its strength 0, and named in ``EFFECTS``):
 
 A baseline error (the true baseline differs from the written one) is done by the renderer: the
 cameras are placed ``baseline_error`` apart more than the calibration files say (``render_rig``).
+So is pixel integration (``supersample``): a sensor's pixel collects the light over its area, where
+the renderer samples its centre, so polygon edges and texture steps fall on whole pixels and the
+tracker's sub-pixel positions lock onto them (results/kitti/peak_locking.md); the renderer then draws
+``supersample`` times the image size and each block of pixels is averaged (``render_size_rig``,
+``integrate_pixels``) before the effects above.
 
 Profiles: ``clean`` (nothing: the world as it was, byte for byte) and ``kitti``, whose strengths come
 from the real extracts' statistics (``python -m bench.fidelity``; the figure each was set from is in
@@ -79,6 +84,8 @@ class Realism:
     sun_azimuth_deg: float = 0.0  # compass direction the sun stands in (0 north, 90 east)
     sun_diffuse: float = 0.0  # 0: the scene's default (0.62)
     ambient: float = 0.0  # 0: the scene's default (0.38)
+    # pixel integration: render at this whole multiple of the image size, average each block (1: off)
+    supersample: float = 1.0
 
     @property
     def is_clean(self) -> bool:
@@ -167,11 +174,13 @@ def _check_ranges(r: Realism) -> None:
               "auto_exposure_lag_frames": (0, 100), "auto_exposure_max_gain": (1, 16), "gain_mismatch": (-0.5, 0.5),
               "prnu": (0, 0.2), "dsnu": (0, 20), "shot_noise": (0, 5), "read_noise": (0, 30), "gamma": (0.3, 3),
               "contrast": (0.2, 3), "black_level": (-50, 50), "focal_error": (-0.05, 0.05), "vertical_disparity_px": (-5, 5),
-              "baseline_error": (-0.2, 0.2)}  # fmt: skip
+              "baseline_error": (-0.2, 0.2), "supersample": (1, 4)}  # fmt: skip
     for key, (lo, hi) in limits.items():
         v = getattr(r, key)
         if not lo <= v <= hi:
             raise ValueError(f"[realism] {key} = {v} is outside [{lo}, {hi}]")
+    if r.supersample != int(r.supersample):
+        raise ValueError(f"[realism] supersample = {r.supersample} must be a whole number (1 to 4)")
     if any(abs(x) > 20 for x in r.right_rotation_mrad):
         raise ValueError(f"[realism] right_rotation_mrad = {r.right_rotation_mrad}: each within 20 mrad")
 
@@ -202,6 +211,24 @@ def scene_options(r: Realism) -> dict[str, Any]:
 def render_rig(rig: RigSpec, r: Realism) -> RigSpec:
     """The rig the renderer places: the true baseline (``baseline_error``), the written one unchanged."""
     return rig if r.baseline_error == 0.0 else replace(rig, baseline=rig.baseline * (1.0 + r.baseline_error))
+
+
+def render_size_rig(rig: RigSpec, r: Realism) -> RigSpec:
+    """The rig at ``supersample`` times its size: pixel (u, v) of the image is the block whose
+    centre is s (u + 1/2) - 1/2 in the large one, so the principal point maps alike."""
+    s = int(r.supersample)
+    if s == 1:
+        return rig
+    return replace(rig, width=rig.width * s, height=rig.height * s, fx=rig.fx * s,
+                   principal_point=((rig.u0 + 0.5) * s - 0.5, (rig.v0 + 0.5) * s - 0.5))  # fmt: skip
+
+
+def integrate_pixels(img: np.ndarray, rig: RigSpec) -> np.ndarray:
+    """Each block of a supersampled image averaged into one pixel of ``rig``'s size (an exact box
+    mean for a whole factor: OpenCV's area interpolation)."""
+    if img.shape[:2] == (rig.height, rig.width):
+        return img
+    return cv2.resize(img, (rig.width, rig.height), interpolation=cv2.INTER_AREA)
 
 
 # ---- the effects, each a small function -------------------------------------------------------
@@ -395,7 +422,10 @@ PIPELINE_VERSION = 3
 
 def describe(r: Realism) -> dict[str, Any]:
     """The profile as sim_meta.json records it (with the pipeline's version)."""
-    return {"pipeline_version": PIPELINE_VERSION, **{k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}}
+    out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}
+    if r.supersample == 1.0:  # off, as before it existed: drives rendered then keep their fingerprint
+        del out["supersample"]
+    return {"pipeline_version": PIPELINE_VERSION, **out}
 
 
 #: the effects in pipeline order, for documentation and the benchmark

@@ -157,3 +157,69 @@ def test_unknown_realism_option_is_refused_before_any_work(tmp_path):
     res = CliRunner().invoke(app, ["simulate", str(scenario_path("straight_200m")), "--out", str(tmp_path / "d"), "--realism", "kity"])
     assert res.exit_code == 2 and "--realism 'kity'" in res.output and "not a profile" in res.output
     assert not (tmp_path / "d").exists()
+
+
+@pytest.mark.parametrize(("value", "message"), [(1.5, "must be a whole number"), (8, "supersample = 8.0 is outside")])
+def test_supersample_must_be_a_small_whole_factor(value, message):
+    with pytest.raises(ValueError, match=message):
+        realism_from({"profile": "kitti", "supersample": value})
+
+
+def test_supersample_off_keeps_the_drives_fingerprint():
+    """Drives rendered before pixel integration existed describe their profile without it."""
+    from dataclasses import replace
+
+    from sim.sensor import describe
+
+    assert "supersample" not in describe(PROFILES["kitti"])
+    assert describe(replace(PROFILES["kitti"], supersample=2.0))["supersample"] == 2.0
+
+
+def _first_pair(tmp_path, name: str, realism: dict):
+    from dataclasses import replace
+
+    from sim.drive import simulate
+    from sim.scenario import load_scenario
+    from stereovo.datasets import open_dataset
+    from tests.sim.conftest import scenario_path
+
+    sc = replace(load_scenario(scenario_path("straight_200m")), realism=realism)
+    ds = open_dataset(simulate(sc, tmp_path / name, frames=1, size=(320, 240), progress=False))
+    f = ds[0]
+    return f.left.astype(np.float64), f.right.astype(np.float64)
+
+
+def _project(rig: RigSpec, X: np.ndarray) -> np.ndarray:
+    return np.c_[rig.fx * X[:, 0] / X[:, 2] + rig.u0, rig.fy * X[:, 1] / X[:, 2] + rig.v0]
+
+
+@pytest.mark.parametrize("s", [2, 3])
+def test_integrated_pixels_keep_the_camera_geometry(s):
+    """A pixel of the image is the mean of an s x s block of the large render (pixels s u .. s u + s - 1),
+    whose centre s u + (s - 1) / 2 must see what the pixel's centre sees: every point projects to
+    u_small = (u_large + 1/2) / s - 1/2. Mutant: the principal point scaled without the half pixel
+    (u0' = s u0) moves the view by (s - 1) / (2 s) of a pixel."""
+    from dataclasses import replace
+
+    from sim.sensor import integrate_pixels, render_size_rig
+
+    rig = RigSpec(320, 120, fx=300.0, principal_point=(150.3, 50.7))
+    big = render_size_rig(rig, _only(supersample=float(s)))
+    assert (big.width, big.height) == (s * rig.width, s * rig.height)
+    X = np.random.default_rng(0).uniform([-20, -3, 4], [20, 3, 60], (200, 3))
+    np.testing.assert_allclose((_project(big, X) + 0.5) / s - 0.5, _project(rig, X), atol=1e-9)
+    mutant = replace(big, principal_point=(s * rig.u0, s * rig.v0))
+    assert np.abs((_project(mutant, X) + 0.5) / s - 0.5 - _project(rig, X)).min() > 0.9 * (s - 1) / (2 * s)
+    # the blocks: a large image constant on each s x s block integrates to those constants
+    blocks = np.random.default_rng(1).integers(0, 256, (rig.height, rig.width)).astype(np.uint8)
+    np.testing.assert_array_equal(integrate_pixels(np.kron(blocks, np.ones((s, s), np.uint8)), rig), blocks)
+    assert render_size_rig(rig, _only()) is rig
+
+
+def test_a_supersampled_drive_is_written_at_its_own_size_and_shows_the_same_scene(tmp_path):
+    sampled = _first_pair(tmp_path, "sampled", {"profile": "clean"})
+    integrated = _first_pair(tmp_path, "integrated", {"profile": "clean", "supersample": 2})
+    for a, b in zip(sampled, integrated):
+        assert a.shape == b.shape == (240, 320)
+        assert np.abs(cv2.GaussianBlur(a, (0, 0), 2) - cv2.GaussianBlur(b, (0, 0), 2)).mean() < 3.0
+        assert np.abs(a - b).mean() > 0.1  # and a different image: the renderer did draw it larger
