@@ -22,8 +22,10 @@ EXTRACTS = {
     "odometry 00": "odometry/sequences/00",
 }
 #: the rendered twins of raw 0039 with exact truth, clean and with the kitti profile: label -> (scenario, profile)
-TWINS = {"twin of raw 0039, clean": ("twin_2011_09_26_drive_0039", "clean"),
-         "twin of raw 0039, kitti": ("twin_2011_09_26_drive_0039", "kitti")}  # fmt: skip
+TWINS = {"twin of raw 0039, clean": ("twin_2011_09_26_drive_0039", "clean", {}),
+         "twin of raw 0039, kitti": ("twin_2011_09_26_drive_0039", "kitti", {}),
+         # each pixel integrated over its area (sim/sensor.py, supersample): no lock onto the pixel grid
+         "twin of raw 0039, kitti, pixels integrated (2x2)": ("twin_2011_09_26_drive_0039", "kitti", {"supersample": 2})}  # fmt: skip
 #: the clean scenario drives measured beside them, where the scenario suite has rendered them
 SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "turn_90", "u_turn")
 
@@ -57,7 +59,8 @@ def twin_drives(root: Path) -> dict[str, Path]:
     from bench.fidelity import render_twin
     from stereovo.simulated import cache_root
 
-    return {label: render_twin(scenario, profile, root, cache_root() / "fidelity") for label, (scenario, profile) in TWINS.items()}
+    return {label: render_twin(scenario, profile, root, cache_root() / "fidelity", overrides)
+            for label, (scenario, profile, overrides) in TWINS.items()}  # fmt: skip
 
 
 def write_results(out: Path, stem: str, payload, text: str) -> None:

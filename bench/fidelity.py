@@ -221,18 +221,22 @@ def vo_statistics(ds, motions: list[Motion]) -> dict[str, float]:
 
 
 # ---- the twins --------------------------------------------------------------------------------
-def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path) -> Path:
+def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path, overrides: dict | None = None) -> Path:
+    """The twin ``scenario`` rendered with the realism ``profile`` (and ``overrides`` of its strengths,
+    e.g. ``{"supersample": 2}``) into ``cache``, once: the folder is named by what it renders."""
     import hashlib
+    from dataclasses import replace
 
     from sim.drive import simulate, simulator_version
     from sim.scenario import load_scenario
     from sim.sensor import describe, realism_from
 
-    sc = load_scenario(REPO / "scenarios" / f"{scenario}.toml", kitti_root)
-    strengths = json.dumps(describe(realism_from({**sc.realism, "profile": profile})), sort_keys=True)
-    out = cache / f"{scenario}-{profile}-{hashlib.sha256((sc.fingerprint() + strengths + simulator_version()).encode()).hexdigest()[:12]}"
+    base = load_scenario(REPO / "scenarios" / f"{scenario}.toml", kitti_root)
+    sc = replace(base, realism={**base.realism, "profile": profile, **(overrides or {})})
+    strengths = json.dumps(describe(realism_from(sc.realism)), sort_keys=True)
+    out = cache / f"{scenario}-{profile}-{hashlib.sha256((base.fingerprint() + strengths + simulator_version()).encode()).hexdigest()[:12]}"
     t0 = time.perf_counter()
-    drive = simulate(sc, out, progress=False, kitti_root=kitti_root, realism=profile)
+    drive = simulate(sc, out, progress=False, kitti_root=kitti_root)
     print(f"  {scenario} ({profile}): {drive} ({time.perf_counter() - t0:.0f} s)")
     return drive
 
