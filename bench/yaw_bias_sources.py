@@ -4,7 +4,8 @@ On the long rendered routes at KITTI's size VO's yaw rate runs left of the truth
 (results/sim-kitti/results.md: -0.09 to -0.17 mrad/s with the kitti profile, -0.04 to -0.13 with
 clean images), the same sign as on every real 2011_09_26 drive. This benchmark renders one 900 m
 straight at 9.4 m/s (KITTI's rectified 1242x375, one world seed) with the clean images, the kitti
-profile, and the kitti profile with one group of its effects switched off each; runs the front end
+profile, the kitti profile with one group of its effects switched off each, and the clean and kitti
+images with each pixel integrated over its area (``supersample = 2``); runs the front end
 with its defaults (and with the KLT window at 7 and 21 px on the clean and kitti images); and gives
 VO's per-epoch rate errors against the exact truth (epochs 20 on): mean +- standard error (the
 epochs' errors taken as independent; tracks live over several epochs, so the real uncertainty is
@@ -45,6 +46,7 @@ segments = [
 
 [realism]
 """
+INTEGRATED = "%s, pixels integrated (2x2)"
 #: variant -> [realism] lines (sim/sensor.py's fields)
 VARIANTS: dict[str, list[str]] = {
     "clean": ['profile = "clean"'],
@@ -55,8 +57,12 @@ VARIANTS: dict[str, list[str]] = {
     "kitti, no sensor noise": ['profile = "kitti"', "shot_noise = 0.0", "read_noise = 0.0", "prnu = 0.0", "dsnu = 0.0"],
     "kitti, no vignetting or gain mismatch": ['profile = "kitti"', "vignetting = 0.0", "gain_mismatch = 0.0"],
     "kitti, contrast 1": ['profile = "kitti"', "contrast = 1.0"],
+    # not an effect off but one added: each pixel the mean of a 2x2 block rendered at twice the size
+    # (sim/sensor.py, supersample), which takes the tracker's lock onto the pixel grid away
+    INTEGRATED % "clean": ['profile = "clean"', "supersample = 2"],
+    INTEGRATED % "kitti": ['profile = "kitti"', "supersample = 2"],
 }
-WINDOWS = {"clean": (7, 21), "kitti": (7, 21)}
+WINDOWS = {"clean": (7, 21), "kitti": (7, 21), INTEGRATED % "clean": (7, 21), INTEGRATED % "kitti": (7, 21)}
 FIRST_EPOCH = 20
 QUANTITIES = {"yaw_rate": 1e3, "pitch_rate": 1e3, "roll_rate": 1e3, "lateral_velocity": 1e3, "forward_speed": 1e3}
 
@@ -117,8 +123,12 @@ def markdown(rows: dict[str, dict]) -> str:
         lines += ["", f"The kitti profile moves the yaw-rate bias by {base['kitti'] - base['clean']:+.3f} mrad/s against clean images. "
                   "Each row without one of its effects, against the full profile (+: that effect pushes the bias left):", ""]
         for v, b in base.items():
-            if v.startswith("kitti, "):
+            if v.startswith("kitti, ") and v != INTEGRATED % "kitti":
                 lines.append(f"- {v.removeprefix('kitti, ')}: {b - base['kitti']:+.3f} mrad/s")
+    for profile in ("clean", "kitti"):
+        if profile in base and INTEGRATED % profile in base:
+            lines += ["", f"Integrating each pixel over a 2x2 block ({profile} images, supersample = 2, which takes away the "
+                      f"tracker's lock onto the pixel grid) moves the bias by {base[INTEGRATED % profile] - base[profile]:+.3f} mrad/s."]
     return "\n".join(lines) + "\n"
 
 
