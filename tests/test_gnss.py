@@ -13,6 +13,7 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
+import scipy.stats
 from hypothesis import HealthCheck, Phase, find, given, settings
 from hypothesis import strategies as st
 
@@ -226,21 +227,19 @@ def _exact_fixes(drive, outages) -> GNSSFixes:
 
 
 OUTAGE_DRAWS = 6  # independent VO noise draws per example, each an antithetic quadruple
+#: one-sided 99.9 % point of Student's t with OUTAGE_DRAWS - 1 degrees of freedom (scipy.stats.t.ppf)
+T_CRIT = float(scipy.stats.t.ppf(0.999, OUTAGE_DRAWS - 1))
 
 
-def outage_drift(p: dict, filter_cls=None) -> tuple[float, float]:
+def outage_drifts(p: dict, filter_cls=None) -> tuple[np.ndarray, np.ndarray]:
     """Mean-square horizontal drift over the outage (the error's change since the last fix), of
-    VO+GNSS and VO+NHC+GNSS: RMS over OUTAGE_DRAWS noise draws, each its antithetic quadruple
-    (tests/test_nhc_properties.py explains it). The claim is about the expected drift: an exactly
-    modelled extra measurement cannot raise the filter's mean-square error, but one noise draw can
-    come out a few per cent worse (1 example in about 30 did, ratios up to 1.016, with no bias and no
-    correlation; with 3 draws 1 in 80, 1.0003), so the property compares the mean square of 6 draws:
-    on the hardest examples found, resampling 30 draws puts a 6-draw ensemble above VO 1 time in
-    10,000 (3 draws: 1 in 130), where the expected ratio is 0.70-0.88."""
+    VO+GNSS and VO+NHC+GNSS, one value per noise draw (OUTAGE_DRAWS draws, each the mean over its
+    antithetic quadruple: tests/test_nhc_properties.py explains it)."""
     ms = {VO_GNSS: [], VO_NHC_GNSS: []}
     for draw in range(OUTAGE_DRAWS):
         noise = VONoise(sigma_px=p["sigma_px"], rho=p["rho"], lateral_bias_sigmas=p["bias"],
                         seed=(p["seed"] + draw) % 2**32)  # fmt: skip
+        quad = {name: [] for name in ms}
         for n in antithetic_quadruple(noise):
             d = make_drive([straight(p["length"], p["speed"])], n)
             t = np.array([m.t for m in d.motions])
@@ -249,8 +248,32 @@ def outage_drift(p: dict, filter_cls=None) -> tuple[float, float]:
             k0 = inside[0] - 1  # the epoch of the last fix
             for name in ms:  # the drift: the horizontal error vector's change since the last fix
                 e = run.T_enu[name][:, :2, 3] - d.reference.T_enu_cam0[:, :2, 3]
-                ms[name].append(np.mean(np.sum((e[inside] - e[k0]) ** 2, axis=1)))
-    return float(np.sqrt(np.mean(ms[VO_GNSS]))), float(np.sqrt(np.mean(ms[VO_NHC_GNSS])))
+                quad[name].append(np.mean(np.sum((e[inside] - e[k0]) ** 2, axis=1)))
+        for name in ms:
+            ms[name].append(np.mean(quad[name]))
+    return np.array(ms[VO_GNSS]), np.array(ms[VO_NHC_GNSS])
+
+
+def nhc_drifts_more(p: dict, filter_cls=None) -> tuple[bool, str]:
+    """Whether VO+NHC drifts more than VO, by a one-sided t-test at 99.9 % (t > T_CRIT) on the
+    draws' log ratios of RMS drift, log(drift_nhc / drift_vo), and the figures. The claim is about
+    what to expect: an exactly modelled extra measurement cannot raise the filter's mean-square
+    error, but one sample can come out above it where NHC has little to correct (no lateral bias,
+    no correlation: one example of 6 draws gave 1.004 x VO's RMS drift, its draws' ratios 0.81-1.04,
+    whose drifts spread over a factor of 7). Comparing the draws' means alone fails there; the test
+    weighs the ratio against the draws' own spread, and per draw, so that a draw that drifts far does
+    not drown the others. The mutant (NHC's innovation flipped) drifts more where NHC has a lateral
+    bias to remove through the correlation (a 2-sigma bias, rho 0.5: every draw 1.7-2.2 x, t = 16;
+    with |rho| 0.3 or less its effect is within the draws' spread)."""
+    vo, nhc = outage_drifts(p, filter_cls)
+    r = 0.5 * np.log(nhc / vo)  # log of the RMS-drift ratio of each draw
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = float(np.mean(r) / (np.std(r, ddof=1) / np.sqrt(len(r))))
+    if not np.isfinite(t):
+        t = np.inf if np.mean(r) > 0 else -np.inf
+    info = (f"RMS drift VO {np.sqrt(vo.mean()):.4f} m, VO+NHC {np.sqrt(nhc.mean()):.4f} m, draws' ratios "
+            f"{np.exp(r).min():.3f}-{np.exp(r).max():.3f}, t = {t:.2f} (limit {T_CRIT:.2f})")  # fmt: skip
+    return t > T_CRIT, info
 
 
 OUTAGE_CASES = st.fixed_dictionaries({
@@ -267,18 +290,17 @@ OUTAGE_CASES = st.fixed_dictionaries({
           phases=[Phase.explicit, Phase.generate])  # no shrinking: one example costs seconds
 @given(OUTAGE_CASES)
 def test_in_an_outage_on_a_straight_vo_nhc_drifts_no_more_than_vo(p):
-    vo, nhc = outage_drift(p)
-    assert nhc <= vo
+    more, info = nhc_drifts_more(p)
+    assert not more, info
 
 
 def test_the_outage_property_catches_a_flipped_nhc(flipped_nhc_filter):
     """The mutant (the NHC innovation with the wrong sign, tests/conftest.py) breaks the property on
-    some straight (hypothesis finds one)."""
+    some straight with a lateral bias and a correlation to reach it through (hypothesis finds one)."""
     def broken(p: dict) -> bool:
-        vo, nhc = outage_drift(p, flipped_nhc_filter)
-        return nhc > vo
+        return nhc_drifts_more(p, flipped_nhc_filter)[0]
 
-    found = find(OUTAGE_CASES.filter(lambda p: abs(p["bias"]) > 1.0), broken,
+    found = find(OUTAGE_CASES.filter(lambda p: abs(p["bias"]) > 1.0 and abs(p["rho"]) > 0.4), broken,
                  settings=settings(max_examples=10, deadline=None, database=None, phases=[Phase.generate]))  # fmt: skip
     assert found is not None
 
