@@ -191,8 +191,9 @@ def simulate(
     _check_meta(drive, meta)
     writer = DriveWriter(out, sc.date, sc.drive, rig)
     sensor = SensorPipeline(profile, rig, seed, writer.dir / "sensor")
-    rig_true = render_rig(rig, profile)  # where the renderer puts the cameras (a baseline error unknown to the files)
-    rig_true = render_size_rig(rig_true, profile)  # at the supersampled size where the pixels integrate the light
+    # where the renderer puts the cameras (a baseline error unknown to the files), at the supersampled
+    # size where the pixels integrate the light
+    rig_true = render_size_rig(render_rig(rig, profile), profile)
     n_total = max(n_req, writer.count_existing_pairs())
     if frame_times is not None:
         n_total = min(n_total, len(frame_times))

@@ -33,8 +33,9 @@ part says R_pnp is too small as a whole, its correlations right: what exact trut
 rendered drives with KITTI-like images, where VO's motion errors follow R_pnp's structure (the
 lateral-velocity / yaw-rate correlation -0.93 to -0.94 against R_pnp's -0.89 to -0.90) but their
 NEES averages 16.9-18.4 instead of 6 on the three long routes (a factor 1.68-1.75 on the sigmas;
-1.51-1.57 with clean images): errors common to many features of a pair (peak-locking of the rendered
-edges, results/kitti/peak_locking.md) that eq. 4's residual variance cannot see. Scaled so, the
+1.51-1.57 with clean images): errors common to many features of a pair that eq. 4's residual
+variance cannot see (not the renderer's lock onto the pixel grid: with each pixel integrated over its
+area the NEES stays 14 / 19, clean / kitti, on results/yaw_bias_sources.md's straight). Scaled so, the
 lateral-velocity / yaw-rate correlation is kept and NHC corrects the heading through it as the paper
 intends. ``scale_cap`` (default 1.7, the kitti profile's measured factor) bounds that part; the rest
 of the excess is taken as lateral error independent of the rotation (the floor), as on raw 0039,
