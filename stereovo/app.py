@@ -57,15 +57,18 @@ def default_out(name: str) -> Path:
 
 def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
               progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False,
-              initial_speed: Optional[float] = None):
+              initial_speed: Optional[float] = None, reference_from: str = "poses"):
     """Run both estimators on one drive and write the report folder; returns the metrics.
 
     ``reuse_motions``: take the front end's output from OUT/motions.npz of an earlier run (the
     filter and the evaluation run again, e.g. with another [nhc] configuration).
     ``initial_speed`` (m/s, forward along camera z; default 0): the start of a drive without a
     reference, whose metrics that need one are then None; a drive with a reference starts from it.
+    ``reference_from``: "poses" (the drive's recorded poses) or "rates" (a raw drive's OXTS rates
+    dead-reckoned, :meth:`StereoDataset.use_reference`).
     """
     from stereovo.datasets import open_dataset
+    from stereovo.reference import extrapolated_start_note
     from stereovo.io import load_motions, read_metrics_json, replacing_folder, save_motions
     from stereovo.pipeline import run
     from stereovo.report import check_out_folder, image_folders, print_results_table, write_run_report
@@ -74,6 +77,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     ds = open_dataset(drive)
     if first or frames is not None:
         ds = ds.limit(first, frames)
+    if ds.reference is not None or reference_from != "poses":
+        ds.use_reference(reference_from)
+    note = None if ds.reference is None else extrapolated_start_note(ds.reference.T_enu_cam0, ds.timestamps)
     if initial_speed is not None and not math.isfinite(initial_speed):
         raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
     check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
@@ -85,6 +91,8 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
                           f"{initial_speed or 0.0:g} m/s (--initial-speed)")  # fmt: skip
         elif initial_speed is not None:
             console.print("[yellow]--initial-speed ignored[/]: the drive's reference gives the initial velocity")
+        if note:
+            console.print(f"[yellow]reference:[/] {escape(note)}")
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
     if motions is not None:  # the front end will not run: keep the speed the earlier run measured
@@ -102,6 +110,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         "filter_ms_per_epoch": 1e3 * result.filter_seconds / max(len(ds) - 1, 1),
         # the stereo disparity offset the last epoch was triangulated with (stereovo/disparity_offset.py)
         "disparity_offset_px": float(result.motions[-1].disparity_offset) if result.motions else 0.0,
+        "reference_note": note,
         "initial_velocity": "the reference's first interval" if ds.reference is not None else
                             f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
     }  # fmt: skip

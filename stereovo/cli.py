@@ -34,6 +34,11 @@ def _fail(exc: Exception) -> None:
     raise typer.Exit(2)
 
 
+REFERENCE_FROM_HELP = ("poses: the drive's recorded poses (OXTS positions and attitude, or the sequence's poses file); "
+                       "rates: a raw drive's OXTS velocities and gyros dead-reckoned, sounder over a short extract "
+                       "whose positions wander (results/kitti/reference_error.md)")
+
+
 @app.command("run")
 def run_cmd(
     drive: Path = typer.Argument(..., help="a KITTI raw drive (<date>/<date>_drive_NNNN_sync) or odometry sequence (sequences/XX)"),
@@ -43,10 +48,12 @@ def run_cmd(
     frames: Optional[int] = typer.Option(None, help="number of frames (default: all)"),
     progress: bool = typer.Option(True, help="show a progress bar"),
     initial_speed: Optional[float] = typer.Option(None, "--initial-speed", metavar="M_PER_S", help="speed at the first frame, forward along camera z, for a drive without a reference (no poses file or OXTS; default 0); a drive with one starts from it"),
+    reference_from: str = typer.Option("poses", "--reference-from", help=REFERENCE_FROM_HELP),
 ) -> None:
     """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures (a drive without a reference: the poses, motions.npz and trajectories.png, metrics that need a reference null)."""
     try:
-        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress, initial_speed=initial_speed)
+        run_drive(drive, out or _default_out(drive.name), config, first, frames, progress, initial_speed=initial_speed,
+                  reference_from=reference_from)
     except StereoVOError as exc:
         _fail(exc)
 
@@ -60,6 +67,7 @@ def eval_cmd(
     first: int = typer.Option(0, help="first frame of the drive the poses start at (as run --first)"),
     frames: Optional[int] = typer.Option(None, help="number of frames (as run --frames; default: all)"),
     name: str = typer.Option("estimate", help="the estimator's name in metrics.json and the figures"),
+    reference_from: str = typer.Option("poses", "--reference-from", help=REFERENCE_FROM_HELP),
 ) -> None:
     """Score any camera-0 pose file (ours, libviso2's, ORB-SLAM's) against a drive's reference, with run's metrics and figures."""
     from stereovo.report import print_results_table
@@ -67,7 +75,7 @@ def eval_cmd(
 
     out = out or _default_out(f"eval-{poses.stem}")
     try:
-        metrics = eval_pose_file(poses, reference, out, fmt.lower(), first, frames, name)
+        metrics = eval_pose_file(poses, reference, out, fmt.lower(), first, frames, name, reference_from=reference_from)
     except StereoVOError as exc:
         _fail(exc)
     print_results_table(metrics, title=f"{poses.name} against {reference.name}", console=console)

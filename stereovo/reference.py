@@ -4,6 +4,11 @@ For KITTI raw drives (and simulated drives, which are written in the same layout
 built from the OXTS packets through ECEF, as the paper's evaluation needs: lat/lon/alt/roll/pitch/yaw
 -> ECEF pose of the IMU -> camera 0 through the calibration chain R_rect_00 * T_cam0_velo * T_velo_imu.
 Not pykitti's ``load_oxts_packets_and_poses``, which uses a Mercator projection.
+
+A second reference from the same record, :meth:`Reference.from_oxts_rates`, dead-reckons the record's
+own velocities and gyros instead of taking its positions and heading, and :func:`oxts_consistency`
+says how far the two disagree: on a short extract without an RTK fix the recorded positions can
+wander by metres while the velocities stay smooth (``results/kitti/reference_error.md``).
 """
 
 from __future__ import annotations
@@ -72,6 +77,105 @@ def oxts_to_T_ecef_imu(packets: np.ndarray) -> np.ndarray:
     return out
 
 
+def _field(packets: np.ndarray, name: str) -> np.ndarray:
+    return packets[:, OXTS_FIELDS.index(name)]
+
+
+def _integrate(rate: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Trapezoidal running integral of samples ``rate`` (N, ...) at times ``t`` (N,), 0 at t[0]."""
+    dt = np.diff(np.asarray(t, dtype=float)).reshape(-1, *([1] * (rate.ndim - 1)))
+    steps = 0.5 * (rate[1:] + rate[:-1]) * dt
+    return np.concatenate([np.zeros((1,) + rate.shape[1:]), np.cumsum(steps, axis=0)])
+
+
+def dead_reckoned_heading(packets: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Heading (N,) from the record's gyros, aligned to the record's heading as a whole.
+
+    The ZYX Euler rate of heading from the body rates, psi_dot = (wy sin(roll) + wz cos(roll)) /
+    cos(pitch), integrated; then shifted by the one constant that fits the recorded heading best in
+    least squares (the mean difference), so that no single packet's heading anchors it and the
+    record's wander about its gyros (+-12 mrad within 2 s on raw 0005) averages out.
+    """
+    roll, pitch = _field(packets, "roll"), _field(packets, "pitch")
+    psi_dot = (_field(packets, "wy") * np.sin(roll) + _field(packets, "wz") * np.cos(roll)) / np.cos(pitch)
+    psi = _integrate(psi_dot, t)
+    return psi + np.mean(np.unwrap(_field(packets, "yaw")) - psi)
+
+
+def dead_reckoned_T_enu_imu(packets: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """(N, 4, 4) IMU poses in the ENU frame at packet 0's position, from the record's rates alone.
+
+    Position: the trapezoidal integral of the record's (ve, vn, vu) (GNSS Doppler blended with the
+    inertial solution; the RT3003 quotes 0.05 km/h RMS). Heading: :func:`dead_reckoned_heading`.
+    Roll and pitch: the record's own (levelled by gravity; 0.03 deg quoted). Over the 10-20 s of an
+    extract the gyro's bias (2 deg/h quoted) moves the heading by 0.01-0.02 mrad, the velocity's
+    noise the position by centimetres; the ENU frames of packet 0 and packet N differ by the arc
+    between them over the earth's radius (30 urad per 200 m), far below both.
+    """
+    packets = np.atleast_2d(packets)
+    p = _integrate(np.stack([_field(packets, "ve"), _field(packets, "vn"), _field(packets, "vu")], axis=1), t)
+    angles = np.stack([dead_reckoned_heading(packets, t), _field(packets, "pitch"), _field(packets, "roll")], axis=1)
+    R = Rotation.from_euler("ZYX", angles).as_matrix()
+    out = np.tile(np.eye(4), (len(packets), 1, 1))
+    out[:, :3, :3], out[:, :3, 3] = R, p
+    return out
+
+
+def oxts_consistency(packets: np.ndarray, t: np.ndarray) -> dict[str, float]:
+    """How far an OXTS record's positions and heading are from its own rates, dead-reckoned.
+
+    Horizontal path length from the positions and from the velocities (m), the horizontal gap
+    between the recorded and the dead-reckoned positions at the end and at its largest (m), and the
+    recorded heading minus :func:`dead_reckoned_heading` at the first packet (the start heading a
+    VO's trajectory inherits from the reference) and as an RMS (mrad).
+    """
+    packets = np.atleast_2d(packets)
+    T_enu0 = inv_T(T_ecef_enu(packets[0, :3]))
+    p_rec = (T_enu0 @ oxts_to_T_ecef_imu(packets))[:, :2, 3]
+    p_dr = dead_reckoned_T_enu_imu(packets, t)[:, :2, 3]
+    gap = np.linalg.norm(p_rec - p_dr, axis=1)
+    d_psi = np.unwrap(_field(packets, "yaw")) - dead_reckoned_heading(packets, t)
+    return {
+        "path_from_positions_m": float(np.linalg.norm(np.diff(p_rec, axis=0), axis=1).sum()),
+        "path_from_velocities_m": float(np.linalg.norm(np.diff(p_dr, axis=0), axis=1).sum()),
+        "gap_final_m": float(gap[-1]),
+        "gap_max_m": float(gap.max()),
+        "heading_first_mrad": 1e3 * float(d_psi[0]),
+        "heading_rms_mrad": 1e3 * float(np.sqrt(np.mean(d_psi**2))),
+    }
+
+
+def constant_velocity_prefix(T: np.ndarray, t: np.ndarray, tol_speed: float = 0.01, tol_rate: float = 1e-3) -> int:
+    """How many leading increments of poses T (N, 4, 4) at times t (N,) keep the first one's speed
+    (m/s) and angular velocity (rad/s, the increment's rotation over its interval) within the
+    tolerances: a start extrapolated at constant velocity, not measured.
+
+    KITTI odometry sequence 00's ground truth holds 8.29 m/s and one turn rate over its first 13
+    increments, where the drive's OXTS velocities (and any VO) show the car accelerating from
+    7.0 m/s; a measured reference jitters by more than the tolerances from one increment to the
+    next. Returns 1 where the second increment already differs, 0 for fewer than two poses.
+    """
+    T, t = np.asarray(T, dtype=float), np.asarray(t, dtype=float)
+    if len(T) < 2:
+        return 0
+    dt = np.diff(t)
+    Rt_prev = np.swapaxes(T[:-1, :3, :3], 1, 2)
+    inc_R = Rt_prev @ T[1:, :3, :3]  # each increment in its previous pose's frame
+    speed = np.linalg.norm(T[1:, :3, 3] - T[:-1, :3, 3], axis=1) / dt
+    rate = Rotation.from_matrix(inc_R).as_rotvec() / dt[:, None]
+    same = (np.abs(speed - speed[0]) <= tol_speed) & (np.linalg.norm(rate - rate[0], axis=1) <= tol_rate)
+    return int(np.argmin(same)) if not same.all() else len(same)
+
+
+def extrapolated_start_note(T: np.ndarray, t: np.ndarray) -> str | None:
+    """A line for the report where a reference starts at constant velocity (:func:`constant_velocity_prefix`), else None."""
+    n = constant_velocity_prefix(T, t)
+    if n < 3:
+        return None
+    return (f"the reference's first {n} increments keep one speed and turn rate: extrapolated, not measured; "
+            f"its error there is in every score (--first {n} scores from the first measured frame)")
+
+
 @dataclass
 class Reference:
     """Camera-0 poses in a local ENU frame whose origin is camera 0 at the first epoch.
@@ -102,6 +206,16 @@ class Reference:
         """The paper's reference: OXTS -> ECEF IMU pose -> camera 0 (T_cam0_imu maps IMU to cam-0 coords)."""
         T_ecef_cam0 = oxts_to_T_ecef_imu(packets) @ inv_T(T_cam0_imu)
         return cls.from_T_ecef_cam0(T_ecef_cam0, source, lateral_velocity=packets[:, OXTS_FIELDS.index("vl")])
+
+    @classmethod
+    def from_oxts_rates(cls, packets: np.ndarray, timestamps: np.ndarray, T_cam0_imu: np.ndarray,
+                        source: str = "oxts rates") -> Reference:  # fmt: skip
+        """Camera 0 along the record's rates dead-reckoned (:func:`dead_reckoned_T_enu_imu`), not its
+        positions: the reference to judge short extracts by where the positions wander."""
+        packets = np.atleast_2d(packets)
+        T_ecef_imu = T_ecef_enu(packets[0, :3]) @ dead_reckoned_T_enu_imu(packets, timestamps)
+        return cls.from_T_ecef_cam0(T_ecef_imu @ inv_T(T_cam0_imu), source,
+                                    lateral_velocity=_field(packets, "vl"))  # fmt: skip
 
     @classmethod
     def from_camera_poses(cls, T_cam00_cam0: np.ndarray, lla0: np.ndarray = DEFAULT_LLA0, source: str = "") -> Reference:

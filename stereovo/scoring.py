@@ -19,6 +19,7 @@ from stereovo.errors import StereoVOError
 from stereovo.evaluation import DriveMetrics
 from stereovo.geometry import inv_T
 from stereovo.io import PoseFileError, read_pose_file, replacing_folder
+from stereovo.reference import extrapolated_start_note
 
 def check_pose_count(path: Path | str, lines: np.ndarray, frames: int, reference: str) -> None:
     """One pose per reference frame (``lines``: each pose's line number), or a PoseFileError naming the line."""
@@ -38,12 +39,13 @@ def place_in_reference(poses: np.ndarray, T_enu_ref: np.ndarray) -> np.ndarray:
 
 
 def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: str = "kitti", first: int = 0,
-                   frames: int | None = None, name: str = "estimate", extra: dict | None = None) -> dict[str, DriveMetrics]:
+                   frames: int | None = None, name: str = "estimate", extra: dict | None = None,
+                   reference_from: str = "poses") -> dict[str, DriveMetrics]:
     """Score one pose file against a drive's reference; write a run's report into ``out`` if given.
 
     ``first``/``frames`` cut the drive as ``stereovo run --first/--frames`` does (the reference's
     ENU frame then starts at frame ``first``), so a run on part of a drive is scored on the same part.
-    Returns ``{name: DriveMetrics}``.
+    ``reference_from``: "poses" or "rates" (:meth:`StereoDataset.use_reference`). Returns ``{name: DriveMetrics}``.
     """
     from stereovo.datasets import open_dataset
     from stereovo.evaluation import drive_metrics
@@ -54,6 +56,7 @@ def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: 
         ds = ds.limit(first, frames)
     if ds.reference is None:
         raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
+    ds.use_reference(reference_from)
     if out is not None:
         check_out_folder(out, inside_forbidden=image_folders(ds), inputs=[poses_path])
     P, _, lines = read_pose_file(poses_path, fmt)
@@ -64,7 +67,8 @@ def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: 
     if out is None:
         return {name: drive_metrics(T_enu, T_ref)}
     meta = {"command": "eval", "poses": str(Path(poses_path).resolve()), "pose_format": fmt, "drive": str(Path(drive).resolve()),
-            "first_frame": first, "placement": "T_enu = T_ref[0] @ inv(P[0]) @ P (the reference's first camera-0 pose)"}  # fmt: skip
+            "first_frame": first, "placement": "T_enu = T_ref[0] @ inv(P[0]) @ P (the reference's first camera-0 pose)",
+            "reference_note": extrapolated_start_note(T_ref, ds.timestamps)}  # fmt: skip
     meta.update(extra or {})
     try:  # into a folder beside OUT, renamed into place when every file is written
         with replacing_folder(out) as tmp:

@@ -94,6 +94,10 @@ def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray
     return sec
 
 
+#: what a drive can be judged by (:meth:`StereoDataset.use_reference`)
+REFERENCE_KINDS = ("poses", "rates")
+
+
 class StereoDataset:
     """A sequence of rectified stereo pairs on disk, streamed frame by frame (nothing loads it whole)."""
 
@@ -103,6 +107,8 @@ class StereoDataset:
     timestamps: np.ndarray
     reference: Reference | None = None
     gnss: GNSSFixes | None = None  # a receiver's fixes (drive's gnss/ folder), never the reference
+    oxts: np.ndarray | None = None  # a raw drive's OXTS packets (N, 30), one per frame, where it has them
+    T_cam0_imu: np.ndarray | None = None  # the IMU -> camera 0 calibration, with the OXTS record
 
     def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
         self.root = root
@@ -139,7 +145,24 @@ class StereoDataset:
             sub.reference = Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
         if self.gnss is not None:
             sub.gnss = self.gnss.limit(float(self.timestamps[first]), float(self.timestamps[end - 1]))
+        if self.oxts is not None:
+            sub.oxts = self.oxts[first:end]
         return sub
+
+    def use_reference(self, kind: str) -> StereoDataset:
+        """Judge by the drive's recorded poses (``"poses"``, the default: OXTS positions and attitude,
+        or an odometry sequence's poses file) or, on a raw drive, by its OXTS record's own velocities
+        and gyros dead-reckoned (``"rates"``, :meth:`Reference.from_oxts_rates`): the sounder one over
+        an extract of 10-20 s whose positions wander (``results/kitti/reference_error.md``)."""
+        if kind not in REFERENCE_KINDS:
+            raise DatasetError(f"unknown reference {kind!r} (have {', '.join(REFERENCE_KINDS)})")
+        if kind == "rates":
+            if self.oxts is None or self.T_cam0_imu is None:
+                raise DatasetError(f"{self.root}: the rates reference needs an OXTS record and the IMU calibration "
+                                   "(a KITTI raw drive); this drive has none")  # fmt: skip
+            self.reference = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
+                                                       source=f"{self.reference.source} (rates dead-reckoned)")  # fmt: skip
+        return self
 
 
 def stream(dataset: StereoDataset, prefetch: int = 4) -> Iterator[StereoFrame | ImageError]:

@@ -113,10 +113,3 @@ class KittiRaw(StereoDataset):
             self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
         if (drive_dir / "gnss").is_dir():  # a simulated receiver's stream (sim/gnss.py), not the reference
             self.gnss = read_gnss_folder(drive_dir / "gnss")
-
-    def limit(self, first: int = 0, count: int | None = None) -> KittiRaw:
-        """As :meth:`StereoDataset.limit`, with the OXTS packets cut to the same frames."""
-        sub = super().limit(first, count)
-        if getattr(self, "oxts", None) is not None:
-            sub.oxts = self.oxts[first : first + len(sub)]
-        return sub

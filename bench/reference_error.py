@@ -1,0 +1,199 @@
+"""How much of the score on the real extracts is the reference's own error, and the scores without it.
+
+On 70-190 m the errors being scored (ours and libviso2's, 0.5-2.5 % of the distance) are the size of
+the reference's own. Two references are checked against what the same record or drive says itself:
+
+- raw drives: the OXTS record's positions and heading against its own velocities and gyros,
+  dead-reckoned (``stereovo.reference.oxts_consistency``); both VOs are then scored against the
+  recorded poses (the project's reference) and against the dead-reckoned one
+  (``Reference.from_oxts_rates``);
+- odometry sequence 00: a start of the ground truth at constant velocity
+  (``stereovo.reference.constant_velocity_prefix``), set against the whole drive's OXTS velocities
+  (``reference/oxts/2011_10_03_drive_0027`` in the KITTI folder, where present: sequence 00 is that
+  raw drive from its first frame); both VOs scored from frame 0 and from the first measured frame.
+
+Writes results/kitti/reference_error.md, .json and .png.
+
+    python -m bench.reference_error [--kitti-root ../shared/kitti] [--out results/kitti]
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bench.extracts import argument_parser, extract_paths, write_results
+from stereovo.config import Config
+from stereovo.datasets import open_dataset
+from stereovo.evaluation import drive_metrics
+from stereovo.geometry import inv_T
+from stereovo.io import read_pose_file
+from stereovo.odometry import accumulate
+from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
+from stereovo.reference import (OXTS_FIELDS, Reference, constant_velocity_prefix, oxts_consistency,
+                                read_oxts_folder)  # fmt: skip
+
+#: libviso2's poses of each extract under the KITTI root's anchors/libviso2
+ANCHORS = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt", "odometry 00": "odometry_00.txt"}
+#: the raw drive each odometry extract starts (KITTI odometry devkit's mapping), its OXTS under reference/oxts
+ODOMETRY_RAW = {"odometry 00": "2011_10_03_drive_0027"}
+
+
+def scores(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray, first: int = 0) -> dict[str, dict]:
+    """VO, VO+NHC and libviso2 against ``ref`` from frame ``first`` on (each started on the reference's
+    pose there, VO+NHC at its velocity there): horizontal RMS and final error, per cent of the distance."""
+    part = Reference(ref.T_enu_cam0[first:], ref.lla0, ref.source)
+    v0, w0 = start_velocity(part, t[first:])
+    kept = motions[first:]
+    T_vo = accumulate(part.T_enu_cam0[0], kept[1:])
+    T_nhc = run_filter_enu(kept, part, v0, w0, Config())[0]
+    T_l = part.T_enu_cam0[0] @ inv_T(T_lib[first]) @ T_lib[first:]
+    out = {}
+    for name, T in (("VO", T_vo), ("VO+NHC", T_nhc), ("libviso2", T_l)):
+        m = drive_metrics(T, part.T_enu_cam0)
+        out[name] = {"rms_pct": m.relative_horizontal_error_pct, "final_pct": m.final_horizontal_error_pct,
+                     "distance_m": m.distance_m}  # fmt: skip
+    return out
+
+
+def speeds(T: np.ndarray, t: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / np.diff(t)
+
+
+def raw_row(name: str, path: Path, lib_path: Path) -> dict:
+    ds = open_dataset(path)
+    t = np.asarray(ds.timestamps, float)
+    motions, _ = run_vo(ds, Config(), progress=False)
+    T_lib = read_pose_file(lib_path)[0]
+    dr = Reference.from_oxts_rates(ds.oxts, t, ds.T_cam0_imu)
+    return {"frames": len(ds), "consistency": oxts_consistency(ds.oxts, t),
+            "against": {"recorded poses": scores(ds.reference, t, motions, T_lib),
+                        "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)},
+            "_plot": {"recorded": ds.reference.T_enu_cam0[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
+                      "VO": accumulate(dr.T_enu_cam0[0], motions[1:])[:, :2, 3]}}  # fmt: skip
+
+
+def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -> dict:
+    ds = open_dataset(path)
+    t = np.asarray(ds.timestamps, float)
+    motions, _ = run_vo(ds, Config(), progress=False)
+    T_lib = read_pose_file(lib_path)[0]
+    T_ref = ds.reference.T_enu_cam0
+    n = constant_velocity_prefix(T_ref, t)
+    first = n if n > 1 else 0  # increments 0..n-1 extrapolated: frame n is the first measured pose after them
+    row = {"frames": len(ds), "constant_velocity_increments": n,
+           "against": {"ground truth from frame 0": scores(ds.reference, t, motions, T_lib)}}
+    if first:
+        row["against"][f"ground truth from frame {first}"] = scores(ds.reference, t, motions, T_lib, first)
+    plot = {"ground truth": speeds(T_ref, t), "VO": speeds(accumulate(T_ref[0], motions[1:]), t),
+            "libviso2": speeds(T_lib, t)}
+    if oxts_dir is not None and oxts_dir.is_dir():
+        pk = read_oxts_folder(oxts_dir)[: len(ds)]
+        v = np.linalg.norm(pk[:, [OXTS_FIELDS.index(k) for k in ("ve", "vn", "vu")]], axis=1)
+        v_mid = 0.5 * (v[1:] + v[:-1])  # each interval's mean, as the pose increments
+        gt = plot["ground truth"]
+        row["oxts"] = {"drive": oxts_dir.name,
+                       "gt_minus_oxts_speed_prefix_mps": float(np.mean(gt[:n] - v_mid[:n])) if n > 1 else None,
+                       "gt_minus_oxts_speed_rest_mps": float(np.mean(gt[n:] - v_mid[n:])),
+                       "vo_minus_oxts_speed_prefix_mps": float(np.mean(plot["VO"][:n] - v_mid[:n])) if n > 1 else None,
+                       "gt_path_m": float(np.sum(gt * np.diff(t))), "oxts_path_m": float(np.sum(v_mid * np.diff(t)))}  # fmt: skip
+        plot["OXTS velocity"] = v_mid
+    row["_plot"] = plot
+    return row
+
+
+def markdown(rows: dict[str, dict]) -> str:
+    out = ["# The references' own error on the real extracts", "",
+           "Written by `python -m bench.reference_error`. Per cent of the reference's distance: horizontal RMS / final "
+           "horizontal error, each estimator started on the reference's pose (VO+NHC at its velocity) at the first "
+           "frame scored; ratios: ours over libviso2's RMS, VO+NHC over VO's RMS.", ""]  # fmt: skip
+    raw = {k: r for k, r in rows.items() if "consistency" in r}
+    if raw:
+        out += ["## Raw drives: the OXTS record's positions and heading against its own rates", "",
+                "| extract | path from positions (m) | from velocities (m) | position gap, end / largest (m) | "
+                "heading minus gyro-integrated, first packet / RMS (mrad) |",
+                "| --- | ---: | ---: | ---: | ---: |"]  # fmt: skip
+        for k, r in raw.items():
+            c = r["consistency"]
+            out.append(f"| {k} | {c['path_from_positions_m']:.2f} | {c['path_from_velocities_m']:.2f} | "
+                       f"{c['gap_final_m']:.2f} / {c['gap_max_m']:.2f} | {c['heading_first_mrad']:+.1f} / {c['heading_rms_mrad']:.1f} |")  # fmt: skip
+        out.append("")
+    odo = {k: r for k, r in rows.items() if "constant_velocity_increments" in r}
+    for k, r in odo.items():
+        n = r["constant_velocity_increments"]
+        out += [f"## {k}: the ground truth's start", "",
+                f"The first {n} increments of the ground truth keep one speed and one turn rate (within 0.01 m/s and "
+                f"1 mrad/s): extrapolated, not measured." if n > 1 else "No extrapolated start found."]  # fmt: skip
+        o = r.get("oxts")
+        if o and n > 1:
+            out.append(f"Against the drive's own OXTS velocities ({o['drive']}): ground truth minus OXTS speed "
+                       f"{o['gt_minus_oxts_speed_prefix_mps']:+.3f} m/s over those increments, "
+                       f"{o['gt_minus_oxts_speed_rest_mps']:+.3f} m/s after them; our VO minus OXTS "
+                       f"{o['vo_minus_oxts_speed_prefix_mps']:+.3f} m/s over them. Path: ground truth "
+                       f"{o['gt_path_m']:.2f} m, OXTS velocities {o['oxts_path_m']:.2f} m.")  # fmt: skip
+        out.append("")
+    out += ["## Scores against each reference", "",
+            "| extract | reference | distance (m) | our VO | our VO+NHC | libviso2 | VO / libviso2 | VO+NHC / VO |",
+            "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for k, r in rows.items():
+        for ref_name, s in r["against"].items():
+            vo, nhc, lib = s["VO"], s["VO+NHC"], s["libviso2"]
+            out.append(f"| {k} | {ref_name} | {vo['distance_m']:.1f} | {vo['rms_pct']:.3f} / {vo['final_pct']:.3f} | "
+                       f"{nhc['rms_pct']:.3f} / {nhc['final_pct']:.3f} | {lib['rms_pct']:.3f} / {lib['final_pct']:.3f} | "
+                       f"{vo['rms_pct'] / lib['rms_pct']:.2f} | {nhc['rms_pct'] / vo['rms_pct']:.2f} |")  # fmt: skip
+    return "\n".join(out) + "\n"
+
+
+def figure(path: Path, rows: dict[str, dict]) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(5.5 * len(rows), 4.5))
+    FigureCanvasAgg(fig)
+    for i, (k, r) in enumerate(rows.items()):
+        ax = fig.add_subplot(1, len(rows), i + 1)
+        p = r["_plot"]
+        if "consistency" in r:
+            for name, xy in p.items():
+                ax.plot(xy[:, 0], xy[:, 1], label=name)
+            ax.set_xlabel("east (m)")
+            ax.set_ylabel("north (m)")
+            ax.set_aspect("equal", adjustable="datalim")
+        else:
+            for name, v in p.items():
+                ax.plot(np.arange(1, len(v) + 1), v, label=name)
+            ax.set_xlabel("frame")
+            ax.set_ylabel("speed (m/s)")
+        ax.set_title(k)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    from stereovo.io import write_atomic
+
+    write_atomic(path, lambda tmp: fig.savefig(tmp, format="png", dpi=110))
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = argument_parser(__doc__).parse_args(argv)
+    paths = extract_paths(args.kitti_root)
+    anchors = args.kitti_root / "anchors" / "libviso2"
+    missing = [str(anchors / ANCHORS[n]) for n in paths if not (anchors / ANCHORS[n]).is_file()]
+    if not paths or missing:
+        raise SystemExit(f"needs the extracts and libviso2's poses under {args.kitti_root} (missing: {', '.join(missing) or 'all extracts'})")
+    rows = {}
+    for name, path in paths.items():
+        if name.startswith("raw"):
+            rows[name] = raw_row(name, path, anchors / ANCHORS[name])
+        else:
+            raw = ODOMETRY_RAW.get(name)
+            oxts = args.kitti_root / "reference" / "oxts" / raw if raw else None
+            rows[name] = odometry_row(name, path, anchors / ANCHORS[name], oxts)
+        print(f"{name}: done", flush=True)
+    figure(args.out / "reference_error.png", rows)
+    payload = {"written_by": "python -m bench.reference_error",
+               "extracts": {k: {kk: vv for kk, vv in r.items() if kk != "_plot"} for k, r in rows.items()}}  # fmt: skip
+    write_results(args.out, "reference_error", payload, markdown(rows) + "\n![references](reference_error.png)\n")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,144 @@
+"""The second reference from an OXTS record (its rates dead-reckoned), the record's self-consistency,
+and the detection of a reference extrapolated at constant velocity (stereovo/reference.py)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pymap3d
+import pytest
+
+from stereovo.datasets import open_dataset
+from stereovo.errors import DatasetError
+from stereovo.reference import (OXTS_FIELDS, Reference, constant_velocity_prefix, dead_reckoned_T_enu_imu,
+                                extrapolated_start_note, oxts_consistency, oxts_to_T_ecef_imu)  # fmt: skip
+from stereovo.geodesy import T_ecef_enu
+from stereovo.geometry import inv_T
+
+LLA0 = (49.011, 8.4236, 115.0)
+F = {name: i for i, name in enumerate(OXTS_FIELDS)}
+
+
+def turning_record(n: int = 200, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+    """OXTS packets (n, 30) and times of a car speeding up from 6 to 9 m/s while its turn rate swings
+    (heading psi(t), level road): positions, heading and rates exactly consistent."""
+    t = np.arange(n) * dt
+    speed = 6.0 + 3.0 * t / t[-1]
+    psi_dot = 0.15 * np.sin(2 * np.pi * t / t[-1])
+    # heading and position integrated finely (100 substeps), so the record itself is exact
+    tf = np.linspace(0.0, t[-1], 100 * (n - 1) + 1)
+    sf = 6.0 + 3.0 * tf / t[-1]
+    psi_f = 0.3 + np.concatenate([[0.0], np.cumsum(np.diff(tf) * 0.15 * np.sin(2 * np.pi * (tf[1:] + tf[:-1]) / 2 / t[-1]))])
+    vel_f = np.stack([sf * np.cos(psi_f), sf * np.sin(psi_f)], 1)  # ENU east/north, heading from east (ENU yaw)
+    pos_f = np.concatenate([[[0.0, 0.0]], np.cumsum(np.diff(tf)[:, None] * (vel_f[1:] + vel_f[:-1]) / 2, 0)])
+    psi, pos, vel = psi_f[::100], pos_f[::100], vel_f[::100]
+    lat, lon, alt = pymap3d.enu2geodetic(pos[:, 0], pos[:, 1], np.zeros(n), *LLA0)
+    p = np.zeros((n, len(OXTS_FIELDS)))
+    p[:, F["lat"]], p[:, F["lon"]], p[:, F["alt"]], p[:, F["yaw"]] = lat, lon, alt, psi
+    p[:, F["ve"]], p[:, F["vn"]], p[:, F["vf"]] = vel[:, 0], vel[:, 1], speed
+    p[:, F["wz"]] = p[:, F["wu"]] = psi_dot
+    return p, t
+
+
+def recorded_enu(packets: np.ndarray) -> np.ndarray:
+    return (inv_T(T_ecef_enu(packets[0, :3])) @ oxts_to_T_ecef_imu(packets))[:, :3, 3]
+
+
+def test_dead_reckoning_a_consistent_record_gives_its_positions_and_heading():
+    p, t = turning_record()
+    T = dead_reckoned_T_enu_imu(p, t)
+    assert np.abs(T[:, :2, 3] - recorded_enu(p)[:, :2]).max() < 0.02  # 340 m of a swinging turn, 10 Hz trapezoids
+    heading = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+    assert np.abs(heading - p[:, F["yaw"]]).max() < 1e-3
+    c = oxts_consistency(p, t)
+    assert c["gap_max_m"] < 0.02 and c["heading_rms_mrad"] < 1.0
+    assert c["path_from_positions_m"] == pytest.approx(c["path_from_velocities_m"], rel=1e-4)
+
+
+def test_a_wandering_position_record_is_measured_and_left_out_of_the_dead_reckoned_reference():
+    """The mutant of the record (its GNSS positions drift 2.5 m north over the drive, as raw 0005's
+    do): the consistency check must see the drift, and the rates reference must not follow it."""
+    p, t = turning_record()
+    wander = p.copy()
+    north = 2.5 * t / t[-1]
+    wander[:, F["lat"]] += np.degrees(north / 6378137.0)
+    c = oxts_consistency(wander, t)
+    assert c["gap_final_m"] == pytest.approx(2.5, abs=0.05)
+    ref_good = Reference.from_oxts_rates(p, t, np.eye(4)).T_enu_cam0
+    ref_wander = Reference.from_oxts_rates(wander, t, np.eye(4)).T_enu_cam0
+    assert np.abs(ref_wander[:, :3, 3] - ref_good[:, :3, 3]).max() < 1e-6
+    # and the recorded-poses reference does follow it (so the two references differ where the record wanders)
+    rec = Reference.from_oxts(wander, np.eye(4)).T_enu_cam0
+    assert np.linalg.norm(rec[-1, :2, 3] - ref_wander[-1, :2, 3]) == pytest.approx(2.5, abs=0.05)
+
+
+def test_a_wandering_heading_record_averages_out_of_the_dead_reckoned_heading():
+    """The record's heading swings +-12 mrad about its gyros (raw 0005): the dead-reckoned heading is
+    aligned to the record as a whole, so its start is within the wander's mean, not at packet 0's
+    (the mutant anchored there would start 12 mrad off)."""
+    p, t = turning_record()
+    swing = p.copy()
+    swing[:, F["yaw"]] += 0.012 * np.cos(2 * np.pi * 3 * t / (t[-1] + t[1]))  # three whole periods, +12 at the start
+    T = dead_reckoned_T_enu_imu(swing, t)
+    heading = np.arctan2(T[:, 1, 0], T[:, 0, 0])
+    assert np.abs(heading - p[:, F["yaw"]]).max() < 1.5e-3
+    c = oxts_consistency(swing, t)
+    assert c["heading_rms_mrad"] == pytest.approx(12.0 / np.sqrt(2), rel=0.1)
+
+
+def poses_from_speeds(speed: np.ndarray, rate: np.ndarray, dt: float = 0.1) -> np.ndarray:
+    """Camera-like poses (x right, z forward) driving at ``speed`` and turning at ``rate`` per increment."""
+    T = [np.eye(4)]
+    for v, w in zip(speed, rate):
+        inc = np.eye(4)
+        c, s = np.cos(w * dt), np.sin(w * dt)
+        inc[:3, :3] = [[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]]
+        inc[2, 3] = v * dt
+        T.append(T[-1] @ inc)
+    return np.stack(T)
+
+
+def test_constant_velocity_prefix_finds_an_extrapolated_start():
+    speed = np.concatenate([np.full(10, 8.29), np.linspace(8.35, 9.5, 30)])  # then speeding up, 0.04 m/s a frame
+    rate = np.concatenate([np.full(10, -0.02), np.linspace(-0.018, 0.01, 30)])
+    T, t = poses_from_speeds(speed, rate), np.arange(41) * 0.1
+    assert constant_velocity_prefix(T, t) == 10
+    assert "first 10 increments" in extrapolated_start_note(T, t)
+
+
+def test_a_measured_start_is_not_called_extrapolated():
+    """The mutant: the same start measured, with a centimetre of position noise per pose."""
+    speed = np.concatenate([np.full(10, 8.29), np.linspace(8.3, 9.5, 30)])
+    T = poses_from_speeds(speed, np.zeros(40))
+    T[:, :3, 3] += np.random.default_rng(1).normal(0.0, 0.01, (41, 3))
+    t = np.arange(41) * 0.1
+    assert constant_velocity_prefix(T, t) == 1
+    assert extrapolated_start_note(T, t) is None
+    assert constant_velocity_prefix(T[:1], t[:1]) == 0
+
+
+def test_use_reference_rates_on_a_raw_drive_and_its_errors(kitti_raw_drive, kitti_odometry_seq):
+    ds = open_dataset(kitti_raw_drive)
+    recorded = ds.reference.T_enu_cam0.copy()
+    part = open_dataset(kitti_raw_drive).limit(10, 50).use_reference("rates")
+    assert len(part.reference) == 50 and "rates" in part.reference.source
+    ds.use_reference("rates")
+    assert not np.allclose(ds.reference.T_enu_cam0[:, :3, 3], recorded[:, :3, 3], atol=0.5)
+    with pytest.raises(DatasetError, match="unknown reference 'gps'"):
+        ds.use_reference("gps")
+    with pytest.raises(DatasetError, match="needs an OXTS record"):
+        open_dataset(kitti_odometry_seq).use_reference("rates")
+
+
+def test_the_shared_extracts_references_as_measured(kitti, kitti_raw_drive, kitti_odometry_seq):
+    """What results/kitti/reference_error.md reports: raw 0005's positions 2.9 m from its own rates
+    (no RTK fix), raw 0039's within 0.3 m, and sequence 00's ground truth extrapolated over 13 increments."""
+    c = oxts_consistency(open_dataset(kitti_raw_drive).oxts, open_dataset(kitti_raw_drive).timestamps)
+    assert c["gap_final_m"] > 2.0 and c["heading_rms_mrad"] > 5.0
+    d39 = kitti / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
+    if d39.is_dir():
+        ds = open_dataset(d39)
+        c = oxts_consistency(ds.oxts, ds.timestamps)
+        assert c["gap_max_m"] < 0.5 and c["heading_rms_mrad"] < 3.0
+        assert constant_velocity_prefix(ds.reference.T_enu_cam0, ds.timestamps) == 1
+    odo = open_dataset(kitti_odometry_seq)
+    assert constant_velocity_prefix(odo.reference.T_enu_cam0, odo.timestamps) == 13
