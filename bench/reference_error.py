@@ -3,7 +3,8 @@
 On 70-190 m the errors being scored (ours and libviso2's, 0.5-2.5 % of the distance) are the size of
 the reference's own. Two references are checked against what the same record or drive says itself:
 
-- raw drives: the OXTS record's positions and heading against its own velocities and gyros,
+- raw drives: the delay of the OXTS record's rates against the images (and its own poses), then
+  the record's positions and heading against its own velocities and gyros, taken that late and
   dead-reckoned (``stereovo.reference.oxts_consistency``); both VOs are then scored against the
   recorded poses (the project's reference) and against the dead-reckoned one
   (``Reference.from_oxts_rates``);
@@ -31,8 +32,8 @@ from stereovo.geometry import inv_T
 from stereovo.io import read_pose_file
 from stereovo.odometry import accumulate
 from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
-from stereovo.reference import (OXTS_FIELDS, Reference, constant_velocity_prefix, oxts_consistency,
-                                read_oxts_folder)  # fmt: skip
+from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
+                                oxts_consistency, read_oxts_folder)  # fmt: skip
 
 #: libviso2's poses of each extract under the KITTI root's anchors/libviso2
 ANCHORS = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt", "odometry 00": "odometry_00.txt"}
@@ -57,6 +58,28 @@ def scores(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray, firs
     return out
 
 
+#: s: the delays tried between the OXTS gyro and the images' heading rate
+DELAYS = np.round(np.arange(-0.1, 0.1001, 0.005), 3)
+
+
+def heading_rates(T: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Each interval's mean rate (rad/s) of camera 0's heading (its z axis in the ENU plane)."""
+    z = T[:, :3, 2]
+    return np.diff(np.unwrap(np.arctan2(z[:, 1], z[:, 0]))) / np.diff(t)
+
+
+def rate_delay(t: np.ndarray, rates: dict[str, np.ndarray], wu: np.ndarray, first: int = 0) -> dict[str, dict]:
+    """For each heading-rate series (intervals of t), the delay of the gyro's up rate ``wu`` (per
+    packet) that fits it best: the RMS of rate minus wu at the interval's midpoint plus the delay."""
+    mid = 0.5 * (t[1:] + t[:-1])[first:]
+    out = {}
+    for name, r in rates.items():
+        rms = np.array([np.sqrt(np.mean((r[first:] - np.interp(mid + d, t, wu)) ** 2)) for d in DELAYS])
+        out[name] = {"best_delay_s": float(DELAYS[int(np.argmin(rms))]), "rms_at_best_mrad_s": 1e3 * float(rms.min()),
+                     "rms_at_zero_mrad_s": 1e3 * float(rms[np.argmin(np.abs(DELAYS))])}  # fmt: skip
+    return out
+
+
 def speeds(T: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / np.diff(t)
 
@@ -66,8 +89,12 @@ def raw_row(name: str, path: Path, lib_path: Path) -> dict:
     t = np.asarray(ds.timestamps, float)
     motions, _ = run_vo(ds, Config(), progress=False)
     T_lib = read_pose_file(lib_path)[0]
-    dr = Reference.from_oxts_rates(ds.oxts, t, ds.T_cam0_imu)
-    return {"frames": len(ds), "consistency": oxts_consistency(ds.oxts, t),
+    dr = Reference.from_oxts_rates(ds.oxts, t, ds.T_cam0_imu, delay=ds.oxts_rate_delay)
+    rec = ds.reference.T_enu_cam0
+    series = {"our VO": heading_rates(accumulate(rec[0], motions[1:]), t), "libviso2": heading_rates(rec[0] @ T_lib, t),
+              "recorded heading": heading_rates(rec, t)}  # fmt: skip
+    return {"frames": len(ds), "consistency": oxts_consistency(ds.oxts, t, ds.oxts_rate_delay),
+            "rate_delay": rate_delay(t, series, ds.oxts[:, OXTS_FIELDS.index("wu")]),
             "against": {"recorded poses": scores(ds.reference, t, motions, T_lib),
                         "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)},
             "_plot": {"recorded": ds.reference.T_enu_cam0[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
@@ -99,6 +126,9 @@ def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -
                        "vo_minus_oxts_speed_prefix_mps": float(np.mean(plot["VO"][:n] - v_mid[:n])) if n > 1 else None,
                        "gt_path_m": float(np.sum(gt * np.diff(t))), "oxts_path_m": float(np.sum(v_mid * np.diff(t)))}  # fmt: skip
         plot["OXTS velocity"] = v_mid
+        series = {"our VO": heading_rates(accumulate(T_ref[0], motions[1:]), t),
+                  "libviso2": heading_rates(T_ref[0] @ T_lib, t), "ground truth": heading_rates(T_ref, t)}  # fmt: skip
+        row["rate_delay"] = rate_delay(t, series, pk[:, OXTS_FIELDS.index("wu")], n)  # after the extrapolated start
     row["_plot"] = plot
     return row
 
@@ -132,6 +162,19 @@ def markdown(rows: dict[str, dict]) -> str:
                        f"{o['gt_minus_oxts_speed_rest_mps']:+.3f} m/s after them; our VO minus OXTS "
                        f"{o['vo_minus_oxts_speed_prefix_mps']:+.3f} m/s over them. Path: ground truth "
                        f"{o['gt_path_m']:.2f} m, OXTS velocities {o['oxts_path_m']:.2f} m.")  # fmt: skip
+        out.append("")
+    delayed = {k: r["rate_delay"] for k, r in rows.items() if "rate_delay" in r}
+    if delayed:
+        out += ["## The OXTS rates' delay", "",
+                "The heading rate of each interval against the gyro's up rate wu taken at the interval's midpoint plus a "
+                "delay (-0.1 to +0.1 s in 5 ms steps): the best delay, and the RMS of the difference there and at no delay "
+                "(mrad/s). The record's rates lag its poses and the images alike; `stereovo.reference.OXTS_RATE_DELAY` "
+                f"({OXTS_RATE_DELAY * 1e3:.0f} ms) was set from raw 0039 and 0005 and checked on sequence 00 (after its "
+                "extrapolated start).", "",
+                "| extract | heading of | best delay (ms) | RMS there | RMS at no delay |", "| --- | --- | ---: | ---: | ---: |"]  # fmt: skip
+        for k, d in delayed.items():
+            for name, v in d.items():
+                out.append(f"| {k} | {name} | {1e3 * v['best_delay_s']:.0f} | {v['rms_at_best_mrad_s']:.2f} | {v['rms_at_zero_mrad_s']:.2f} |")
         out.append("")
     out += ["## Scores against each reference", "",
             "| extract | reference | distance (m) | our VO | our VO+NHC | libviso2 | VO / libviso2 | VO+NHC / VO |",

@@ -36,7 +36,7 @@ from stereovo.diagnostics import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error
 from stereovo.geometry import inv_T
 from stereovo.io import read_pose_file, write_atomic, write_text_atomic
 from stereovo.pipeline import run_vo
-from stereovo.reference import OXTS_FIELDS
+from stereovo.reference import OXTS_FIELDS, interval_rates
 
 REPO = Path(__file__).resolve().parents[1]
 EXTRACTS = {  # label -> (drive under the KITTI root, libviso2's poses)
@@ -73,7 +73,8 @@ def oxts_rates(ds) -> np.ndarray:
     v_cam = (v_imu + np.cross(w_imu, r)) @ R_cam_imu.T
     w_cam = w_imu @ R_cam_imu.T
     out = np.full((len(o), 6), np.nan)
-    v, w, dt = 0.5 * (v_cam[1:] + v_cam[:-1]), 0.5 * (w_cam[1:] + w_cam[:-1]), np.diff(t)[:, None]
+    delay = ds.oxts_rate_delay
+    v, w, dt = interval_rates(v_cam, t, delay), interval_rates(w_cam, t, delay), np.diff(t)[:, None]
     out[1:, :3] = v - np.cross(w, v) * dt / 2
     out[1:, 3:] = w
     return out

@@ -81,47 +81,67 @@ def _field(packets: np.ndarray, name: str) -> np.ndarray:
     return packets[:, OXTS_FIELDS.index(name)]
 
 
-def _integrate(rate: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Trapezoidal running integral of samples ``rate`` (N, ...) at times ``t`` (N,), 0 at t[0]."""
+#: s: the OXTS record's rates (velocities, gyros) lag its poses and the camera by this much. The
+#: images' yaw rate matches the gyro best 50-70 ms later on all three shared drives (two dates; the
+#: RMS of the difference falls from 3.7 / 6.5 / 9.2 to 1.8 / 2.4 / 3.0 mrad/s on 0039 / 0005 /
+#: sequence 00, libviso2's and the recorded heading's alike): each packet's rates are about the
+#: 100 ms before it (``results/kitti/reference_error.md``).
+OXTS_RATE_DELAY = 0.055
+
+
+def interval_rates(rate: np.ndarray, t: np.ndarray, delay: float = OXTS_RATE_DELAY) -> np.ndarray:
+    """The mean of samples ``rate`` (N, ...) over each interval k -> k+1 of the times ``t`` (N,):
+    linearly interpolated at the interval's midpoint plus ``delay`` (held at the ends). (N - 1, ...)"""
+    t = np.asarray(t, dtype=float)
+    at = np.clip(0.5 * (t[1:] + t[:-1]) + delay, t[0], t[-1])
+    flat = rate.reshape(len(t), -1)
+    out = np.stack([np.interp(at, t, flat[:, j]) for j in range(flat.shape[1])], axis=1)
+    return out.reshape((len(t) - 1,) + rate.shape[1:])
+
+
+def _integrate(rate: np.ndarray, t: np.ndarray, delay: float) -> np.ndarray:
+    """Running integral of an OXTS rate (N, ...) over the times t (N,) (:func:`interval_rates`), 0 at t[0]."""
     dt = np.diff(np.asarray(t, dtype=float)).reshape(-1, *([1] * (rate.ndim - 1)))
-    steps = 0.5 * (rate[1:] + rate[:-1]) * dt
+    steps = interval_rates(rate, t, delay) * dt
     return np.concatenate([np.zeros((1,) + rate.shape[1:]), np.cumsum(steps, axis=0)])
 
 
-def dead_reckoned_heading(packets: np.ndarray, t: np.ndarray) -> np.ndarray:
+def dead_reckoned_heading(packets: np.ndarray, t: np.ndarray, delay: float = OXTS_RATE_DELAY) -> np.ndarray:
     """Heading (N,) from the record's gyros, aligned to the record's heading as a whole.
 
     The ZYX Euler rate of heading from the body rates, psi_dot = (wy sin(roll) + wz cos(roll)) /
-    cos(pitch), integrated; then shifted by the one constant that fits the recorded heading best in
-    least squares (the mean difference), so that no single packet's heading anchors it and the
-    record's wander about its gyros (+-12 mrad within 2 s on raw 0005) averages out.
+    cos(pitch), integrated ``delay`` late (:data:`OXTS_RATE_DELAY`); then shifted by the one constant
+    that fits the recorded heading best in least squares (the mean difference), so that no single
+    packet's heading anchors it and the record's wander about its gyros (4 mrad RMS on raw 0005)
+    averages out.
     """
     roll, pitch = _field(packets, "roll"), _field(packets, "pitch")
     psi_dot = (_field(packets, "wy") * np.sin(roll) + _field(packets, "wz") * np.cos(roll)) / np.cos(pitch)
-    psi = _integrate(psi_dot, t)
+    psi = _integrate(psi_dot, t, delay)
     return psi + np.mean(np.unwrap(_field(packets, "yaw")) - psi)
 
 
-def dead_reckoned_T_enu_imu(packets: np.ndarray, t: np.ndarray) -> np.ndarray:
+def dead_reckoned_T_enu_imu(packets: np.ndarray, t: np.ndarray, delay: float = OXTS_RATE_DELAY) -> np.ndarray:
     """(N, 4, 4) IMU poses in the ENU frame at packet 0's position, from the record's rates alone.
 
-    Position: the trapezoidal integral of the record's (ve, vn, vu) (GNSS Doppler blended with the
-    inertial solution; the RT3003 quotes 0.05 km/h RMS). Heading: :func:`dead_reckoned_heading`.
+    Position: the integral of the record's (ve, vn, vu) (GNSS Doppler blended with the inertial
+    solution; the RT3003 quotes 0.05 km/h RMS), taken ``delay`` late (:data:`OXTS_RATE_DELAY` for a
+    KITTI record, 0 for the testbench's, whose rates are those of the packet's instant). Heading: :func:`dead_reckoned_heading`.
     Roll and pitch: the record's own (levelled by gravity; 0.03 deg quoted). Over the 10-20 s of an
     extract the gyro's bias (2 deg/h quoted) moves the heading by 0.01-0.02 mrad, the velocity's
     noise the position by centimetres; the ENU frames of packet 0 and packet N differ by the arc
     between them over the earth's radius (30 urad per 200 m), far below both.
     """
     packets = np.atleast_2d(packets)
-    p = _integrate(np.stack([_field(packets, "ve"), _field(packets, "vn"), _field(packets, "vu")], axis=1), t)
-    angles = np.stack([dead_reckoned_heading(packets, t), _field(packets, "pitch"), _field(packets, "roll")], axis=1)
+    p = _integrate(np.stack([_field(packets, "ve"), _field(packets, "vn"), _field(packets, "vu")], axis=1), t, delay)
+    angles = np.stack([dead_reckoned_heading(packets, t, delay), _field(packets, "pitch"), _field(packets, "roll")], axis=1)
     R = Rotation.from_euler("ZYX", angles).as_matrix()
     out = np.tile(np.eye(4), (len(packets), 1, 1))
     out[:, :3, :3], out[:, :3, 3] = R, p
     return out
 
 
-def oxts_consistency(packets: np.ndarray, t: np.ndarray) -> dict[str, float]:
+def oxts_consistency(packets: np.ndarray, t: np.ndarray, delay: float = OXTS_RATE_DELAY) -> dict[str, float]:
     """How far an OXTS record's positions and heading are from its own rates, dead-reckoned.
 
     Horizontal path length from the positions and from the velocities (m), the horizontal gap
@@ -132,9 +152,9 @@ def oxts_consistency(packets: np.ndarray, t: np.ndarray) -> dict[str, float]:
     packets = np.atleast_2d(packets)
     T_enu0 = inv_T(T_ecef_enu(packets[0, :3]))
     p_rec = (T_enu0 @ oxts_to_T_ecef_imu(packets))[:, :2, 3]
-    p_dr = dead_reckoned_T_enu_imu(packets, t)[:, :2, 3]
+    p_dr = dead_reckoned_T_enu_imu(packets, t, delay)[:, :2, 3]
     gap = np.linalg.norm(p_rec - p_dr, axis=1)
-    d_psi = np.unwrap(_field(packets, "yaw")) - dead_reckoned_heading(packets, t)
+    d_psi = np.unwrap(_field(packets, "yaw")) - dead_reckoned_heading(packets, t, delay)
     return {
         "path_from_positions_m": float(np.linalg.norm(np.diff(p_rec, axis=0), axis=1).sum()),
         "path_from_velocities_m": float(np.linalg.norm(np.diff(p_dr, axis=0), axis=1).sum()),
@@ -209,11 +229,11 @@ class Reference:
 
     @classmethod
     def from_oxts_rates(cls, packets: np.ndarray, timestamps: np.ndarray, T_cam0_imu: np.ndarray,
-                        source: str = "oxts rates") -> Reference:  # fmt: skip
+                        source: str = "oxts rates", delay: float = OXTS_RATE_DELAY) -> Reference:  # fmt: skip
         """Camera 0 along the record's rates dead-reckoned (:func:`dead_reckoned_T_enu_imu`), not its
         positions: the reference to judge short extracts by where the positions wander."""
         packets = np.atleast_2d(packets)
-        T_ecef_imu = T_ecef_enu(packets[0, :3]) @ dead_reckoned_T_enu_imu(packets, timestamps)
+        T_ecef_imu = T_ecef_enu(packets[0, :3]) @ dead_reckoned_T_enu_imu(packets, timestamps, delay)
         return cls.from_T_ecef_cam0(T_ecef_imu @ inv_T(T_cam0_imu), source,
                                     lateral_velocity=_field(packets, "vl"))  # fmt: skip
 

@@ -212,8 +212,8 @@ def test_eval_of_the_libviso2_anchor_on_raw_0039(kitti, tmp_path):
 
 def test_eval_against_the_rates_reference(kitti, kitti_raw_drive, kitti_odometry_seq, tmp_path):
     """`eval --reference-from rates` scores libviso2 on raw 0005 against the OXTS record's rates
-    dead-reckoned (0.73 % RMS of the distance, results/kitti/reference_error.md) instead of its
-    wandering positions (2.54 %); on an odometry sequence, with no OXTS record, it is a one-line error
+    dead-reckoned (1.11 % RMS of the distance, as bench.reference_error builds that reference in
+    results/kitti/reference_error.md) instead of its wandering positions (2.54 %); on an odometry sequence, with no OXTS record, it is a one-line error
     before anything is scored; the ground truth's extrapolated start of sequence 00 is named in metrics.json."""
     poses = kitti / "anchors" / "libviso2" / "2011_09_26_drive_0005.txt"
     if not poses.is_file():
@@ -221,7 +221,7 @@ def test_eval_against_the_rates_reference(kitti, kitti_raw_drive, kitti_odometry
     r = invoke("eval", poses, "--reference", kitti_raw_drive, "--reference-from", "rates", "--out", tmp_path / "rates")
     assert r.exit_code == 0, r.output
     got = json.loads((tmp_path / "rates" / "metrics.json").read_text())
-    assert got["estimate"]["relative_horizontal_error_pct"] == pytest.approx(0.73, abs=0.01)
+    assert got["estimate"]["relative_horizontal_error_pct"] == pytest.approx(1.11, abs=0.01)
     assert "rates dead-reckoned" in got["meta"]["reference_source"] and got["meta"]["reference_note"] is None
     r = invoke("eval", kitti / "anchors" / "libviso2" / "odometry_00.txt", "--reference", kitti_odometry_seq,
                "--reference-from", "rates", "--out", tmp_path / "odo")  # fmt: skip

@@ -9,8 +9,9 @@ import pytest
 
 from stereovo.datasets import open_dataset
 from stereovo.errors import DatasetError
-from stereovo.reference import (OXTS_FIELDS, Reference, constant_velocity_prefix, dead_reckoned_T_enu_imu,
-                                extrapolated_start_note, oxts_consistency, oxts_to_T_ecef_imu)  # fmt: skip
+from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
+                                dead_reckoned_T_enu_imu, extrapolated_start_note, oxts_consistency,
+                                oxts_to_T_ecef_imu)  # fmt: skip
 from stereovo.geodesy import T_ecef_enu
 from stereovo.geometry import inv_T
 
@@ -18,19 +19,22 @@ LLA0 = (49.011, 8.4236, 115.0)
 F = {name: i for i, name in enumerate(OXTS_FIELDS)}
 
 
-def turning_record(n: int = 200, dt: float = 0.1) -> tuple[np.ndarray, np.ndarray]:
+def turning_record(n: int = 200, dt: float = 0.1, delay: float = OXTS_RATE_DELAY) -> tuple[np.ndarray, np.ndarray]:
     """OXTS packets (n, 30) and times of a car speeding up from 6 to 9 m/s while its turn rate swings
-    (heading psi(t), level road): positions, heading and rates exactly consistent."""
+    (heading psi(t), level road): poses exact at each packet's time, rates (velocities, gyros) those
+    of ``delay`` earlier, as the KITTI records' are."""
     t = np.arange(n) * dt
-    speed = 6.0 + 3.0 * t / t[-1]
-    psi_dot = 0.15 * np.sin(2 * np.pi * t / t[-1])
-    # heading and position integrated finely (100 substeps), so the record itself is exact
-    tf = np.linspace(0.0, t[-1], 100 * (n - 1) + 1)
-    sf = 6.0 + 3.0 * tf / t[-1]
-    psi_f = 0.3 + np.concatenate([[0.0], np.cumsum(np.diff(tf) * 0.15 * np.sin(2 * np.pi * (tf[1:] + tf[:-1]) / 2 / t[-1]))])
+    T_end = t[-1]
+    # heading and position integrated finely (1 ms), so the record itself is exact; from -1 s for the delayed rates
+    tf = np.arange(-1000, 1000 * T_end + 1) * 1e-3
+    rate_f = 0.15 * np.sin(2 * np.pi * tf / T_end)
+    sf = 6.0 + 3.0 * tf / T_end
+    psi_f = 0.3 + np.concatenate([[0.0], np.cumsum(np.diff(tf) * 0.5 * (rate_f[1:] + rate_f[:-1]))])
     vel_f = np.stack([sf * np.cos(psi_f), sf * np.sin(psi_f)], 1)  # ENU east/north, heading from east (ENU yaw)
     pos_f = np.concatenate([[[0.0, 0.0]], np.cumsum(np.diff(tf)[:, None] * (vel_f[1:] + vel_f[:-1]) / 2, 0)])
-    psi, pos, vel = psi_f[::100], pos_f[::100], vel_f[::100]
+    at = lambda x, when: np.stack([np.interp(when, tf, c) for c in np.atleast_2d(x.T)], 1).squeeze()  # noqa: E731
+    psi, pos = at(psi_f, t), at(pos_f, t) - at(pos_f, np.zeros(1))
+    vel, speed, psi_dot = at(vel_f, t - delay), at(sf, t - delay), at(rate_f, t - delay)
     lat, lon, alt = pymap3d.enu2geodetic(pos[:, 0], pos[:, 1], np.zeros(n), *LLA0)
     p = np.zeros((n, len(OXTS_FIELDS)))
     p[:, F["lat"]], p[:, F["lon"]], p[:, F["alt"]], p[:, F["yaw"]] = lat, lon, alt, psi
@@ -130,15 +134,24 @@ def test_use_reference_rates_on_a_raw_drive_and_its_errors(kitti_raw_drive, kitt
 
 
 def test_the_shared_extracts_references_as_measured(kitti, kitti_raw_drive, kitti_odometry_seq):
-    """What results/kitti/reference_error.md reports: raw 0005's positions 2.9 m from its own rates
+    """What results/kitti/reference_error.md reports: raw 0005's positions 3.1 m from its own rates
     (no RTK fix), raw 0039's within 0.3 m, and sequence 00's ground truth extrapolated over 13 increments."""
     c = oxts_consistency(open_dataset(kitti_raw_drive).oxts, open_dataset(kitti_raw_drive).timestamps)
-    assert c["gap_final_m"] > 2.0 and c["heading_rms_mrad"] > 5.0
+    assert c["gap_final_m"] > 2.0 and c["path_from_velocities_m"] - c["path_from_positions_m"] > 1.5
     d39 = kitti / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if d39.is_dir():
         ds = open_dataset(d39)
         c = oxts_consistency(ds.oxts, ds.timestamps)
-        assert c["gap_max_m"] < 0.5 and c["heading_rms_mrad"] < 3.0
+        assert c["gap_max_m"] < 0.5 and c["heading_rms_mrad"] < 2.0
         assert constant_velocity_prefix(ds.reference.T_enu_cam0, ds.timestamps) == 1
     odo = open_dataset(kitti_odometry_seq)
     assert constant_velocity_prefix(odo.reference.T_enu_cam0, odo.timestamps) == 13
+
+
+def test_the_rates_are_taken_their_delay_late():
+    """A record whose rates are on time (the mutant of the KITTI records, whose rates lag 50-70 ms)
+    is dead-reckoned 55 ms ahead of itself: its positions then part from the record by decimetres."""
+    p, t = turning_record(delay=0.0)
+    assert oxts_consistency(p, t)["gap_max_m"] > 0.2
+    late, t = turning_record()
+    assert oxts_consistency(late, t)["gap_max_m"] < 0.02

@@ -109,6 +109,7 @@ class StereoDataset:
     gnss: GNSSFixes | None = None  # a receiver's fixes (drive's gnss/ folder), never the reference
     oxts: np.ndarray | None = None  # a raw drive's OXTS packets (N, 30), one per frame, where it has them
     T_cam0_imu: np.ndarray | None = None  # the IMU -> camera 0 calibration, with the OXTS record
+    oxts_rate_delay: float = 0.0  # s, how late the record's rates are (reference.OXTS_RATE_DELAY on KITTI's)
 
     def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
         self.root = root
@@ -161,7 +162,8 @@ class StereoDataset:
                 raise DatasetError(f"{self.root}: the rates reference needs an OXTS record and the IMU calibration "
                                    "(a KITTI raw drive); this drive has none")  # fmt: skip
             self.reference = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
-                                                       source=f"{self.reference.source} (rates dead-reckoned)")  # fmt: skip
+                                                       f"{self.reference.source} (rates dead-reckoned)",
+                                                       self.oxts_rate_delay)  # fmt: skip
         return self
 
 

@@ -17,7 +17,7 @@ from stereovo.camera import StereoRig
 from stereovo.datasets.base import StereoDataset, list_pair, read_seconds
 from stereovo.datasets.gnss import read_gnss_folder
 from stereovo.errors import CalibrationError, DatasetError
-from stereovo.reference import Reference, oxts_packet_files, read_oxts_folder
+from stereovo.reference import OXTS_RATE_DELAY, Reference, oxts_packet_files, read_oxts_folder
 
 
 def is_raw_drive(path: Path) -> bool:
@@ -109,6 +109,8 @@ class KittiRaw(StereoDataset):
                 )
             check_oxts_names(oxts_packet_files(oxts_dir), left)
             self.oxts = packets
+            # a real record's rates lag its poses; the testbench writes each packet's instant
+            self.oxts_rate_delay = 0.0 if (drive_dir / "sim_meta.json").is_file() else OXTS_RATE_DELAY
             self.T_cam0_imu = read_T_cam0_imu(calib_dir)
             self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
         if (drive_dir / "gnss").is_dir():  # a simulated receiver's stream (sim/gnss.py), not the reference
