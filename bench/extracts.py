@@ -63,6 +63,19 @@ def twin_drives(root: Path) -> dict[str, Path]:
             for label, (scenario, profile, overrides) in TWINS.items()}  # fmt: skip
 
 
+def sound_reference(ds) -> int:
+    """Switch a dataset to the sounder of its references and return the first frame to score from:
+    a raw drive's OXTS rates dead-reckoned (its positions wander by up to metres over an extract),
+    an odometry sequence's poses from the first measured frame after an extrapolated start
+    (``results/kitti/reference_error.md``); a simulated drive keeps its exact truth."""
+    from stereovo.reference import constant_velocity_prefix
+
+    if ds.oxts is not None and ds.oxts_rate_delay > 0:
+        ds.use_reference("rates")
+    n = constant_velocity_prefix(ds.reference.T_enu_cam0, ds.timestamps)
+    return n if n > 2 else 0
+
+
 def write_results(out: Path, stem: str, payload, text: str) -> None:
     """OUT/STEM.json and OUT/STEM.md, each written whole; the table printed."""
     write_text_atomic(out / f"{stem}.json", json.dumps(payload, indent=2))

@@ -1,8 +1,8 @@
 """One-factor-at-a-time sweep of the VO front end's defaults on the real KITTI extracts, held out.
 
 Each setting changes one key from the default; the front end runs on every extract and VO alone is
-scored against the reference (horizontal RMS / distance and final error / distance, the project's
-metrics). A setting is chosen on the CHOOSE extracts (geometric mean of the RMS ratio to the
+scored against the sounder of its references (``bench.extracts.sound_reference``; the recorded one
+beside it) in horizontal RMS / distance and final error / distance, the project's metrics. A setting is chosen on the CHOOSE extracts (geometric mean of the RMS ratio to the
 default) and reported on the HELD_OUT one, which plays no part in choosing: a change is worth a
 default only where it helps on both (and on the simulated drives, checked separately).
 
@@ -17,7 +17,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extract_paths, write_results
+from bench.extracts import argument_parser, extract_paths, sound_reference, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -43,11 +43,16 @@ SETTINGS: dict[str, tuple[str, str, object]] = {
 
 
 def score(path: Path, cfg: Config) -> dict:
+    """VO against the recorded reference and against the sounder one (``bench.extracts.sound_reference``)."""
     ds = open_dataset(path)
     motions, _ = run_vo(ds, cfg, progress=False)
     ref = ds.reference.T_enu_cam0
     m = drive_metrics(accumulate(ref[0], motions[1:]), ref)
-    return {"rms_pct": m.relative_horizontal_error_pct, "final_pct": m.final_horizontal_error_pct}
+    first = sound_reference(ds)
+    sound = ds.reference.T_enu_cam0[first:]
+    s = drive_metrics(accumulate(sound[0], motions[first + 1:]), sound)
+    return {"rms_pct": s.relative_horizontal_error_pct, "final_pct": s.final_horizontal_error_pct,
+            "recorded_rms_pct": m.relative_horizontal_error_pct, "recorded_final_pct": m.final_horizontal_error_pct}
 
 
 def geo(values: list[float]) -> float:
@@ -57,14 +62,16 @@ def geo(values: list[float]) -> float:
 def markdown(rows: dict[str, dict], names: list[str]) -> str:
     out = ["# VO front end: one-factor sweep on the real extracts", "",
            f"Written by `python -m bench.sweep_vo_real`. Chosen on {', '.join(CHOOSE)}; held out: {', '.join(HELD_OUT)}.",
-           "Per extract: VO horizontal RMS / final error, per cent of the distance; ratios: RMS over the default's.", "",
+           "Per extract: VO horizontal RMS / final error, per cent of the distance, against the sounder reference (raw "
+           "drives: the OXTS rates dead-reckoned; odometry: from the first measured frame; `results/kitti/reference_error.md`), "
+           "then in brackets the RMS against the recorded poses; ratios: sounder RMS over the default's.", "",
            "| setting | " + " | ".join(names) + " | chosen-on ratio | held-out ratio |",
            "| --- | " + " | ".join("---:" for _ in names) + " | ---: | ---: |"]
     base = rows["default"]
     for setting, r in rows.items():
         choose = geo([r[n]["rms_pct"] / base[n]["rms_pct"] for n in CHOOSE if n in r])
         held = geo([r[n]["rms_pct"] / base[n]["rms_pct"] for n in HELD_OUT if n in r])
-        out.append(f"| {setting} | " + " | ".join(f"{r[n]['rms_pct']:.3f} / {r[n]['final_pct']:.3f}" for n in names)
+        out.append(f"| {setting} | " + " | ".join(f"{r[n]['rms_pct']:.3f} / {r[n]['final_pct']:.3f} ({r[n]['recorded_rms_pct']:.3f})" for n in names)
                    + f" | {choose:.3f} | {held:.3f} |")
     return "\n".join(out) + "\n"
 
