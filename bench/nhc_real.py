@@ -27,7 +27,7 @@ import copy
 import os
 from pathlib import Path
 
-from bench.extracts import argument_parser, extract_paths, scenario_drives, write_results
+from bench.extracts import argument_parser, extract_paths, scenario_drives, sound_reference, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -65,9 +65,15 @@ def final_sigma_v(motions, ds, config: Config) -> float:
     return flt.model_error.lateral_velocity_sigma if flt.model_error is not None else float("nan")
 
 
-def drive_row(path: Path, kitti: bool) -> dict:
+def drive_row(path: Path, kitti: bool, sound: bool = False) -> dict:
+    """NHC's effect under each configuration; ``sound``: judged by the sounder reference
+    (``bench.extracts.sound_reference``: OXTS rates dead-reckoned, or from the first measured frame)."""
     ds = open_dataset(path)
     motions, _ = run_vo(ds, Config(), progress=False)
+    if sound:
+        first = sound_reference(ds)
+        if first:
+            ds, motions = ds.limit(first), motions[first:]
     ref = ds.reference.T_enu_cam0
     row = {}
     for name, cfg in configurations(kitti).items():
@@ -102,7 +108,9 @@ def twin_drives(kitti_root: Path) -> dict[str, Path]:
 def markdown(rows: dict[str, dict]) -> str:
     names = list(configurations())
     out = ["# NHC on real and simulated drives: VO+NHC horizontal RMS over VO's", "",
-           "Written by `python -m bench.nhc_real` (module docstring: method). Below 1: NHC helps.", "",
+           "Written by `python -m bench.nhc_real` (module docstring: method). Below 1: NHC helps. A real extract's "
+           "second row is judged by the sounder reference (raw: the OXTS rates dead-reckoned; odometry 00: from its "
+           "first measured frame; `results/kitti/reference_error.md`).", "",
            "| drive | VO RMS / distance (%) | NHC on | " + " | ".join(names) + " | sigma_v at the end (m/s) |",
            "| --- | ---: | ---: | " + " | ".join("---:" for _ in names) + " | ---: |"]
     for drive, r in rows.items():
@@ -121,7 +129,10 @@ def main(argv: list[str] | None = None) -> None:
     rows = {}
     for name, path in drives.items():
         print(f"{name}: {path}")
-        rows[name] = drive_row(path, kitti=not name.startswith(("sim ", "twin ")))
+        real = not name.startswith(("sim ", "twin "))
+        rows[name] = drive_row(path, kitti=real)
+        if real:
+            rows[f"{name}, sounder reference"] = drive_row(path, kitti=True, sound=True)
     write_results(args.out, "nhc_real", rows, markdown(rows))
 
 
