@@ -188,6 +188,23 @@ def test_nhc_helps_or_keeps_on_real_drives(name, kitti):
     assert nhc <= NHC_BOUND[name] * vo, f"{name}: VO+NHC {nhc:.3f} m RMS, VO {vo:.3f} m ({nhc / vo:.2f}x)"
 
 
+@pytest.mark.parametrize("adaptive, holds", [(True, True), (False, False)])
+def test_nhc_helps_on_0039_judged_by_its_oxts_rates(adaptive, holds, kitti):
+    """The same bound on 0039 judged by its OXTS record's rates dead-reckoned (the sounder reference,
+    results/kitti/reference_error.md: 0.64 measured), and its mutant, the paper's filter (1.44)."""
+    from stereovo.evaluation import drive_metrics
+    from stereovo.pipeline import run
+
+    ds, motions = run_vo(extract(kitti, "raw_0039"))
+    ds = open_dataset(ds.root).use_reference("rates")  # the cached dataset keeps its recorded reference
+    cfg = Config()
+    cfg.filter.adaptive_model_error = adaptive
+    r = run(ds, cfg, progress=False, motions=motions)
+    ref = ds.reference.T_enu_cam0
+    ratio = drive_metrics(r.T_enu_vo_nhc, ref).horizontal_rms_m / drive_metrics(r.T_enu_vo, ref).horizontal_rms_m
+    assert (ratio <= NHC_BOUND["raw_0039"]) == holds, ratio
+
+
 def test_papers_filter_is_the_mutant_on_0039(kitti):
     """Without the model-error estimate (the paper's filter) NHC makes 0039 worse than VO alone: the
     test above must be able to fail."""
