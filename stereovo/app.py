@@ -68,9 +68,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     dead-reckoned, :meth:`StereoDataset.use_reference`).
     """
     from stereovo.datasets import open_dataset
-    from stereovo.reference import extrapolated_start_note
     from stereovo.io import load_motions, read_metrics_json, replacing_folder, save_motions
     from stereovo.pipeline import run
+    from stereovo.reference import extrapolated_start_note
     from stereovo.report import check_out_folder, image_folders, print_results_table, write_run_report
 
     config = load_config(config_path)

@@ -126,8 +126,8 @@ def dead_reckoned_T_enu_imu(packets: np.ndarray, t: np.ndarray, delay: float = O
 
     Position: the integral of the record's (ve, vn, vu) (GNSS Doppler blended with the inertial
     solution; the RT3003 quotes 0.05 km/h RMS), taken ``delay`` late (:data:`OXTS_RATE_DELAY` for a
-    KITTI record, 0 for the testbench's, whose rates are those of the packet's instant). Heading: :func:`dead_reckoned_heading`.
-    Roll and pitch: the record's own (levelled by gravity; 0.03 deg quoted). Over the 10-20 s of an
+    KITTI record, 0 for the testbench's, whose rates are those of the packet's instant). Heading:
+    :func:`dead_reckoned_heading`. Roll and pitch: the record's own (levelled by gravity; 0.03 deg quoted). Over the 10-20 s of an
     extract the gyro's bias (2 deg/h quoted) moves the heading by 0.01-0.02 mrad, the velocity's
     noise the position by centimetres; the ENU frames of packet 0 and packet N differ by the arc
     between them over the earth's radius (30 urad per 200 m), far below both.

@@ -125,8 +125,12 @@ def test_use_reference_rates_on_a_raw_drive_and_its_errors(kitti_raw_drive, kitt
     recorded = ds.reference.T_enu_cam0.copy()
     part = open_dataset(kitti_raw_drive).limit(10, 50).use_reference("rates")
     assert len(part.reference) == 50 and "rates" in part.reference.source
-    ds.use_reference("rates")
+    cut_after = open_dataset(kitti_raw_drive).use_reference("rates").limit(10, 50).use_reference("poses")
+    assert np.allclose(cut_after.reference.T_enu_cam0, open_dataset(kitti_raw_drive).limit(10, 50).reference.T_enu_cam0)
+    ds.use_reference("rates").use_reference("rates")
     assert not np.allclose(ds.reference.T_enu_cam0[:, :3, 3], recorded[:, :3, 3], atol=0.5)
+    assert ds.reference.source.count("rates dead-reckoned") == 1
+    assert np.array_equal(ds.use_reference("poses").reference.T_enu_cam0, recorded)  # and back
     with pytest.raises(DatasetError, match="unknown reference 'gps'"):
         ds.use_reference("gps")
     with pytest.raises(DatasetError, match="needs an OXTS record"):

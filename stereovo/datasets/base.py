@@ -94,6 +94,12 @@ def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray
     return sec
 
 
+def _cut(ref: Reference, first: int, end: int) -> Reference:
+    """Frames [first, end) of a reference, its ENU frame moved to the new first camera-0 pose."""
+    lat = None if ref.lateral_velocity is None else ref.lateral_velocity[first:end]
+    return Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
+
+
 #: what a drive can be judged by (:meth:`StereoDataset.use_reference`)
 REFERENCE_KINDS = ("poses", "rates")
 
@@ -110,6 +116,7 @@ class StereoDataset:
     oxts: np.ndarray | None = None  # a raw drive's OXTS packets (N, 30), one per frame, where it has them
     T_cam0_imu: np.ndarray | None = None  # the IMU -> camera 0 calibration, with the OXTS record
     oxts_rate_delay: float = 0.0  # s, how late the record's rates are (reference.OXTS_RATE_DELAY on KITTI's)
+    _recorded_reference: Reference | None = None  # the reference as read, once use_reference switched it
 
     def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
         self.root = root
@@ -141,9 +148,9 @@ class StereoDataset:
         sub.right_paths = self.right_paths[first:end]
         sub.timestamps = self.timestamps[first:end] - self.timestamps[first]
         if self.reference is not None:
-            ref = self.reference
-            lat = None if ref.lateral_velocity is None else ref.lateral_velocity[first:end]
-            sub.reference = Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
+            sub.reference = _cut(self.reference, first, end)
+        if self._recorded_reference is not None:  # switched by use_reference: cut both
+            sub._recorded_reference = _cut(self._recorded_reference, first, end)
         if self.gnss is not None:
             sub.gnss = self.gnss.limit(float(self.timestamps[first]), float(self.timestamps[end - 1]))
         if self.oxts is not None:
@@ -157,13 +164,17 @@ class StereoDataset:
         an extract of 10-20 s whose positions wander (``results/kitti/reference_error.md``)."""
         if kind not in REFERENCE_KINDS:
             raise DatasetError(f"unknown reference {kind!r} (have {', '.join(REFERENCE_KINDS)})")
-        if kind == "rates":
-            if self.oxts is None or self.T_cam0_imu is None:
-                raise DatasetError(f"{self.root}: the rates reference needs an OXTS record and the IMU calibration "
-                                   "(a KITTI raw drive); this drive has none")  # fmt: skip
-            self.reference = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
-                                                       f"{self.reference.source} (rates dead-reckoned)",
-                                                       self.oxts_rate_delay)  # fmt: skip
+        if self._recorded_reference is None:
+            self._recorded_reference = self.reference
+        recorded = self._recorded_reference
+        if kind == "poses":
+            self.reference = recorded
+            return self
+        if self.oxts is None or self.T_cam0_imu is None or recorded is None:
+            raise DatasetError(f"{self.root}: the rates reference needs an OXTS record and the IMU calibration "
+                               "(a KITTI raw drive); this drive has none")  # fmt: skip
+        self.reference = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
+                                                   f"{recorded.source} (rates dead-reckoned)", self.oxts_rate_delay)
         return self
 
 
