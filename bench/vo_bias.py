@@ -36,7 +36,7 @@ from stereovo.datasets.kitti_raw import read_T_cam0_imu
 from stereovo.geometry import R_to_euler, euler_rotation, inv_T, relative_motion
 from stereovo.motion import MotionEstimator
 from stereovo.odometry import StereoOdometry
-from stereovo.reference import read_oxts_folder
+from stereovo.reference import interval_rates, read_oxts_folder
 
 def oxts_camera_velocity(drive: Path) -> np.ndarray:
     """Camera-0 velocity (N, 3) in camera 0's frame from the OXTS velocities and gyros (lever arm included)."""
@@ -56,7 +56,9 @@ def track_extract(path: Path) -> dict:
     ds = open_dataset(path)
     vo = StereoOdometry(ds.rig, Config())
     ref = ds.reference.T_enu_cam0
-    v_oxts = oxts_camera_velocity(path) if (path / "oxts").is_dir() else None
+    v_oxts = None
+    if (path / "oxts").is_dir():  # each interval's mean lateral velocity, the record's delay undone
+        v_oxts = interval_rates(oxts_camera_velocity(path)[:, 0], ds.timestamps, ds.oxts_rate_delay)
     epochs = []
     for i in range(len(ds)):
         m = vo.step(ds[i])
@@ -65,7 +67,7 @@ def track_extract(path: Path) -> dict:
         rel = relative_motion(ref[i - 1], ref[i])  # T_c_p of the reference
         p_ref = np.concatenate([R_to_euler(rel[:3, :3]), rel[:3, 3]])
         if v_oxts is not None:  # lateral displacement from the OXTS velocity (T = -v dt, note 1)
-            p_ref[3] = -0.5 * (v_oxts[i - 1, 0] + v_oxts[i, 0]) * m.dt
+            p_ref[3] = -v_oxts[i - 1] * m.dt
         epochs.append({"tracks": vo.last_tracks, "p_ref": p_ref, "rel": rel, "dt": m.dt})
     return {"rig": ds.rig, "epochs": epochs}
 
