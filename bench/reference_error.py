@@ -70,14 +70,22 @@ def heading_rates(T: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def rate_delay(t: np.ndarray, rates: dict[str, np.ndarray], wu: np.ndarray, first: int = 0) -> dict[str, dict]:
     """For each heading-rate series (intervals of t), the delay of the gyro's up rate ``wu`` (per
-    packet) that fits it best: the RMS of rate minus wu at the interval's midpoint plus the delay."""
+    packet) that fits it best: the RMS of rate minus wu at the interval's midpoint plus the delay
+    (and that RMS at every delay of DELAYS, for the figure)."""
     mid = 0.5 * (t[1:] + t[:-1])[first:]
     out = {}
     for name, r in rates.items():
         rms = np.array([np.sqrt(np.mean((r[first:] - np.interp(mid + d, t, wu)) ** 2)) for d in DELAYS])
         out[name] = {"best_delay_s": float(DELAYS[int(np.argmin(rms))]), "rms_at_best_mrad_s": 1e3 * float(rms.min()),
-                     "rms_at_zero_mrad_s": 1e3 * float(rms[np.argmin(np.abs(DELAYS))])}  # fmt: skip
+                     "rms_at_zero_mrad_s": 1e3 * float(rms[np.argmin(np.abs(DELAYS))]),
+                     "rms_mrad_s": [1e3 * float(v) for v in rms]}  # fmt: skip
     return out
+
+
+def heading(T: np.ndarray) -> np.ndarray:
+    """Camera 0's heading (rad, unwrapped): its z axis in the ENU plane, from east."""
+    z = T[:, :3, 2]
+    return np.unwrap(np.arctan2(z[:, 1], z[:, 0]))
 
 
 def speeds(T: np.ndarray, t: np.ndarray) -> np.ndarray:
@@ -98,7 +106,10 @@ def raw_row(name: str, path: Path, lib_path: Path) -> dict:
             "against": {"recorded poses": scores(ds.reference, t, motions, T_lib),
                         "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)},
             "_plot": {"recorded": ds.reference.T_enu_cam0[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
-                      "VO": accumulate(dr.T_enu_cam0[0], motions[1:])[:, :2, 3]}}  # fmt: skip
+                      "VO": accumulate(dr.T_enu_cam0[0], motions[1:])[:, :2, 3]},
+            "_heading": {f"{who} vs {ref_name}": 1e3 * (heading(T) - heading(R))
+                         for ref_name, R in (("recorded", rec), ("dead-reckoned", dr.T_enu_cam0))
+                         for who, T in (("our VO", accumulate(R[0], motions[1:])), ("libviso2", R[0] @ T_lib))}}  # fmt: skip
 
 
 def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -> dict:
@@ -192,10 +203,10 @@ def figure(path: Path, rows: dict[str, dict]) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(5.5 * len(rows), 4.5))
+    fig = Figure(figsize=(5.5 * len(rows), 9.0))
     FigureCanvasAgg(fig)
     for i, (k, r) in enumerate(rows.items()):
-        ax = fig.add_subplot(1, len(rows), i + 1)
+        ax = fig.add_subplot(2, len(rows), i + 1)
         p = r["_plot"]
         if "consistency" in r:
             for name, xy in p.items():
@@ -210,6 +221,24 @@ def figure(path: Path, rows: dict[str, dict]) -> None:
             ax.set_ylabel("speed (m/s)")
         ax.set_title(k)
         ax.legend(fontsize=8)
+    raw = [(k, r) for k, r in rows.items() if "_heading" in r]
+    for i, (k, r) in enumerate(raw[: len(rows) - 1]):
+        ax = fig.add_subplot(2, len(rows), len(rows) + i + 1)
+        for name, e in r["_heading"].items():
+            ax.plot(e, label=name, ls="-" if "dead" in name else "--")
+        ax.set_xlabel("frame")
+        ax.set_ylabel("heading error (mrad)")
+        ax.set_title(f"{k}: heading against each reference")
+        ax.legend(fontsize=8)
+    ax = fig.add_subplot(2, len(rows), 2 * len(rows))
+    for k, r in rows.items():
+        if "rate_delay" in r:
+            ax.plot(1e3 * DELAYS, r["rate_delay"]["our VO"]["rms_mrad_s"], label=k)
+    ax.axvline(1e3 * OXTS_RATE_DELAY, color="grey", lw=0.8)
+    ax.set_xlabel("gyro taken this late (ms)")
+    ax.set_ylabel("our VO's heading rate minus gyro, RMS (mrad/s)")
+    ax.set_title("the OXTS rates' delay")
+    ax.legend(fontsize=8)
     fig.tight_layout()
     from stereovo.io import write_atomic
 
@@ -234,7 +263,7 @@ def main(argv: list[str] | None = None) -> None:
         print(f"{name}: done", flush=True)
     figure(args.out / "reference_error.png", rows)
     payload = {"written_by": "python -m bench.reference_error",
-               "extracts": {k: {kk: vv for kk, vv in r.items() if kk != "_plot"} for k, r in rows.items()}}  # fmt: skip
+               "extracts": {k: {kk: vv for kk, vv in r.items() if not kk.startswith("_")} for k, r in rows.items()}}  # fmt: skip
     write_results(args.out, "reference_error", payload, markdown(rows) + "\n![references](reference_error.png)\n")
 
 
