@@ -68,12 +68,11 @@ def sound_reference(ds) -> int:
     a raw drive's OXTS rates dead-reckoned (its positions wander by up to metres over an extract),
     an odometry sequence's poses from the first measured frame after an extrapolated start
     (``results/kitti/reference_error.md``); a simulated drive keeps its exact truth."""
-    from stereovo.reference import constant_velocity_prefix
+    from stereovo.reference import first_measured_frame
 
     if ds.oxts is not None and ds.oxts_rate_delay > 0:
         ds.use_reference("rates")
-    n = constant_velocity_prefix(ds.reference.T_enu_cam0, ds.timestamps)
-    return n if n > 2 else 0
+    return first_measured_frame(ds.reference.T_enu_cam0, ds.timestamps)
 
 
 def write_results(out: Path, stem: str, payload, text: str) -> None:

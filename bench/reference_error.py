@@ -33,7 +33,7 @@ from stereovo.io import read_pose_file
 from stereovo.odometry import accumulate
 from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
 from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
-                                oxts_consistency, read_oxts_folder)  # fmt: skip
+                                first_measured_frame, oxts_consistency, read_oxts_folder)  # fmt: skip
 
 #: libviso2's poses of each extract under the KITTI root's anchors/libviso2
 ANCHORS = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt", "odometry 00": "odometry_00.txt"}
@@ -62,12 +62,6 @@ def scores(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray, firs
 DELAYS = np.round(np.arange(-0.1, 0.1001, 0.005), 3)
 
 
-def heading_rates(T: np.ndarray, t: np.ndarray) -> np.ndarray:
-    """Each interval's mean rate (rad/s) of camera 0's heading (its z axis in the ENU plane)."""
-    z = T[:, :3, 2]
-    return np.diff(np.unwrap(np.arctan2(z[:, 1], z[:, 0]))) / np.diff(t)
-
-
 def rate_delay(t: np.ndarray, rates: dict[str, np.ndarray], wu: np.ndarray, first: int = 0) -> dict[str, dict]:
     """For each heading-rate series (intervals of t), the delay of the gyro's up rate ``wu`` (per
     packet) that fits it best: the RMS of rate minus wu at the interval's midpoint plus the delay
@@ -88,6 +82,11 @@ def heading(T: np.ndarray) -> np.ndarray:
     return np.unwrap(np.arctan2(z[:, 1], z[:, 0]))
 
 
+def heading_rates(T: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """Each interval's mean rate (rad/s) of camera 0's heading."""
+    return np.diff(heading(T)) / np.diff(t)
+
+
 def speeds(T: np.ndarray, t: np.ndarray) -> np.ndarray:
     return np.linalg.norm(np.diff(T[:, :3, 3], axis=0), axis=1) / np.diff(t)
 
@@ -99,17 +98,19 @@ def raw_row(name: str, path: Path, lib_path: Path) -> dict:
     T_lib = read_pose_file(lib_path)[0]
     dr = Reference.from_oxts_rates(ds.oxts, t, ds.T_cam0_imu, delay=ds.oxts_rate_delay)
     rec = ds.reference.T_enu_cam0
-    series = {"our VO": heading_rates(accumulate(rec[0], motions[1:]), t), "libviso2": heading_rates(rec[0] @ T_lib, t),
-              "recorded heading": heading_rates(rec, t)}  # fmt: skip
+    on = {ref_name: (R, accumulate(R[0], motions[1:]), R[0] @ T_lib)  # reference, our VO and libviso2 started on it
+          for ref_name, R in (("recorded", rec), ("dead-reckoned", dr.T_enu_cam0))}
+    _, T_vo, T_l = on["recorded"]
+    series = {"our VO": heading_rates(T_vo, t), "libviso2": heading_rates(T_l, t), "recorded heading": heading_rates(rec, t)}
     return {"frames": len(ds), "consistency": oxts_consistency(ds.oxts, t, ds.oxts_rate_delay),
             "rate_delay": rate_delay(t, series, ds.oxts[:, OXTS_FIELDS.index("wu")]),
             "against": {"recorded poses": scores(ds.reference, t, motions, T_lib),
                         "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)},
-            "_plot": {"recorded": ds.reference.T_enu_cam0[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
-                      "VO": accumulate(dr.T_enu_cam0[0], motions[1:])[:, :2, 3]},
+            "_plot": {"recorded": rec[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
+                      "VO": on["dead-reckoned"][1][:, :2, 3]},
             "_heading": {f"{who} vs {ref_name}": 1e3 * (heading(T) - heading(R))
-                         for ref_name, R in (("recorded", rec), ("dead-reckoned", dr.T_enu_cam0))
-                         for who, T in (("our VO", accumulate(R[0], motions[1:])), ("libviso2", R[0] @ T_lib))}}  # fmt: skip
+                         for ref_name, (R, T_vo_r, T_l_r) in on.items()
+                         for who, T in (("our VO", T_vo_r), ("libviso2", T_l_r))}}  # fmt: skip
 
 
 def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -> dict:
@@ -119,8 +120,8 @@ def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -
     T_lib = read_pose_file(lib_path)[0]
     T_ref = ds.reference.T_enu_cam0
     n = constant_velocity_prefix(T_ref, t)
-    first = n if n > 1 else 0  # increments 0..n-1 extrapolated: frame n is the first measured pose after them
-    row = {"frames": len(ds), "constant_velocity_increments": n,
+    first = first_measured_frame(T_ref, t)  # increments 0..n-1 extrapolated: frame n is the first measured pose
+    row = {"frames": len(ds), "constant_velocity_increments": n, "first_measured_frame": first,
            "against": {"ground truth from frame 0": scores(ds.reference, t, motions, T_lib)}}
     if first:
         row["against"][f"ground truth from frame {first}"] = scores(ds.reference, t, motions, T_lib, first)
@@ -132,14 +133,14 @@ def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -
         v_mid = 0.5 * (v[1:] + v[:-1])  # each interval's mean, as the pose increments
         gt = plot["ground truth"]
         row["oxts"] = {"drive": oxts_dir.name,
-                       "gt_minus_oxts_speed_prefix_mps": float(np.mean(gt[:n] - v_mid[:n])) if n > 1 else None,
+                       "gt_minus_oxts_speed_prefix_mps": float(np.mean(gt[:n] - v_mid[:n])) if first else None,
                        "gt_minus_oxts_speed_rest_mps": float(np.mean(gt[n:] - v_mid[n:])),
-                       "vo_minus_oxts_speed_prefix_mps": float(np.mean(plot["VO"][:n] - v_mid[:n])) if n > 1 else None,
+                       "vo_minus_oxts_speed_prefix_mps": float(np.mean(plot["VO"][:n] - v_mid[:n])) if first else None,
                        "gt_path_m": float(np.sum(gt * np.diff(t))), "oxts_path_m": float(np.sum(v_mid * np.diff(t)))}  # fmt: skip
         plot["OXTS velocity"] = v_mid
         series = {"our VO": heading_rates(accumulate(T_ref[0], motions[1:]), t),
                   "libviso2": heading_rates(T_ref[0] @ T_lib, t), "ground truth": heading_rates(T_ref, t)}  # fmt: skip
-        row["rate_delay"] = rate_delay(t, series, pk[:, OXTS_FIELDS.index("wu")], n)  # after the extrapolated start
+        row["rate_delay"] = rate_delay(t, series, pk[:, OXTS_FIELDS.index("wu")], first)  # after the extrapolated start
     row["_plot"] = plot
     return row
 
@@ -162,12 +163,12 @@ def markdown(rows: dict[str, dict]) -> str:
         out.append("")
     odo = {k: r for k, r in rows.items() if "constant_velocity_increments" in r}
     for k, r in odo.items():
-        n = r["constant_velocity_increments"]
+        n, extrapolated = r["constant_velocity_increments"], r["first_measured_frame"] > 0
         out += [f"## {k}: the ground truth's start", "",
                 f"The first {n} increments of the ground truth keep one speed and one turn rate (within 0.01 m/s and "
-                f"1 mrad/s): extrapolated, not measured." if n > 1 else "No extrapolated start found."]  # fmt: skip
+                f"1 mrad/s): extrapolated, not measured." if extrapolated else "No extrapolated start found."]  # fmt: skip
         o = r.get("oxts")
-        if o and n > 1:
+        if o and extrapolated:
             out.append(f"Against the drive's own OXTS velocities ({o['drive']}): ground truth minus OXTS speed "
                        f"{o['gt_minus_oxts_speed_prefix_mps']:+.3f} m/s over those increments, "
                        f"{o['gt_minus_oxts_speed_rest_mps']:+.3f} m/s after them; our VO minus OXTS "

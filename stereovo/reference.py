@@ -187,10 +187,21 @@ def constant_velocity_prefix(T: np.ndarray, t: np.ndarray, tol_speed: float = 0.
     return int(np.argmin(same)) if not same.all() else len(same)
 
 
-def extrapolated_start_note(T: np.ndarray, t: np.ndarray) -> str | None:
-    """A line for the report where a reference starts at constant velocity (:func:`constant_velocity_prefix`), else None."""
+#: increments alike at a reference's start before it counts as extrapolated (two in a row happen by chance)
+MIN_EXTRAPOLATED = 3
+
+
+def first_measured_frame(T: np.ndarray, t: np.ndarray) -> int:
+    """The first frame after a start extrapolated at constant velocity (:func:`constant_velocity_prefix`,
+    at least ``MIN_EXTRAPOLATED`` increments alike), or 0 where the reference starts measured."""
     n = constant_velocity_prefix(T, t)
-    if n < 3:
+    return n if n >= MIN_EXTRAPOLATED else 0
+
+
+def extrapolated_start_note(T: np.ndarray, t: np.ndarray) -> str | None:
+    """A line for the report where a reference starts extrapolated (:func:`first_measured_frame`), else None."""
+    n = first_measured_frame(T, t)
+    if not n:
         return None
     return (f"the reference's first {n} increments keep one speed and turn rate: extrapolated, not measured; "
             f"its error there is in every score (--first {n} scores from the first measured frame)")

@@ -10,7 +10,7 @@ import pytest
 from stereovo.datasets import open_dataset
 from stereovo.errors import DatasetError
 from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
-                                dead_reckoned_T_enu_imu, extrapolated_start_note, oxts_consistency,
+                                dead_reckoned_T_enu_imu, extrapolated_start_note, first_measured_frame, oxts_consistency,
                                 oxts_to_T_ecef_imu)  # fmt: skip
 from stereovo.geodesy import T_ecef_enu
 from stereovo.geometry import inv_T
@@ -105,7 +105,7 @@ def test_constant_velocity_prefix_finds_an_extrapolated_start():
     speed = np.concatenate([np.full(10, 8.29), np.linspace(8.35, 9.5, 30)])  # then speeding up, 0.04 m/s a frame
     rate = np.concatenate([np.full(10, -0.02), np.linspace(-0.018, 0.01, 30)])
     T, t = poses_from_speeds(speed, rate), np.arange(41) * 0.1
-    assert constant_velocity_prefix(T, t) == 10
+    assert constant_velocity_prefix(T, t) == 10 and first_measured_frame(T, t) == 10
     assert "first 10 increments" in extrapolated_start_note(T, t)
 
 
@@ -115,7 +115,7 @@ def test_a_measured_start_is_not_called_extrapolated():
     T = poses_from_speeds(speed, np.zeros(40))
     T[:, :3, 3] += np.random.default_rng(1).normal(0.0, 0.01, (41, 3))
     t = np.arange(41) * 0.1
-    assert constant_velocity_prefix(T, t) == 1
+    assert constant_velocity_prefix(T, t) == 1 and first_measured_frame(T, t) == 0
     assert extrapolated_start_note(T, t) is None
     assert constant_velocity_prefix(T[:1], t[:1]) == 0
 
