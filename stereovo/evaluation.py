@@ -216,6 +216,32 @@ def kitti_overall_error(segments: Iterable[np.ndarray]) -> KittiOdometryError | 
     return KittiOdometryError(float(seg[:, 2].mean()), float(seg[:, 3].mean()), seg)
 
 
+#: the parts of an estimate's error that :func:`error_part` keeps
+ERROR_PARTS = ("rotation", "translation")
+
+
+def error_part(T_est: np.ndarray, T_ref: np.ndarray, part: str) -> np.ndarray:
+    """The estimate with only one part of its per-epoch error: started on the reference's first pose,
+    each step ``D_k = T_(k-1)^-1 T_k`` made of the estimate's rotation and the reference's translation
+    (``part="rotation"``: the trajectory error its attitude errors alone cause, a correct body-frame
+    step turned the wrong way) or the reference's rotation and the estimate's translation
+    (``"translation"``: its speed and lateral-velocity errors alone, the step's length and direction
+    in the camera frame). The two add up to the whole error to first order.
+    """
+    T_est, T_ref = np.asarray(T_est, float), np.asarray(T_ref, float)
+    check_trajectories(T_est, T_ref)
+    if part not in ERROR_PARTS:
+        raise ValueError(f"unknown error part {part!r} ({' or '.join(ERROR_PARTS)})")
+    steps = {name: [inv_T(T[k - 1]) @ T[k] for k in range(1, len(T))] for name, T in (("est", T_est), ("ref", T_ref))}
+    rot, trans = (steps["est"], steps["ref"]) if part == "rotation" else (steps["ref"], steps["est"])
+    out = [T_ref[0]]
+    for R_step, t_step in zip(rot, trans):
+        step = R_step.copy()
+        step[:3, 3] = t_step[:3, 3]
+        out.append(out[-1] @ step)
+    return np.stack(out)
+
+
 def drive_metrics(
     T_enu_est: np.ndarray,
     T_enu_ref: np.ndarray,

@@ -18,6 +18,7 @@ from stereovo.evaluation import (
     DriveMetrics,
     drive_metrics,
     epoch_errors,
+    error_part,
     horizontal_distance,
     kitti_odometry_error,
     kitti_segment_errors,
@@ -127,6 +128,39 @@ def test_rotation_about_the_start():
     # the whole trajectory turned about its start is the same trajectory in another world frame
     assert m.kitti_t_err_pct == pytest.approx(0.0, abs=1e-9)
     assert m.kitti_r_err_deg_per_100m == pytest.approx(0.0, abs=1e-6)
+
+
+def crabbing(T: np.ndarray, sideways: float) -> np.ndarray:
+    """``T`` with each step's translation pushed ``sideways`` m along the camera's x axis (a lateral-
+    velocity error): the same rotations, every later pose moved by the sum of the pushes."""
+    out = [T[0]]
+    for k in range(1, len(T)):
+        step = np.linalg.inv(T[k - 1]) @ T[k]
+        step[:3, 3] += [sideways, 0.0, 0.0]
+        out.append(out[-1] @ step)
+    return np.stack(out)
+
+
+def test_error_parts_separate_heading_drift_from_sideways_drift():
+    ref = drive(120, step=1.0, yaw_rate=0.004)
+    turned = drive(120, step=1.0, yaw_rate=0.005)  # the same body-frame steps, a yaw-rate error
+    crabbed = crabbing(ref, 0.02)  # the same rotations, a lateral-velocity error
+    assert np.allclose(error_part(turned, ref, "rotation"), turned)
+    assert np.allclose(error_part(turned, ref, "translation"), ref)
+    assert np.allclose(error_part(crabbed, ref, "rotation"), ref)
+    assert np.allclose(error_part(crabbed, ref, "translation"), crabbed)
+    with pytest.raises(ValueError, match="unknown error part"):
+        error_part(ref, ref, "scale")
+
+
+def test_error_parts_add_up_to_the_whole_error_to_first_order():
+    ref = drive(150, step=1.0, yaw_rate=0.003)
+    both = crabbing(drive(150, step=1.0, yaw_rate=0.0032), 0.003)
+    whole = both[:, :3, 3] - ref[:, :3, 3]
+    parts = sum(error_part(both, ref, p)[:, :3, 3] - ref[:, :3, 3] for p in ("rotation", "translation"))
+    size = np.abs(whole).max()
+    assert size > 1.0  # metres: a real error
+    assert np.abs(parts - whole).max() < 0.02 * size  # the cross term is second order
 
 
 def test_distance_is_horizontal_only():
