@@ -14,6 +14,10 @@ camera 0 with the calibration (``bench.vo_real.oxts_rates``). Two VOs that agree
 not with the reference there point at the reference (its velocities, or the camera-to-IMU rotation of
 the calibration), not at either VO.
 
+A third table gives the same direction for the ground truth of each whole odometry sequence under the
+KITTI folder's ``reference/poses`` (where present): what a recording day's calibration puts there
+over thousands of straight epochs, against the extracts' first 100-190 frames.
+
 Writes results/kitti/error_sources.md and error_sources.json.
 
     python -m bench.error_sources [--kitti-root ../shared/kitti] [--out results/kitti]
@@ -88,6 +92,30 @@ def travel_direction(ds, motions: list, T_lib: np.ndarray | None) -> dict[str, d
     return out
 
 
+#: the recording day of each KITTI odometry sequence with ground truth (devkit's mapping to the raw drives)
+SEQUENCE_DAYS = {"00": "2011_10_03", "01": "2011_10_03", "02": "2011_10_03", "03": "2011_09_26",
+                 **{f"{k:02d}": "2011_09_30" for k in range(4, 11)}}  # fmt: skip
+
+
+def sequence_directions(kitti_root: Path) -> dict[str, dict]:
+    """The ground truth's own direction of travel in camera 0 on the straights of each whole odometry
+    sequence under ``reference/poses`` (epochs above 3 m/s): what each day's calibration puts there."""
+    from stereovo.io import read_pose_file
+
+    out = {}
+    for path in sorted((kitti_root / "reference" / "poses").glob("*.txt")):
+        seq = path.stem
+        times = kitti_root / "reference" / "times" / f"{seq}.txt"
+        T = read_pose_file(path)[0]
+        t = np.loadtxt(times) if times.is_file() else 0.1 * np.arange(len(T))
+        r = pose_increment_rates(T, t)
+        m = np.isfinite(r[:, 0]) & (np.abs(r[:, 4]) < STRAIGHT_YAW_RATE) & (r[:, 2] > 3.0)
+        a = 1e3 * np.arctan2(r[m, 0], r[m, 2])
+        out[seq] = {"day": SEQUENCE_DAYS.get(seq), "epochs": int(m.sum()), "mean_mrad": float(a.mean()),
+                    "sem_mrad": float(a.std(ddof=1) / np.sqrt(m.sum())), "median_mrad": float(np.median(a))}  # fmt: skip
+    return out
+
+
 def extract_row(path: Path, lib_path: Path) -> dict:
     ds = open_dataset(path)
     t = np.asarray(ds.timestamps, float)
@@ -117,7 +145,7 @@ def fmt(x: float | None, spec: str = ".3f") -> str:
     return "n/a" if x is None else format(x, spec)
 
 
-def markdown(rows: dict[str, dict]) -> str:
+def markdown(rows: dict[str, dict], sequences: dict[str, dict] | None = None) -> str:
     lines = ["# Where the horizontal error comes from: rotations or translations", "",
              "Written by `python -m bench.error_sources` (module docstring: method). Horizontal RMS / distance (%) of "
              "each estimator's whole trajectory, of its rotation part (its own rotations, the reference's translations: "
@@ -153,6 +181,14 @@ def markdown(rows: dict[str, dict]) -> str:
         vos = float(np.mean([d[w]["mean_mrad"] for w in who[:2] if w in d]))
         gaps = [fmt(d[w]["mean_mrad"] - vos, "+.2f") if w in d else "n/a" for w in who[2:]]
         lines.append(f"| {drive} | {d['our VO']['epochs']} | " + " | ".join(cells) + f" | {', '.join(gaps)} |")
+    if sequences:
+        lines += ["", "## The ground truth's own direction of travel over whole odometry sequences", "",
+                  "The same statistic on the straights (above 3 m/s) of each sequence's whole ground truth "
+                  "(`reference/poses` in the KITTI folder): where each recording day's calibration puts the direction "
+                  "of travel in camera 0, to set against the extracts' first 100-190 frames above.", "",
+                  "| sequence | day | straight epochs | mean (mrad) | median (mrad) |", "| --- | --- | ---: | ---: | ---: |"]  # fmt: skip
+        for seq, d in sequences.items():
+            lines.append(f"| {seq} | {d['day'] or 'n/a'} | {d['epochs']} | {d['mean_mrad']:+.2f} +- {d['sem_mrad']:.2f} | {d['median_mrad']:+.2f} |")
     return "\n".join(lines) + "\n"
 
 
@@ -170,9 +206,11 @@ def main(argv: list[str] | None = None) -> None:
     for label, scenario in TWINS.items():
         rows[label] = twin_row(scenario, args.kitti_root)
         print(f"{label}: done", flush=True)
+    sequences = sequence_directions(args.kitti_root)
     payload = {"written_by": "python -m bench.error_sources", "straight_yaw_rate": STRAIGHT_YAW_RATE,
-               "drives": {k: {kk.lstrip("_"): vv for kk, vv in r.items()} for k, r in rows.items()}}  # fmt: skip
-    write_results(args.out, "error_sources", payload, markdown(rows))
+               "drives": {k: {kk.lstrip("_"): vv for kk, vv in r.items()} for k, r in rows.items()},
+               "ground_truth_sequences": sequences}  # fmt: skip
+    write_results(args.out, "error_sources", payload, markdown(rows, sequences))
 
 
 if __name__ == "__main__":
