@@ -6,7 +6,9 @@ The front end runs once per drive; the filter then runs with each configuration 
 - ``default``: with the model-error estimate from NHC's innovations (stereovo/model_error.py);
 - ``no correlation``: R_pnp's translation-rotation block dropped (NHC then fixes only the lateral
   velocity; the ablation of the paper's mechanism);
-- ``mount yaw``: the default with the camera mount yaw estimated (``[nhc] estimate_mount_yaw``);
+- ``mount yaw``: the default with the camera mount yaw estimated (``[mount_yaw] estimate``);
+- ``direction bias``: the default with VO's direction-of-travel bias learned on the straights and
+  turned out of every motion (``[direction_bias] estimate``, stereovo/direction_bias.py);
 - the gate at 0.05 rad/s instead of 0.02, NHC's sigma at 0.05 m/s instead of 0.01, and (KITTI only)
   NHC expressed at the car's OXTS unit through its lever arm, at mid-interval.
 
@@ -41,11 +43,13 @@ KITTI_IMU_LEVER_ARM = (-0.314, 0.720, -1.089)
 
 
 def configurations(kitti: bool = True) -> dict[str, Config]:
-    names = ["paper", "default", "no correlation", "mount yaw", "gate 0.05 rad/s", "NHC sigma 0.05 m/s", "lever arm to the IMU"]
+    names = ["paper", "default", "no correlation", "mount yaw", "direction bias", "gate 0.05 rad/s", "NHC sigma 0.05 m/s",
+             "lever arm to the IMU"]  # fmt: skip
     out = {n: Config() for n in names}
     out["paper"].filter.adaptive_model_error = False
     out["no correlation"].filter.use_pnp_correlation = False
     out["mount yaw"].mount_yaw.estimate = True
+    out["direction bias"].direction_bias.estimate = True
     out["gate 0.05 rad/s"].nhc.yaw_rate_threshold = 0.05
     out["NHC sigma 0.05 m/s"].nhc.lateral_sigma = 0.05
     if kitti:  # the lever arm is the KITTI car's; the testbench car has its own (configs/sim_rear_axle.toml)

@@ -189,6 +189,22 @@ class MountYawConfig:
 
 
 @dataclass
+class DirectionBiasConfig:
+    """Beyond the paper, off by default: VO's bias in the direction of travel, learned on NHC's
+    straights and turned out of every motion's velocity before the filter (stereovo/direction_bias.py).
+
+    It rests on the camera being aligned with the vehicle as ``[mount_yaw] value`` says; it cannot be
+    combined with ``[mount_yaw] estimate``, which explains the same lateral velocity the other way.
+    """
+
+    estimate: bool = False
+    # prior sigma of b (rad): the size of the direction bias of VO on real KITTI frames, 2-5 mrad
+    prior_sigma: float = 0.005
+    max_yaw_rate: float = 0.005  # rad/s: epochs turning faster are not counted
+    min_speed: float = 2.0  # m/s: slower epochs are not counted
+
+
+@dataclass
 class GNSSConfig:
     """Beyond the paper: GNSS position updates where the drive has a GNSS stream (issue 17, stereovo/gnss.py)."""
 
@@ -244,6 +260,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
     ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),
     ("zupt", "speed"): (0.0, True), ("zupt", "chi2"): (0.0, False), ("zupt", "sigma"): (0.0, False),
+    ("direction_bias", "prior_sigma"): (0.0, False), ("direction_bias", "max_yaw_rate"): (0.0, False), ("direction_bias", "min_speed"): (0.0, True),
     ("mount_yaw", "sigma"): (0.0, True), ("mount_yaw", "q"): (0.0, True), ("mount_yaw", "min_speed"): (0.0, True),
     ("gnss", "gate_chi2"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
     ("gnss", "gate_reset_s"): (0.0, False), ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
@@ -307,6 +324,7 @@ class Config:
     nhc: NHCConfig = field(default_factory=NHCConfig)
     zupt: ZUPTConfig = field(default_factory=ZUPTConfig)
     mount_yaw: MountYawConfig = field(default_factory=MountYawConfig)
+    direction_bias: DirectionBiasConfig = field(default_factory=DirectionBiasConfig)
     gnss: GNSSConfig = field(default_factory=GNSSConfig)
 
     @classmethod

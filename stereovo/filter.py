@@ -3,7 +3,8 @@
 Order of one OK epoch (docs/PAPER-NOTES.md note 6: the correction must reach v_c and omega_ec_c BEFORE
 they move position and attitude, or NHC does nothing):
 
-1. v_c, omega_ec_c from the motion (eq. 6 with note 1's sign, eq. 9);
+1. v_c, omega_ec_c from the motion (eq. 6 with note 1's sign, eq. 9); with ``[direction_bias]
+   estimate`` v_c turned by VO's direction bias of the epochs before (stereovo/direction_bias.py);
 2. P += Q (the random walk of the rate errors over the interval, eq. 11-12);
 3. the "rates" measurements in order (stereovo/measurement.py): VO (Z = 0, H of eq. 16,
    R = A R_pnp A^T, eq. 15), then ZUPT, or NHC (eq. 18) if its gate passes;
@@ -31,6 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from stereovo.config import Config
+from stereovo.direction_bias import DirectionBiasEstimate, turn_velocity
 from stereovo.ekf import DIM_X, ErrorStateEKF, NominalState, UpdateResult, transition_matrix
 from stereovo.errors import StereoVOError
 from stereovo.measurement import MeasurementModel, Stage, UpdateContext, find
@@ -64,6 +66,7 @@ class FilterEpoch:
     mount_yaw_sigma: float = 0.0  # rad
     mount_yaw_log_evidence: float = 0.0  # nats
     mount_yaw_selected: bool = False
+    direction_bias: float = 0.0  # rad, VO's direction bias turned out of the next epoch's v_c (0 when off)
 
     nhc_applied = property(lambda self: find(self.updates, "nhc") is not None)
     zupt_applied = property(lambda self: find(self.updates, "zupt") is not None)
@@ -108,6 +111,12 @@ class VONHCFilter:
         nhc = self.nhc_model(cfg.nhc, vo, model_error if feeds_model_error else None, estimated)
         zupt = [ZUPTUpdate(cfg.zupt, vo)] if cfg.zupt.enabled else []
         self.measurements: list[MeasurementModel] = [vo, *zupt, nhc, *extra_measurements]
+        if cfg.direction_bias.estimate and cfg.mount_yaw.estimate:
+            raise StereoVOError("[direction_bias] estimate and [mount_yaw] estimate explain the same lateral velocity "
+                                "in opposite ways: switch one of them off")  # fmt: skip
+        self.direction_bias = (DirectionBiasEstimate(cfg.direction_bias, cfg.nhc)
+                               if cfg.direction_bias.estimate else None)  # fmt: skip
+        nhc.direction_bias = self.direction_bias  # NHC widens its noise by what b does not yet know
         # The state at the end of each epoch since the last OK one, keyed by the epoch's time: a
         # motion spans [t - dt, t] and starts from the state at t - dt (after a flagged frame, the
         # state BEFORE the coasted epoch(s)).
@@ -155,14 +164,19 @@ class VONHCFilter:
             angles = np.asarray(motion.angles, dtype=float)
             v_vo = velocity_from_translation(np.asarray(motion.T, dtype=float), dt)  # eq. 6, v_c = -T/dt (note 1)
             w_vo = omega_from_euler(angles, dt)  # eq. 9
+            v_measured = v_vo
+            if self.direction_bias is not None:  # beyond the paper: turned by the bias of the epochs before
+                v_vo = turn_velocity(v_vo, self.direction_bias.value)
             R_p_c = euler_rotation(angles)
             if self.config.filter.order == "mechanise_first":  # the literal eq. 14; NHC cannot reach the pose (note 6)
                 self._mechanise(v_vo, R_p_c.T, dt)
                 self.ekf.add_process_noise(dt)
                 self._apply("rates", motion, float(motion.t), dt, v_vo, w_vo, results)
+                self._count_direction(v_measured, w_vo, dt)
                 return self._epoch(motion, v_vo, w_vo, results)
             self.ekf.add_process_noise(dt)
             self._apply("rates", motion, float(motion.t) - dt, dt, v_vo, w_vo, results)
+            self._count_direction(v_measured, w_vo, dt)
             dR = attitude_increment(R_p_c, self.omega_ec_c - w_vo, dt)
         else:
             self.ekf.add_process_noise(dt)
@@ -172,6 +186,11 @@ class VONHCFilter:
         self._mechanise(self.v_c, dR, dt)
         self._apply("pose", motion, float(motion.t), dt, v_vo, w_vo, results)
         return self._epoch(motion, v_vo, w_vo, results)
+
+    def _count_direction(self, v_measured: np.ndarray, w_vo: np.ndarray, dt: float) -> None:
+        """This epoch's VO direction into the direction-bias estimate, after its own updates."""
+        if self.direction_bias is not None:
+            self.direction_bias.add(v_measured, w_vo, dt)
 
     def _mechanise(self, v_c: np.ndarray, dR: np.ndarray, dt: float) -> None:
         """Eq. 5-9 (exact discrete form), then P = Phi P Phi^T with Phi of the step (eq. 14)."""
@@ -207,7 +226,8 @@ class VONHCFilter:
     # --- the state at the start of a motion (a motion that bridges flagged frames) ---
     def _snapshot(self) -> tuple:
         return (self.r_e.copy(), self.R_c_e.copy(), self.v_c.copy(), self.omega_ec_c.copy(),
-                self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), self.ekf.mount_yaw)  # fmt: skip
+                self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), self.ekf.mount_yaw,
+                self.direction_bias.state() if self.direction_bias is not None else None)  # fmt: skip
 
     def _roll_back_to(self, t_start: float) -> None:
         """Restore the state of the epoch at ``t_start`` if a later epoch has moved it since (a
@@ -217,18 +237,21 @@ class VONHCFilter:
             t_i, snap = self._snapshots[i]
             if abs(t_i - t_start) <= tol:
                 if i < len(self._snapshots) - 1:
-                    r_e, R_c_e, v_c, w, x, P, mount = snap
+                    r_e, R_c_e, v_c, w, x, P, mount, direction = snap
                     self.r_e, self.R_c_e, self.v_c, self.omega_ec_c = r_e.copy(), R_c_e.copy(), v_c.copy(), w.copy()
                     self.ekf.kf.x, self.ekf.kf.P = x.copy(), P.copy()
                     if mount is not None:
                         self.ekf.mount_yaw = mount
+                    if direction is not None:
+                        self.direction_bias.restore(direction)
                 self._snapshots = [self._snapshots[i]]  # older states are done, later ones superseded
                 return
 
     def _epoch(self, motion: Motion, v_vo: np.ndarray, w_vo: np.ndarray, results: list[UpdateResult]) -> FilterEpoch:
         return FilterEpoch(motion.index, motion.t, self.T_ecef_cam0, self.v_c.copy(), self.omega_ec_c.copy(),
                            np.array(v_vo, dtype=float), np.array(w_vo, dtype=float), motion.status,
-                           self.ekf.P[:DIM_X, :DIM_X].copy(), tuple(results), self.mount_yaw, self.mount_yaw_sigma)  # fmt: skip
+                           self.ekf.P[:DIM_X, :DIM_X].copy(), tuple(results), self.mount_yaw, self.mount_yaw_sigma,
+                           direction_bias=self.direction_bias.value if self.direction_bias is not None else 0.0)  # fmt: skip
 
 
 def make_filter(T_ecef_cam0: np.ndarray, config: Config | None = None, v_c0: np.ndarray | None = None,

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 from collections import deque
 from collections.abc import Sequence
+from dataclasses import replace
 
 import numpy as np
 
@@ -120,6 +121,9 @@ class NHCUpdate:
 
     name = "nhc"
     stage = "rates"
+    #: beyond the paper: the direction-bias estimate (stereovo/direction_bias.py) whose uncertainty
+    #: widens the lateral row, v_z^2 var(b); set by the filter, None without ``[direction_bias]``
+    direction_bias = None
 
     def __init__(self, cfg: NHCConfig, vo: VOUpdate, model_error: ModelErrorEstimate | None = None,
                  estimated: MountYawConfig | None = None):  # fmt: skip
@@ -144,8 +148,13 @@ class NHCUpdate:
     def measurement(self, ctx: UpdateContext) -> Measurement | None:
         if not self.gate(ctx.omega_vo) or "zupt" in ctx.applied:
             return None
-        self._last = nhc_measurement(ctx.v_vo, ctx.omega_vo, ctx.dt, self.cfg, ctx.mount_yaw, self.estimated)
-        return self._last
+        m = nhc_measurement(ctx.v_vo, ctx.omega_vo, ctx.dt, self.cfg, ctx.mount_yaw, self.estimated)
+        if self.direction_bias is not None:
+            R = m.R.copy()
+            R[0, 0] += float(ctx.v_vo[2]) ** 2 * self.direction_bias.variance
+            m = replace(m, R=R)
+        self._last = m
+        return m
 
     def after_update(self, ctx: UpdateContext, result: UpdateResult) -> None:
         if self.model_error is None or self.vo.R_pnp_rates is None or not result.accepted:

@@ -217,3 +217,27 @@ def test_papers_filter_is_the_mutant_on_0039(kitti):
     r = run(ds, cfg, progress=False, motions=motions)
     ref = ds.reference.T_enu_cam0
     assert drive_metrics(r.T_enu_vo_nhc, ref).horizontal_rms_m > drive_metrics(r.T_enu_vo, ref).horizontal_rms_m
+
+
+@pytest.mark.parametrize("reference", ["poses", "rates"])
+def test_turning_out_vos_direction_bias_lets_nhc_cut_more_on_0039(reference, kitti):
+    """``[direction_bias] estimate`` (stereovo/direction_bias.py): on 0039's straights both VOs travel
+    4.5-5.3 mrad left of camera 0's axis where the references put it at -0.4 / +3.2
+    (results/kitti/error_sources.md); turned out, NHC no longer reads it as heading. Against both
+    references the option's VO+NHC beats the default's (measured 0.58 / 0.36 of VO against 0.78 /
+    0.64), and on the sounder one it is at most half of VO's; the wrong-way mutant is in
+    tests/test_direction_bias.py."""
+    from stereovo.evaluation import drive_metrics
+    from stereovo.pipeline import run
+
+    ds, motions = run_vo(extract(kitti, "raw_0039"))
+    ds = open_dataset(ds.root).use_reference(reference)
+    ref = ds.reference.T_enu_cam0
+    option = Config()
+    option.direction_bias.estimate = True
+    default, turned = (run(ds, cfg, progress=False, motions=motions) for cfg in (Config(), option))
+    vo = drive_metrics(default.T_enu_vo, ref).horizontal_rms_m
+    nhc, nhc_turned = (drive_metrics(r.T_enu_vo_nhc, ref).horizontal_rms_m for r in (default, turned))
+    assert nhc_turned < nhc, f"{reference}: {nhc_turned / vo:.2f} of VO with the option, {nhc / vo:.2f} without"
+    if reference == "rates":
+        assert nhc_turned <= 0.5 * vo, nhc_turned / vo
