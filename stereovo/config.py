@@ -87,6 +87,13 @@ class MotionConfig:
     # renderer and tracker, not an offset: applying it doubled VO's 0.01-0.06 % errors there), on the
     # KITTI extracts at +0.04 to -0.25 px
     disparity_offset_floor: float = 0.03
+    # beyond the paper, off by default: each image region's own pixel noise as the weight of eq. 3-4
+    # (stereovo/regional_noise.py): column bands, the horizontal and vertical rows' running mean
+    # squares apart. Better on the real extracts 0039 / 0005 and the KITTI-like long routes, worse on
+    # 00 and on the clean world (results/kitti/regional_noise.md; README)
+    regional_noise: bool = False
+    regional_noise_bands: int = 10
+    regional_noise_memory: float = 100.0  # epochs
 
 
 @dataclass
@@ -252,6 +259,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("motion", "gn_sample_iterations"): (1, True), ("motion", "min_inliers"): (1, True),
     ("motion", "max_depth"): (0.0, False), ("motion", "seed"): (0, True),
     ("motion", "disparity_offset_prior_epochs"): (0.0, True), ("motion", "disparity_offset_floor"): (0.0, True),
+    ("motion", "regional_noise_bands"): (1, True), ("motion", "regional_noise_memory"): (0.0, False),
     ("filter", "q_velocity"): (0.0, True), ("filter", "q_angular_rate"): (0.0, True),
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),

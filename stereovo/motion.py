@@ -154,13 +154,16 @@ class MotionEstimator:
         return ((d[..., 0] ** 2 + d[..., 1] ** 2) < thr2) & ((d[..., 2] ** 2 + d[..., v_right] ** 2) < thr2)
 
     def estimate(
-        self, X_p: np.ndarray, obs: np.ndarray, init: np.ndarray | None = None, prev_obs: np.ndarray | None = None
+        self, X_p: np.ndarray, obs: np.ndarray, init: np.ndarray | None = None, prev_obs: np.ndarray | None = None,
+        row_sigmas: np.ndarray | None = None,
     ) -> MotionEstimate | str:
         """Motion from previous-frame points X_p (n, 3) and current observations obs (n, 4) = uL, vL, uR, vR.
 
         ``prev_obs`` (n, 3) = previous uL, vL, uR, from which X_p was triangulated, enables the
-        triangulation weighting (``MotionConfig.weighting``). Returns a MotionEstimate, or a string
-        saying why no motion could be estimated.
+        triangulation weighting (``MotionConfig.weighting``). ``row_sigmas`` (n, r): each point's
+        relative pixel sigma per observation row (stereovo/regional_noise.py), which the final fit's
+        weight takes as Sigma -> D Sigma D, D = diag(row_sigmas). Returns a MotionEstimate, or a
+        string saying why no motion could be estimated.
         """
         c = self.cfg
         n = len(X_p)
@@ -207,6 +210,9 @@ class MotionEstimator:
             W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows)
         elif c.weighting not in ("identity", "triangulation"):
             raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity or triangulation)")
+        if row_sigmas is not None:  # W D^-1: (W D^-1)^T (W D^-1) = (D Sigma D)^-1
+            D_inv = 1.0 / np.asarray(row_sigmas, float)[inl]
+            W = D_inv[:, None, :] * (np.eye(len(rows)) if W is None else W)
         params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows)
         dof = max(L.size - 6, 1)
         # residual variance (unit weight) scales eq. 4; the inlier test cut the residuals' tails off

@@ -1,0 +1,121 @@
+"""The front end with and without ``[motion] regional_noise`` (stereovo/regional_noise.py), on the real
+KITTI extracts, their rendered twins and the clean scenario drives.
+
+Per drive, VO and VO+NHC horizontal RMS / distance with the option off (the default) and on; on the
+real extracts against both references (the recorded poses and the sounder one,
+``bench.extracts.sound_reference``) with libviso2 beside them, and VO's error split into its
+rotation and translation parts (``stereovo.evaluation.error_part``); on the raw drives VO's yaw-rate
+bias against the OXTS gyros taken with the record's delay (mean +- its standard error). The long
+routes are measured by ``stereovo bench --sim`` with ``--config`` (results/sim-kitti/regional_noise,
+results/sim-clean-1242x375/regional_noise).
+
+Writes results/kitti/regional_noise.md and regional_noise.json.
+
+    python -m bench.regional_noise [--kitti-root ../shared/kitti] [--out results/kitti]
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from bench.extracts import argument_parser, extract_paths, scenario_drives, sound_reference, write_results
+from bench.reference_error import ANCHORS
+from stereovo.config import Config
+from stereovo.datasets import open_dataset
+from stereovo.diagnostics import motion_error_statistics, motion_rates
+from stereovo.evaluation import drive_metrics, error_part
+from stereovo.geometry import inv_T
+from stereovo.io import read_pose_file
+from stereovo.pipeline import run, run_vo
+
+TWINS = ("twin_2011_09_26_drive_0039", "twin_2011_09_26_drive_0005", "twin_odometry_00")
+
+
+def config(on: bool) -> Config:
+    cfg = Config()
+    cfg.motion.regional_noise = on
+    return cfg
+
+
+def scores(ds, motions, cfg: Config, first: int, T_lib: np.ndarray | None) -> dict:
+    part = ds.limit(first) if first else ds
+    r = run(part, cfg, progress=False, motions=motions[first:])
+    ref = part.reference.T_enu_cam0
+    out = {"VO": drive_metrics(r.T_enu_vo, ref).relative_horizontal_error_pct,
+           "VO+NHC": drive_metrics(r.T_enu_vo_nhc, ref).relative_horizontal_error_pct,
+           "rotation part": drive_metrics(error_part(r.T_enu_vo, ref, "rotation"), ref).relative_horizontal_error_pct,
+           "translation part": drive_metrics(error_part(r.T_enu_vo, ref, "translation"), ref).relative_horizontal_error_pct}  # fmt: skip
+    if T_lib is not None:
+        T_l = ref[0] @ inv_T(T_lib[first]) @ T_lib[first:]
+        out["libviso2"] = drive_metrics(T_l, ref).relative_horizontal_error_pct
+    return out
+
+
+def drive_row(path: Path, T_lib: np.ndarray | None) -> dict:
+    row = {}
+    for on in (False, True):
+        ds = open_dataset(path)
+        cfg = config(on)
+        motions, _ = run_vo(ds, cfg, progress=False)
+        entry = {"recorded poses" if T_lib is not None else "exact truth": scores(ds, motions, cfg, 0, T_lib)}
+        if T_lib is not None:
+            if ds.oxts is not None:
+                from bench.vo_real import oxts_rates
+
+                s = motion_error_statistics(motion_rates(motions)[0], oxts_rates(ds))["yaw_rate"]
+                entry["yaw_rate_bias_mrad_s"] = [1e3 * s["mean"], 1e3 * s["sem"]]
+            first = sound_reference(ds)
+            entry["sounder reference"] = scores(ds, motions, cfg, first, T_lib)
+        row["on" if on else "off"] = entry
+    return row
+
+
+def markdown(rows: dict[str, dict]) -> str:
+    lines = ["# The front end's regional noise weighting, off (the default) and on", "",
+             "Written by `python -m bench.regional_noise` (module docstring: method). Horizontal RMS / distance (%); "
+             "`on / off` the ratio of the two. VO's rotation and translation parts as in `error_sources.md`.", "",
+             "| drive | reference | VO off | VO on | on / off | VO+NHC off | VO+NHC on | on / off | rotation part off / on | "
+             "translation part off / on | libviso2 |",
+             "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    for drive, row in rows.items():
+        for ref_name in row["off"]:
+            if ref_name.endswith("_s"):
+                continue
+            a, b = row["off"][ref_name], row["on"][ref_name]
+            lib = f"{a['libviso2']:.3f}" if "libviso2" in a else "n/a"
+            lines.append(f"| {drive} | {ref_name} | {a['VO']:.3f} | {b['VO']:.3f} | {b['VO'] / a['VO']:.2f} | "
+                         f"{a['VO+NHC']:.3f} | {b['VO+NHC']:.3f} | {b['VO+NHC'] / a['VO+NHC']:.2f} | "
+                         f"{a['rotation part']:.3f} / {b['rotation part']:.3f} | "
+                         f"{a['translation part']:.3f} / {b['translation part']:.3f} | {lib} |")  # fmt: skip
+    lines += ["", "VO's yaw-rate bias against the OXTS gyros taken with the record's delay (mrad/s, mean +- its standard error):", "",
+              "| drive | off | on |", "| --- | ---: | ---: |"]  # fmt: skip
+    for drive, row in rows.items():
+        if "yaw_rate_bias_mrad_s" in row["off"]:
+            (m0, s0), (m1, s1) = row["off"]["yaw_rate_bias_mrad_s"], row["on"]["yaw_rate_bias_mrad_s"]
+            lines.append(f"| {drive} | {m0:+.2f} +- {s0:.2f} | {m1:+.2f} +- {s1:.2f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str] | None = None) -> None:
+    args = argument_parser(__doc__).parse_args(argv)
+    from bench.fidelity import render_twin
+    from stereovo.simulated import cache_root
+
+    anchors = args.kitti_root / "anchors" / "libviso2"
+    rows = {}
+    for name, path in extract_paths(args.kitti_root).items():
+        rows[name] = drive_row(path, read_pose_file(anchors / ANCHORS[name])[0])
+        print(f"{name}: done", flush=True)
+    for scenario in TWINS:
+        for profile in ("clean", "kitti"):
+            path = render_twin(scenario, profile, args.kitti_root, cache_root() / "fidelity")
+            rows[f"{scenario.replace('_', ' ')}, {profile}"] = drive_row(path, None)
+    for name, path in scenario_drives().items():
+        rows[name] = drive_row(path, None)
+    write_results(args.out, "regional_noise", {"written_by": "python -m bench.regional_noise", "drives": rows}, markdown(rows))
+
+
+if __name__ == "__main__":
+    main()
