@@ -30,7 +30,9 @@ from stereovo.geometry import inv_T
 from stereovo.io import read_pose_file
 from stereovo.pipeline import run, run_vo
 
-TWINS = ("twin_2011_09_26_drive_0039", "twin_2011_09_26_drive_0005", "twin_odometry_00")
+#: the rendered twins of the extracts, by the label the table gives them
+TWINS = {"twin_2011_09_26_drive_0039": "twin of raw 0039", "twin_2011_09_26_drive_0005": "twin of raw 0005",
+         "twin_odometry_00": "twin of odometry 00"}  # fmt: skip
 
 
 def config(on: bool) -> Config:
@@ -108,10 +110,10 @@ def main(argv: list[str] | None = None) -> None:
     for name, path in extract_paths(args.kitti_root).items():
         rows[name] = drive_row(path, read_pose_file(anchors / ANCHORS[name])[0])
         print(f"{name}: done", flush=True)
-    for scenario in TWINS:
+    for scenario, label in TWINS.items():
         for profile in ("clean", "kitti"):
             path = render_twin(scenario, profile, args.kitti_root, cache_root() / "fidelity")
-            rows[f"{scenario.replace('_', ' ')}, {profile}"] = drive_row(path, None)
+            rows[f"{label}, {profile}"] = drive_row(path, None)
     for name, path in scenario_drives().items():
         rows[name] = drive_row(path, None)
     write_results(args.out, "regional_noise", {"written_by": "python -m bench.regional_noise", "drives": rows}, markdown(rows))
