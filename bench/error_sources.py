@@ -29,19 +29,17 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extract_paths, sound_reference, write_results
-from bench.reference_error import ANCHORS
+from bench.extracts import argument_parser, extracts_with_libviso2, sound_reference, write_results
+from bench.reference_error import started_on
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_rates, pose_increment_rates
 from stereovo.evaluation import ERROR_PARTS, drive_metrics, error_part
-from stereovo.geometry import inv_T
 from stereovo.io import read_pose_file
-from stereovo.odometry import accumulate
-from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
+from stereovo.pipeline import run_vo
 from stereovo.reference import Reference
 
-#: the twins scored beside the extracts: label -> (scenario, realism profile)
+#: the twins scored beside the extracts (clean and kitti profiles): label -> scenario
 TWINS = {"twin raw 0039": "twin_2011_09_26_drive_0039", "twin raw 0005": "twin_2011_09_26_drive_0005",
          "twin odometry 00": "twin_odometry_00"}  # fmt: skip
 #: gyro yaw rate (rad/s) below which an epoch counts as straight, and the fewest straight epochs tabled
@@ -59,14 +57,19 @@ def parts(T: np.ndarray, T_ref: np.ndarray) -> dict[str, float]:
 
 
 def scored(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray | None, first: int) -> dict[str, dict]:
-    """Each estimator from frame ``first`` on, started on the reference's pose (VO+NHC at its velocity) there."""
-    part = Reference(ref.T_enu_cam0[first:], ref.lla0, ref.source)
-    kept = motions[first:]
-    v0, w0 = start_velocity(part, t[first:])
-    T = {"VO": accumulate(part.T_enu_cam0[0], kept[1:]), "VO+NHC": run_filter_enu(kept, part, v0, w0, Config())[0]}
-    if T_lib is not None:
-        T["libviso2"] = part.T_enu_cam0[0] @ inv_T(T_lib[first]) @ T_lib[first:]
+    """Each estimator from frame ``first`` on (``bench.reference_error.started_on``), whole and in parts."""
+    part, T = started_on(ref, t, motions, T_lib, first)
     return {who: parts(T_who, part.T_enu_cam0) for who, T_who in T.items()}
+
+
+def direction(rates: np.ndarray, counted: np.ndarray) -> dict:
+    """v_x / v_z (mrad) of the epochs ``counted`` where the rates are finite: mean, its standard error
+    (None below two epochs), median, and the epochs counted."""
+    m = counted & np.isfinite(rates[:, 0])
+    a = 1e3 * np.arctan2(rates[m, 0], rates[m, 2])
+    n = int(m.sum())
+    return {"mean_mrad": float(a.mean()) if n else None, "sem_mrad": float(a.std(ddof=1) / np.sqrt(n)) if n > 1 else None,
+            "median_mrad": float(np.median(a)) if n else None, "epochs": n}  # fmt: skip
 
 
 def travel_direction(ds, motions: list, T_lib: np.ndarray | None) -> dict[str, dict]:
@@ -83,13 +86,7 @@ def travel_direction(ds, motions: list, T_lib: np.ndarray | None) -> dict[str, d
         rates["OXTS velocities"] = oxts_rates(ds)
     yaw_rate = rates.get("OXTS velocities", rates["recorded poses"])[:, 4]
     straight = np.abs(yaw_rate) < STRAIGHT_YAW_RATE
-    out = {}
-    for who, r in rates.items():
-        m = straight & np.isfinite(r[:, 0])
-        a = 1e3 * np.arctan2(r[m, 0], r[m, 2])
-        out[who] = {"mean_mrad": float(a.mean()) if m.sum() else None,
-                    "sem_mrad": float(a.std(ddof=1) / np.sqrt(m.sum())) if m.sum() > 1 else None, "epochs": int(m.sum())}  # fmt: skip
-    return out
+    return {who: direction(r, straight) for who, r in rates.items()}
 
 
 #: the recording day of each KITTI odometry sequence with ground truth (devkit's mapping to the raw drives)
@@ -109,10 +106,7 @@ def sequence_directions(kitti_root: Path) -> dict[str, dict]:
         T = read_pose_file(path)[0]
         t = np.loadtxt(times) if times.is_file() else 0.1 * np.arange(len(T))
         r = pose_increment_rates(T, t)
-        m = np.isfinite(r[:, 0]) & (np.abs(r[:, 4]) < STRAIGHT_YAW_RATE) & (r[:, 2] > 3.0)
-        a = 1e3 * np.arctan2(r[m, 0], r[m, 2])
-        out[seq] = {"day": SEQUENCE_DAYS.get(seq), "epochs": int(m.sum()), "mean_mrad": float(a.mean()),
-                    "sem_mrad": float(a.std(ddof=1) / np.sqrt(m.sum())), "median_mrad": float(np.median(a))}  # fmt: skip
+        out[seq] = {"day": SEQUENCE_DAYS.get(seq), **direction(r, (np.abs(r[:, 4]) < STRAIGHT_YAW_RATE) & (r[:, 2] > 3.0))}
     return out
 
 
@@ -194,14 +188,9 @@ def markdown(rows: dict[str, dict], sequences: dict[str, dict] | None = None) ->
 
 def main(argv: list[str] | None = None) -> None:
     args = argument_parser(__doc__).parse_args(argv)
-    paths = extract_paths(args.kitti_root)
-    anchors = args.kitti_root / "anchors" / "libviso2"
-    missing = [str(anchors / ANCHORS[n]) for n in paths if not (anchors / ANCHORS[n]).is_file()]
-    if not paths or missing:
-        raise SystemExit(f"needs the extracts and libviso2's poses under {args.kitti_root} (missing: {', '.join(missing) or 'all extracts'})")
     rows = {}
-    for name, path in paths.items():
-        rows[name] = extract_row(path, anchors / ANCHORS[name])
+    for name, (path, lib_path) in extracts_with_libviso2(args.kitti_root).items():
+        rows[name] = extract_row(path, lib_path)
         print(f"{name}: done", flush=True)
     for label, scenario in TWINS.items():
         rows[label] = twin_row(scenario, args.kitti_root)

@@ -21,6 +21,8 @@ EXTRACTS = {
     "raw 0005": "raw/2011_09_26/2011_09_26_drive_0005_sync",
     "odometry 00": "odometry/sequences/00",
 }
+#: libviso2's poses of each extract, under the KITTI root's anchors/libviso2
+ANCHORS = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt", "odometry 00": "odometry_00.txt"}
 #: the rendered twins of raw 0039 with exact truth, clean and with the kitti profile: label -> (scenario, profile)
 TWINS = {"twin of raw 0039, clean": ("twin_2011_09_26_drive_0039", "clean", {}),
          "twin of raw 0039, kitti": ("twin_2011_09_26_drive_0039", "kitti", {}),
@@ -52,6 +54,17 @@ def argument_parser(doc: str) -> argparse.ArgumentParser:
 def extract_paths(root: Path) -> dict[str, Path]:
     """The extracts found under a KITTI root, by name."""
     return {name: root / rel for name, rel in EXTRACTS.items() if (root / rel).is_dir()}
+
+
+def extracts_with_libviso2(root: Path) -> dict[str, tuple[Path, Path]]:
+    """The extracts under a KITTI root with libviso2's poses of each, by name; exits naming what is
+    missing unless every extract found has its poses."""
+    paths = extract_paths(root)
+    anchors = root / "anchors" / "libviso2"
+    missing = [str(anchors / ANCHORS[n]) for n in paths if not (anchors / ANCHORS[n]).is_file()]
+    if not paths or missing:
+        raise SystemExit(f"needs the extracts and libviso2's poses under {root} (missing: {', '.join(missing) or 'all extracts'})")
+    return {name: (path, anchors / ANCHORS[name]) for name, path in paths.items()}
 
 
 def twin_drives(root: Path) -> dict[str, Path]:

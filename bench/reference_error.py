@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extract_paths, write_results
+from bench.extracts import argument_parser, extracts_with_libviso2, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -35,24 +35,30 @@ from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
 from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
                                 first_measured_frame, oxts_consistency, read_oxts_folder)  # fmt: skip
 
-#: libviso2's poses of each extract under the KITTI root's anchors/libviso2
-ANCHORS = {"raw 0039": "2011_09_26_drive_0039.txt", "raw 0005": "2011_09_26_drive_0005.txt", "odometry 00": "odometry_00.txt"}
 #: the raw drive each odometry extract starts (KITTI odometry devkit's mapping), its OXTS under reference/oxts
 ODOMETRY_RAW = {"odometry 00": "2011_10_03_drive_0027"}
 
 
-def scores(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray, first: int = 0) -> dict[str, dict]:
-    """VO, VO+NHC and libviso2 against ``ref`` from frame ``first`` on (each started on the reference's
-    pose there, VO+NHC at its velocity there): horizontal RMS and final error, per cent of the distance."""
+def started_on(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray | None = None,
+               first: int = 0) -> tuple[Reference, dict[str, np.ndarray]]:  # fmt: skip
+    """The reference from frame ``first`` on, and VO, VO+NHC (and libviso2, given its poses) started
+    on its pose there, VO+NHC at its velocity there."""
     part = Reference(ref.T_enu_cam0[first:], ref.lla0, ref.source)
     v0, w0 = start_velocity(part, t[first:])
     kept = motions[first:]
-    T_vo = accumulate(part.T_enu_cam0[0], kept[1:])
-    T_nhc = run_filter_enu(kept, part, v0, w0, Config())[0]
-    T_l = part.T_enu_cam0[0] @ inv_T(T_lib[first]) @ T_lib[first:]
+    T = {"VO": accumulate(part.T_enu_cam0[0], kept[1:]), "VO+NHC": run_filter_enu(kept, part, v0, w0, Config())[0]}
+    if T_lib is not None:
+        T["libviso2"] = part.T_enu_cam0[0] @ inv_T(T_lib[first]) @ T_lib[first:]
+    return part, T
+
+
+def scores(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray, first: int = 0) -> dict[str, dict]:
+    """VO, VO+NHC and libviso2 against ``ref`` from frame ``first`` on (:func:`started_on`): horizontal
+    RMS and final error, per cent of the distance."""
+    part, T = started_on(ref, t, motions, T_lib, first)
     out = {}
-    for name, T in (("VO", T_vo), ("VO+NHC", T_nhc), ("libviso2", T_l)):
-        m = drive_metrics(T, part.T_enu_cam0)
+    for name, T_name in T.items():
+        m = drive_metrics(T_name, part.T_enu_cam0)
         out[name] = {"rms_pct": m.relative_horizontal_error_pct, "final_pct": m.final_horizontal_error_pct,
                      "distance_m": m.distance_m}  # fmt: skip
     return out
@@ -248,19 +254,14 @@ def figure(path: Path, rows: dict[str, dict]) -> None:
 
 def main(argv: list[str] | None = None) -> None:
     args = argument_parser(__doc__).parse_args(argv)
-    paths = extract_paths(args.kitti_root)
-    anchors = args.kitti_root / "anchors" / "libviso2"
-    missing = [str(anchors / ANCHORS[n]) for n in paths if not (anchors / ANCHORS[n]).is_file()]
-    if not paths or missing:
-        raise SystemExit(f"needs the extracts and libviso2's poses under {args.kitti_root} (missing: {', '.join(missing) or 'all extracts'})")
     rows = {}
-    for name, path in paths.items():
+    for name, (path, lib_path) in extracts_with_libviso2(args.kitti_root).items():
         if name.startswith("raw"):
-            rows[name] = raw_row(name, path, anchors / ANCHORS[name])
+            rows[name] = raw_row(name, path, lib_path)
         else:
             raw = ODOMETRY_RAW.get(name)
             oxts = args.kitti_root / "reference" / "oxts" / raw if raw else None
-            rows[name] = odometry_row(name, path, anchors / ANCHORS[name], oxts)
+            rows[name] = odometry_row(name, path, lib_path, oxts)
         print(f"{name}: done", flush=True)
     figure(args.out / "reference_error.png", rows)
     payload = {"written_by": "python -m bench.reference_error",

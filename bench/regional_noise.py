@@ -20,8 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extract_paths, scenario_drives, sound_reference, write_results
-from bench.reference_error import ANCHORS
+from bench.extracts import argument_parser, extracts_with_libviso2, scenario_drives, sound_reference, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates
@@ -105,10 +104,9 @@ def main(argv: list[str] | None = None) -> None:
     from bench.fidelity import render_twin
     from stereovo.simulated import cache_root
 
-    anchors = args.kitti_root / "anchors" / "libviso2"
     rows = {}
-    for name, path in extract_paths(args.kitti_root).items():
-        rows[name] = drive_row(path, read_pose_file(anchors / ANCHORS[name])[0])
+    for name, (path, lib_path) in extracts_with_libviso2(args.kitti_root).items():
+        rows[name] = drive_row(path, read_pose_file(lib_path)[0])
         print(f"{name}: done", flush=True)
     for scenario, label in TWINS.items():
         for profile in ("clean", "kitti"):

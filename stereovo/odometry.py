@@ -13,7 +13,7 @@ from stereovo.camera import StereoRig
 from stereovo.config import Config
 from stereovo.disparity_offset import DisparityOffsetEstimate, epoch_offset, stereo_observations
 from stereovo.geometry import inv_T
-from stereovo.motion import STEREO_ROWS, MotionEstimator, motion_from_estimate
+from stereovo.motion import MotionEstimator, motion_from_estimate
 from stereovo.regional_noise import RegionalNoise
 from stereovo.tracking import StereoTracker, StereoTracks
 from stereovo.types import Motion, MotionStatus, StereoFrame
@@ -55,8 +55,8 @@ class StereoOdometry:
         mc = self.config.motion
         self.disparity_offset = DisparityOffsetEstimate(mc.disparity_offset_prior_epochs, mc.disparity_offset,
                                                         mc.disparity_offset_floor)  # fmt: skip
-        self.regional_noise = (RegionalNoise(mc.regional_noise_bands, mc.regional_noise_memory, rig.width or 2.0 * rig.u0)
-                               if mc.regional_noise else None)  # fmt: skip
+        self.regional_noise = (RegionalNoise(mc.regional_noise_bands, mc.regional_noise_memory, rig.width or 2.0 * rig.u0,
+                                             mc.stereo_rows) if mc.regional_noise else None)  # fmt: skip
         self._replenisher = ThreadPoolExecutor(1, thread_name_prefix="stereovo-replenish") if overlap else None
         self._offset_fit = None  # the last epoch's disparity-offset fit (a Future), not yet in the estimate
 
@@ -121,12 +121,11 @@ class StereoOdometry:
         dt = float(t - self._t_prev)
         self._t_prev = t
         X_p, obs, prev_obs, which = self.observations(tracks)
-        rows = STEREO_ROWS[self.config.motion.stereo_rows]
-        sigmas = self.regional_noise.row_sigmas(prev_obs[:, 0], rows) if self.regional_noise is not None else None
+        sigmas = self.regional_noise.row_sigmas(prev_obs[:, 0]) if self.regional_noise is not None else None
         est = self.estimator.estimate(X_p, obs, self._last_params, prev_obs, sigmas)
         if self.regional_noise is not None and not isinstance(est, str):  # for the epochs after this one
             inl = est.inliers
-            self.regional_noise.add_fit(est.params, X_p[inl], obs[inl], prev_obs[inl, 0], self.rig, self.config.motion.stereo_rows)
+            self.regional_noise.add_fit(est.params, X_p[inl], obs[inl], prev_obs[inl, 0], self.rig)
         motion = motion_from_estimate(index, t, dt, est, len(tracks))
         motion.disparity_offset = self.disparity_offset.delta
         self._join_offset_fit()

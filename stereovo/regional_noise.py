@@ -28,32 +28,33 @@ from stereovo.motion import STEREO_ROWS, predict
 class RegionalNoise:
     """Running per-band mean squares of the horizontal and the vertical residual rows."""
 
-    def __init__(self, bands: int, memory: float, width: float):
+    def __init__(self, bands: int, memory: float, width: float, stereo_rows: str = "left"):
         self.bands, self.memory, self.width = int(bands), float(memory), float(width)
+        self.rows = STEREO_ROWS[stereo_rows]  # the observation rows the fit uses (uL, vL, uR[, vR])
         self.mean_square: np.ndarray | None = None  # (2, bands): horizontal rows, vertical row (px^2)
         self.counted = np.zeros(self.bands)  # points seen in each band so far
 
     def band(self, u: np.ndarray) -> np.ndarray:
         return np.clip((np.asarray(u, float) * self.bands / self.width).astype(int), 0, self.bands - 1)
 
-    def row_sigmas(self, u_prev: np.ndarray, rows: list[int]) -> np.ndarray | None:
-        """(n, r) relative sigma of each point's observation rows (uL, vL, uR[, vR]), or None before
-        any residual has been seen."""
+    def row_sigmas(self, u_prev: np.ndarray) -> np.ndarray | None:
+        """(n, r) relative sigma of each point's observation rows (:attr:`rows`), or None before any
+        residual has been seen."""
         if self.mean_square is None:
             return None
         rel = np.sqrt(self.mean_square / np.median(self.mean_square, axis=1, keepdims=True))
         b = self.band(u_prev)
         per_row = {0: rel[0, b], 1: rel[1, b], 2: rel[0, b], 3: rel[1, b]}
-        return np.stack([per_row[k] for k in rows], axis=1)
+        return np.stack([per_row[k] for k in self.rows], axis=1)
 
-    def add(self, u_prev: np.ndarray, residuals: np.ndarray, rows: list[int]) -> None:
-        """One epoch's inlier residuals (n, r) (obs - pred, rows as ``rows``) into the bands; each
+    def add(self, u_prev: np.ndarray, residuals: np.ndarray) -> None:
+        """One epoch's inlier residuals (n, r) (obs - pred, rows as :attr:`rows`) into the bands; each
         band moves toward this epoch's mean square by its share of ``memory`` mean epochs."""
         if len(residuals) == 0:
             return
         r = np.asarray(residuals, float)
-        horizontal = [i for i, k in enumerate(rows) if k in (0, 2)]
-        vertical = [i for i, k in enumerate(rows) if k in (1, 3)]
+        horizontal = [i for i, k in enumerate(self.rows) if k in (0, 2)]
+        vertical = [i for i, k in enumerate(self.rows) if k in (1, 3)]
         b = self.band(u_prev)
         n = np.bincount(b, minlength=self.bands).astype(float)
         sums = np.stack([np.bincount(b, np.mean(r[:, horizontal] ** 2, axis=1), self.bands),
@@ -70,9 +71,8 @@ class RegionalNoise:
         step = n / np.maximum(np.minimum(self.counted, self.memory * max(n.mean(), 1.0)), 1.0)
         self.mean_square = np.where(seen, (1.0 - step) * self.mean_square + step * np.nan_to_num(current), self.mean_square)
 
-    def add_fit(self, params: np.ndarray, X_p: np.ndarray, obs: np.ndarray, u_prev: np.ndarray, rig, stereo_rows: str) -> None:
+    def add_fit(self, params: np.ndarray, X_p: np.ndarray, obs: np.ndarray, u_prev: np.ndarray, rig) -> None:
         """:meth:`add` with the residuals of the motion ``params`` on points X_p observed as ``obs``
         (n, 4: uL, vL, uR, vR)."""
-        rows = STEREO_ROWS[stereo_rows]
-        pred, _ = predict(params, X_p, rig, jacobian=False, rows=rows)
-        self.add(u_prev, obs[:, rows] - pred, rows)
+        pred, _ = predict(params, X_p, rig, jacobian=False, rows=self.rows)
+        self.add(u_prev, obs[:, self.rows] - pred)

@@ -13,11 +13,10 @@ import pytest
 
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
-from stereovo.motion import MotionEstimator, STEREO_ROWS
+from stereovo.motion import MotionEstimator
 from stereovo.regional_noise import RegionalNoise
 
 RIG = StereoRig(fx=718.856, fy=718.856, u0=607.19, v0=185.22, baseline=0.5372, width=1241, height=376)
-ROWS = STEREO_ROWS["left"]  # uL, vL, uR
 
 
 def feed(noise: RegionalNoise, rng, epochs: int, border_sigma: float, sigma: float = 0.2) -> None:
@@ -25,14 +24,14 @@ def feed(noise: RegionalNoise, rng, epochs: int, border_sigma: float, sigma: flo
         u = rng.uniform(0, RIG.width, 400)
         s_h = np.where(u > 0.9 * RIG.width, border_sigma, sigma)
         r = np.column_stack([rng.normal(0, s_h), rng.normal(0, sigma, len(u)), rng.normal(0, s_h)])
-        noise.add(u, r, ROWS)
+        noise.add(u, r)
 
 
 def test_the_bands_measure_each_rows_own_noise():
     noise = RegionalNoise(10, 5.0, RIG.width)
-    assert noise.row_sigmas(np.array([10.0]), ROWS) is None  # nothing seen yet: no weights
+    assert noise.row_sigmas(np.array([10.0])) is None  # nothing seen yet: no weights
     feed(noise, np.random.default_rng(1), 40, border_sigma=0.5)
-    border, centre = noise.row_sigmas(np.array([0.95 * RIG.width, 0.5 * RIG.width]), ROWS)
+    border, centre = noise.row_sigmas(np.array([0.95 * RIG.width, 0.5 * RIG.width]))
     np.testing.assert_allclose(border, [2.5, 1.0, 2.5], rtol=0.15)  # horizontal rows only
     np.testing.assert_allclose(centre, [1.0, 1.0, 1.0], rtol=0.15)
 
@@ -42,7 +41,7 @@ def test_the_weights_follow_a_change_of_noise_within_their_memory():
     noise = RegionalNoise(10, 5.0, RIG.width)
     feed(noise, rng, 40, border_sigma=0.5)
     feed(noise, rng, 20, border_sigma=0.2)  # four memories later
-    border = noise.row_sigmas(np.array([0.95 * RIG.width]), ROWS)[0]
+    border = noise.row_sigmas(np.array([0.95 * RIG.width]))[0]
     np.testing.assert_allclose(border, [1.0, 1.0, 1.0], rtol=0.15)
 
 
@@ -91,11 +90,11 @@ def border_pull(weights: str) -> float:
     pull = []
     for k in range(60):
         p, X_p, obs, shift, prev = trial(rng)
-        sigmas = noise.row_sigmas(prev[:, 0], ROWS) if weights != "none" else None
+        sigmas = noise.row_sigmas(prev[:, 0]) if weights != "none" else None
         if sigmas is not None and weights == "inverted":
             sigmas = 1.0 / sigmas
         shifted, plain = (est.estimate(X_p, o, None, prev, sigmas) for o in (obs + shift, obs))
-        noise.add_fit(shifted.params, X_p[shifted.inliers], (obs + shift)[shifted.inliers], prev[shifted.inliers, 0], RIG, "left")
+        noise.add_fit(shifted.params, X_p[shifted.inliers], (obs + shift)[shifted.inliers], prev[shifted.inliers, 0], RIG)
         if k >= 10:  # the bands have seen ten epochs
             pull.append(shifted.params[1] - plain.params[1])
     return float(np.mean(pull))
