@@ -153,12 +153,15 @@ def main() -> None:
             datasets.append((f"{name} resized", resized_copy(ds, (1384, 1032), Path(tmp), 100)))
         whole = Config()
         whole.tracking.detect_in_free_cells_only = False
+        centre = Config()
+        centre.motion.rotation_from = "centre"
         stages = []
         for name, ds in datasets:
             size = f"{ds.rig.width}x{ds.rig.height}"
             modes = [(0, None, False, "decode inline, one thread"), (4, None, False, "decode on a prefetch thread"),
                      (4, None, True, "prefetch; new corners found during the motion estimate (default)"),
-                     (4, whole, True, "default; corners searched over the whole image")]  # fmt: skip
+                     (4, whole, True, "default; corners searched over the whole image"),
+                     (4, centre, True, 'default with [motion] rotation_from = "centre"')]  # fmt: skip
             for (_, _, _, mode), r in zip(modes, run_modes(ds, args.laps, [m[:3] for m in modes])):
                 rows.append((name, size, mode, r))
                 print(f"{name:38s} {size:>10s} {mode:36s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "

@@ -94,6 +94,13 @@ class MotionConfig:
     regional_noise: bool = False
     regional_noise_bands: int = 10
     regional_noise_memory: float = 100.0  # epochs
+    # beyond the paper: where the rotation comes from. "joint" (default): eq. 3's one fit of all six
+    # parameters. "centre": rotation from a fit weighted by libviso2's reweighting (motion.centre_sigmas:
+    # points near the image's vertical centre line up to 1 / centre_weight_floor times the weight of
+    # those at the borders), translation re-fit with that rotation held and the default weights, R_pnp
+    # the covariance of that two-step estimator (motion.centre_rotation)
+    rotation_from: Literal["joint", "centre"] = "joint"
+    centre_weight_floor: float = 0.05  # libviso2's
 
 
 @dataclass
@@ -260,6 +267,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("motion", "max_depth"): (0.0, False), ("motion", "seed"): (0, True),
     ("motion", "disparity_offset_prior_epochs"): (0.0, True), ("motion", "disparity_offset_floor"): (0.0, True),
     ("motion", "regional_noise_bands"): (1, True), ("motion", "regional_noise_memory"): (0.0, False),
+    ("motion", "centre_weight_floor"): (0.0, False),
     ("filter", "q_velocity"): (0.0, True), ("filter", "q_angular_rate"): (0.0, True),
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),

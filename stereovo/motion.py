@@ -64,12 +64,13 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
 
 
 def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarray | None = None,
-                 rows: list[int] | None = None):
+                 rows: list[int] | None = None, free: slice = slice(None)):
     """Eq. 3 iterated: dX = (H^T P H)^-1 H^T P L, batched over leading dims.
 
-    P = I, or P = W^T W per point for whitening matrices W (n, r, r), r observation rows. Returns the
-    parameters, the whitened design matrix H (..., n*r, 6) and whitened residuals L (..., n*r), so
-    that H^T H = H^T P H and L^T L = L^T P L.
+    P = I, or P = W^T W per point for whitening matrices W (n, r, r), r observation rows; ``free``
+    the parameters solved for (all six by default; the others held). Returns the parameters, the
+    whitened design matrix H (..., n*r, 6) and whitened residuals L (..., n*r), so that
+    H^T H = H^T P H and L^T L = L^T P L.
     """
     params = params.copy()
 
@@ -83,11 +84,12 @@ def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarra
 
     for _ in range(iterations):
         H, L = whitened(params)
+        H = H[..., free]
         N = np.swapaxes(H, -1, -2) @ H
         # a whisker of damping keeps degenerate 3-point samples solvable; far below any real scale
-        N = N + 1e-9 * np.trace(N, axis1=-2, axis2=-1)[..., None, None] * np.eye(6)
+        N = N + 1e-9 * np.trace(N, axis1=-2, axis2=-1)[..., None, None] * np.eye(N.shape[-1])
         dX = np.linalg.solve(N, (np.swapaxes(H, -1, -2) @ L[..., None]))[..., 0]
-        params += dX
+        params[..., free] += dX
         if np.all(np.abs(dX) < 1e-10):
             break
     H, L = whitened(params)
@@ -122,6 +124,35 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     Sigma = np.eye(len(rows)) + G @ np.swapaxes(G, 1, 2)
     # W = L^-1 with Sigma = L L^T gives W^T W = Sigma^-1
     return np.linalg.inv(np.linalg.cholesky(Sigma))
+
+
+def centre_sigmas(uL: np.ndarray, u0: float, floor: float) -> np.ndarray:
+    """libviso2's reweighting (StereoScan, Geiger et al. 2011; ``VisualOdometryStereo``, weight
+    1 / (|uL - cu| / cu + 0.05)) as each point's relative pixel sigma: |uL - u0| / u0 + floor, the
+    same for all its rows. Points at the image's vertical centre line, far ahead on a road, weigh up to
+    1 / floor times more than those at the left and right borders, where lens and rectification
+    residuals and motion blur are largest."""
+    return np.abs(np.asarray(uL, float) - u0) / u0 + floor
+
+
+def centre_rotation(params, X_p, obs, W, rig: StereoRig, rows: list[int], s_rel: np.ndarray, iterations: int):
+    """Rotation from the centre-weighted fit, translation from the default-weighted one with that
+    rotation held (``MotionConfig.rotation_from = "centre"``): the weights W (P = W^T W) times
+    diag(s_rel)^-1 for the first, W alone for the second. Returns the parameters and the whitened H
+    and L (default weights) at them.
+
+    R_pnp stays eq. 4 of these H and L: the two-step estimator's own covariance under the isotropic
+    pixel noise of eq. 4 (sigma^2 M M^T, M its linear map from the errors) calls its rotation 1.8x
+    less certain than the joint fit's, since under that model the centre weights are not optimal;
+    on the real frames they are the better ones (VO's yaw-rate bias against the gyro goes to zero),
+    and with that covariance NHC on raw 0039 ends at 1.27 of VO's RMS instead of 0.56.
+    """
+    D_inv = 1.0 / np.asarray(s_rel, float)
+    W_c = D_inv[:, None, None] * (np.eye(len(rows)) if W is None else W)
+    p_c, _, _ = gauss_newton(params, X_p, obs, rig, iterations, W_c, rows)
+    held = params.copy()
+    held[:3] = p_c[:3]
+    return gauss_newton(held, X_p, obs, rig, iterations, W, rows, free=slice(3, 6))
 
 
 def pnp_covariance(H: np.ndarray, sigma2: float) -> np.ndarray:
@@ -214,6 +245,11 @@ class MotionEstimator:
             D_inv = 1.0 / np.asarray(row_sigmas, float)[inl]
             W = D_inv[:, None, :] * (np.eye(len(rows)) if W is None else W)
         params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows)
+        if c.rotation_from == "centre":
+            s_rel = centre_sigmas(obs[inl, 0], self.rig.u0, c.centre_weight_floor)
+            params, H, L = centre_rotation(params, X_p[inl], obs[inl], W, self.rig, rows, s_rel, c.gn_iterations)
+        elif c.rotation_from != "joint":
+            raise ValueError(f"unknown motion.rotation_from {c.rotation_from!r} (joint or centre)")
         dof = max(L.size - 6, 1)
         # residual variance (unit weight) scales eq. 4; the inlier test cut the residuals' tails off
         # at k = threshold / sigma (a radius in each image's 2-D error), so their mean square is
