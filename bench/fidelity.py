@@ -15,8 +15,11 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   the horizon (row > v0); the tracker's tracks that survive the circular check per epoch, their
   lifetimes (frames a feature id lives), RANSAC inlier ratio, reprojection residual RMS and the
   inliers' depth (median, share < 10 m and > 40 m), from stereovo's own StereoOdometry (its motion
-  estimator's result of each epoch is kept as it passes, nothing is re-implemented), and the residual
-  vertical disparity of the tracker's stereo matches (right row - left row: mean, slope along u);
+  estimator's result of each epoch is kept as it passes, nothing is re-implemented), the residual
+  vertical disparity of the tracker's stereo matches (right row - left row: mean, slope along u),
+  and the borders against the centre: the inliers' horizontal residual (uL, uR) RMS in the outer
+  tenth of the columns on either side over that in the central fifth, and the outer tenth's mean
+  residual outward from the centre;
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
   (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
   and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
@@ -47,6 +50,7 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
 from stereovo.evaluation import drive_metrics
+from stereovo.motion import predict
 from stereovo.odometry import StereoOdometry
 from stereovo.pipeline import run as run_pipeline
 from stereovo.types import Motion, MotionStatus
@@ -60,6 +64,8 @@ DRIVES = {
 }
 MET = (0.67, 1.5)
 IMAGE_EVERY = 5
+#: |uL - u0| / u0 beyond which a point is at the border, and below which it is in the centre
+BORDER, CENTRE = 0.8, 0.2
 
 
 # ---- image statistics -----------------------------------------------------------------------
@@ -145,7 +151,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
 
     def keep(X_p, obs, *args, **kwargs):
         r = estimate(X_p, obs, *args, **kwargs)
-        kept.append((X_p, r))
+        kept.append((X_p, r, obs))
         return r
 
     vo.estimator.estimate = keep  # observe, not change: the same call, its result recorded
@@ -154,6 +160,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     corners, coverage, below, tracks, inlier_ratio, resid, depths = [], [], [], [], [], [], []
     life: dict[int, int] = {}
     images, dv, du = [], [], []
+    border_x, border_r = [], []  # the inliers' (uL - u0) / u0 and horizontal residuals (uL, uR rows)
     for i in range(n):
         fr = ds[i]
         k0 = len(kept)
@@ -171,14 +178,21 @@ def track_drive(ds, frames: int | None = None) -> dict:
         t = vo.last_tracks  # the tracker's own stereo matches: right row - left row
         dv.append(t.cur_right[:, 1] - t.cur_left[:, 1]), du.append(t.cur_left[:, 0] - ds.rig.u0)
         if len(kept) > k0 and not isinstance(kept[-1][1], str):
-            X_p, r = kept[-1]
+            X_p, r, obs = kept[-1]
             inlier_ratio.append(float(np.mean(r.inliers)))
             resid.append(float(r.residual_rms))
             depths.append(X_p[r.inliers, 2])
+            pred = predict(r.params, X_p[r.inliers], ds.rig, jacobian=False, rows=[0, 2])[0]
+            border_x.append((obs[r.inliers, 0] - ds.rig.u0) / ds.rig.u0)
+            border_r.append(obs[r.inliers][:, [0, 2]] - pred)
     life_v = np.array(list(life.values()))
     dep = np.concatenate(depths) if depths else np.empty(0)
     dv, du = (np.concatenate(dv), np.concatenate(du)) if dv else (np.zeros(2), np.arange(2.0))
     slope = float(np.polyfit(du, dv, 1)[0])
+    bx = np.concatenate(border_x) if border_x else np.zeros(0)
+    br = np.concatenate(border_r) if border_r else np.zeros((0, 2))
+    outer, centre = np.abs(bx) > BORDER, np.abs(bx) < CENTRE
+    rms = lambda m: float(np.sqrt(np.mean(br[m] ** 2))) if m.any() else float("nan")  # noqa: E731
     feats = {
         "vertical_disparity_mean_px": float(dv.mean()),
         "vertical_disparity_slope_per_px": slope,
@@ -193,6 +207,11 @@ def track_drive(ds, frames: int | None = None) -> dict:
         "inlier_depth_median_m": float(np.median(dep)) if len(dep) else float("nan"),
         "inlier_depth_share_below_10m": float((dep < 10).mean()) if len(dep) else float("nan"),
         "inlier_depth_share_above_40m": float((dep > 40).mean()) if len(dep) else float("nan"),
+        # the image borders against the centre (what libviso2's reweighting and [motion] rotation_from =
+        # "centre" act on): horizontal residual RMS of the outer tenth of the columns over the central
+        # fifth's, and the outer tenth's mean residual outward from the centre (px)
+        "border_residual_rms_ratio": rms(outer) / rms(centre) if outer.any() and centre.any() else float("nan"),
+        "border_residual_outward_px": float(np.mean(np.sign(bx[outer])[:, None] * br[outer])) if outer.any() else float("nan"),
     }
     return {"motions": motions, "features": feats, "images": images, "frames": n, "depths": dep}
 
