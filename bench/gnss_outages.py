@@ -167,7 +167,11 @@ def main(argv: list[str] | None = None) -> int:
     raw = args.kitti_root / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if want("raw 0039"):
         if raw.is_dir():
-            kc = Config.from_dict({"gnss": {"enabled": True, "from_reference": "dgps", "outages": [[6.0, 16.0]]}})
+            import tomllib
+
+            table = tomllib.loads(args.config.read_text()) if args.config else {}
+            table["gnss"] = {"enabled": True, "from_reference": "dgps", "outages": [[6.0, 16.0]]}
+            kc = Config.from_dict(table)  # the simulated cases' configuration, GNSS from its OXTS record
             cases.append(run_case("raw 0039", raw, args.kitti_motions / raw.name.removesuffix("_sync") / "motions.npz", kc, args.out, args.allow_vo, sfx))
         else:
             skipped.append(f"raw 0039: no KITTI extract at {raw}")
@@ -178,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
             "`vo_gnss` the filter with NHC disabled and GNSS, `vo_nhc_gnss` the filter with NHC and GNSS. Errors are "
             "horizontal, against the reference, at the last epoch before the first fix back (end) and the largest in "
             "the outage (max). raw 0039's GNSS is its own OXTS record plus DGPS noise: only its outage scores the "
-            "estimators with GNSS.", "", f"Configuration of the simulated cases: {config_name} (raw 0039: the defaults).", "",
+            "estimators with GNSS.", "", f"Configuration: {config_name} (raw 0039: the same, its [gnss] made from its OXTS record).", "",
             "## Targets (outages of 60 s)", ""]  # fmt: skip
     text += verdicts(cases) or ["- no outage of 60 s in the cases run"]
     text += [""]

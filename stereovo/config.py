@@ -138,6 +138,14 @@ class FilterConfig:
     # the factor on R_pnp's sigmas that exact truth measures on the rendered long routes with the
     # kitti profile (NEES 16.9-18.4 against 6: 1.68-1.75); 1: all of the excess in the floor
     model_error_scale_cap: float = 1.7
+    # Beyond the paper, off by default (stereovo/vo_rate_bias.py): VO's angular-rate bias as three
+    # more error states, a constant with a slow random walk that the VO update sees beside the rate
+    # (VO measures omega + b) and nothing else does, so that only an absolute measurement (GNSS)
+    # makes it observable: through the heading it builds while fixes arrive, for the outages after.
+    # On the real extracts VO's yaw rate runs 0.2-0.7 mrad/s off the gyro (results/kitti/vo_motion.md).
+    estimate_vo_rate_bias: bool = False
+    vo_rate_bias_sigma: float = 0.002  # rad/s, prior sigma per axis
+    vo_rate_bias_q: float = 1e-10  # (rad/s)^2 / s: 0.08 mrad/s of random walk per minute
 
 
 @dataclass
@@ -273,6 +281,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),
     ("filter", "model_error_window"): (1, True), ("filter", "model_error_min_epochs"): (1, True),
     ("filter", "model_error_scale_cap"): (1.0, True),
+    ("filter", "vo_rate_bias_sigma"): (0.0, False), ("filter", "vo_rate_bias_q"): (0.0, True),
     ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
     ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),
     ("zupt", "speed"): (0.0, True), ("zupt", "chi2"): (0.0, False), ("zupt", "sigma"): (0.0, False),

@@ -122,6 +122,7 @@ class ErrorStateEKF:
 
     mount_yaw: float | None = None  # not a state here (stereovo.mount_yaw.MountYawEKF carries it)
     mount_yaw_sigma: float = 0.0
+    vo_rate_bias: np.ndarray | None = None  # not a state here (stereovo.vo_rate_bias.VORateBiasEKF carries it)
 
     def __init__(self, cfg: FilterConfig):
         self.cfg = cfg

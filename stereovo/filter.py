@@ -4,7 +4,9 @@ Order of one OK epoch (docs/PAPER-NOTES.md note 6: the correction must reach v_c
 they move position and attitude, or NHC does nothing):
 
 1. v_c, omega_ec_c from the motion (eq. 6 with note 1's sign, eq. 9); with ``[direction_bias]
-   estimate`` v_c turned by VO's direction bias of the epochs before (stereovo/direction_bias.py);
+   estimate`` v_c turned by VO's direction bias of the epochs before (stereovo/direction_bias.py),
+   with ``[filter] estimate_vo_rate_bias`` omega_ec_c less VO's rate bias as estimated so far
+   (stereovo/vo_rate_bias.py);
 2. P += Q (the random walk of the rate errors over the interval, eq. 11-12);
 3. the "rates" measurements in order (stereovo/measurement.py): VO (Z = 0, H of eq. 16,
    R = A R_pnp A^T, eq. 15), then ZUPT, or NHC (eq. 18) if its gate passes;
@@ -67,6 +69,7 @@ class FilterEpoch:
     mount_yaw_log_evidence: float = 0.0  # nats
     mount_yaw_selected: bool = False
     direction_bias: float = 0.0  # rad, VO's direction bias turned out of the next epoch's v_c (0 when off)
+    vo_rate_bias: np.ndarray | None = None  # rad/s, VO's rate bias estimated after the epoch (None when off)
 
     nhc_applied = property(lambda self: find(self.updates, "nhc") is not None)
     zupt_applied = property(lambda self: find(self.updates, "zupt") is not None)
@@ -98,6 +101,13 @@ class VONHCFilter:
         T0 = np.asarray(T_ecef_cam0, dtype=float)
         if T0.shape != (4, 4) or not np.all(np.isfinite(T0)):
             raise StereoVOError(f"initial pose T_ecef_cam0 must be a finite 4x4 matrix, got shape {T0.shape}")
+        if cfg.filter.estimate_vo_rate_bias and (cfg.mount_yaw.estimate or cfg.filter.order == "mechanise_first"):
+            raise StereoVOError("[filter] estimate_vo_rate_bias needs [filter] order = \"update_first\" and "
+                                "[mount_yaw] estimate = false")  # fmt: skip
+        if ekf is None and cfg.filter.estimate_vo_rate_bias:
+            from stereovo.vo_rate_bias import VORateBiasEKF
+
+            ekf = VORateBiasEKF(cfg.filter)
         self.ekf = ekf if ekf is not None else ErrorStateEKF(cfg.filter)
         self.r_e, self.R_c_e = T0[:3, 3].copy(), T0[:3, :3].copy()
         self.v_c = np.zeros(3) if v_c0 is None else np.asarray(v_c0, dtype=float).copy()
@@ -163,7 +173,9 @@ class VONHCFilter:
         if motion.status is MotionStatus.OK:
             angles = np.asarray(motion.angles, dtype=float)
             v_vo = velocity_from_translation(np.asarray(motion.T, dtype=float), dt)  # eq. 6, v_c = -T/dt (note 1)
-            w_vo = omega_from_euler(angles, dt)  # eq. 9
+            w_measured = w_vo = omega_from_euler(angles, dt)  # eq. 9
+            if self.ekf.vo_rate_bias is not None:  # beyond the paper: VO measures omega + b
+                w_vo = w_measured - self.ekf.vo_rate_bias
             v_measured = v_vo
             if self.direction_bias is not None:  # beyond the paper: turned by the bias of the epochs before
                 v_vo = turn_velocity(v_vo, self.direction_bias.value)
@@ -177,7 +189,7 @@ class VONHCFilter:
             self.ekf.add_process_noise(dt)
             self._apply("rates", motion, float(motion.t) - dt, dt, v_vo, w_vo, results)
             self._count_direction(v_measured, w_vo, dt)
-            dR = attitude_increment(R_p_c, self.omega_ec_c - w_vo, dt)
+            dR = attitude_increment(R_p_c, self.omega_ec_c - w_measured, dt)  # VO's rotation, corrected
         else:
             self.ekf.add_process_noise(dt)
             if not self.config.filter.coast_on_failure:
@@ -227,7 +239,8 @@ class VONHCFilter:
     def _snapshot(self) -> tuple:
         return (self.r_e.copy(), self.R_c_e.copy(), self.v_c.copy(), self.omega_ec_c.copy(),
                 self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), self.ekf.mount_yaw,
-                self.direction_bias.state() if self.direction_bias is not None else None)  # fmt: skip
+                self.direction_bias.state() if self.direction_bias is not None else None,
+                None if self.ekf.vo_rate_bias is None else self.ekf.vo_rate_bias.copy())  # fmt: skip
 
     def _roll_back_to(self, t_start: float) -> None:
         """Restore the state of the epoch at ``t_start`` if a later epoch has moved it since (a
@@ -237,13 +250,15 @@ class VONHCFilter:
             t_i, snap = self._snapshots[i]
             if abs(t_i - t_start) <= tol:
                 if i < len(self._snapshots) - 1:
-                    r_e, R_c_e, v_c, w, x, P, mount, direction = snap
+                    r_e, R_c_e, v_c, w, x, P, mount, direction, rate_bias = snap
                     self.r_e, self.R_c_e, self.v_c, self.omega_ec_c = r_e.copy(), R_c_e.copy(), v_c.copy(), w.copy()
                     self.ekf.kf.x, self.ekf.kf.P = x.copy(), P.copy()
                     if mount is not None:
                         self.ekf.mount_yaw = mount
                     if direction is not None:
                         self.direction_bias.restore(direction)
+                    if rate_bias is not None:
+                        self.ekf.vo_rate_bias = rate_bias.copy()
                 self._snapshots = [self._snapshots[i]]  # older states are done, later ones superseded
                 return
 
@@ -251,7 +266,8 @@ class VONHCFilter:
         return FilterEpoch(motion.index, motion.t, self.T_ecef_cam0, self.v_c.copy(), self.omega_ec_c.copy(),
                            np.array(v_vo, dtype=float), np.array(w_vo, dtype=float), motion.status,
                            self.ekf.P[:DIM_X, :DIM_X].copy(), tuple(results), self.mount_yaw, self.mount_yaw_sigma,
-                           direction_bias=self.direction_bias.value if self.direction_bias is not None else 0.0)  # fmt: skip
+                           direction_bias=self.direction_bias.value if self.direction_bias is not None else 0.0,
+                           vo_rate_bias=None if self.ekf.vo_rate_bias is None else self.ekf.vo_rate_bias.copy())  # fmt: skip
 
 
 def make_filter(T_ecef_cam0: np.ndarray, config: Config | None = None, v_c0: np.ndarray | None = None,
