@@ -8,7 +8,6 @@ measurement the states must change nothing that matters.
 
 from __future__ import annotations
 
-import math
 from dataclasses import replace
 
 import numpy as np
@@ -51,14 +50,14 @@ def run(drive, estimate: bool):
     T = r.T_enu[VO_NHC_GNSS]
     err = np.hypot(*(T[:, :2, 3] - drive.reference.T_enu_cam0[:, :2, 3]).T)
     end = int(np.searchsorted(t, OUTAGE[1])) - 1
-    return err[end], t
+    return err[end]
 
 
 def test_gnss_before_an_outage_teaches_the_bias_and_the_outage_drifts_less():
     drive = biased_drive()
     assert imposed_bias(drive)[1] == pytest.approx(BIAS, rel=0.05)  # the drive is what it says
-    without, _ = run(drive, False)
-    with_states, _ = run(drive, True)
+    without = run(drive, False)
+    with_states = run(drive, True)
     assert without > 2.0  # m: 60 s, 600 m with a 1 mrad/s heading drift
     assert with_states < 0.5 * without, (with_states, without)
 
@@ -67,9 +66,9 @@ def test_the_bias_learned_is_the_imposed_one():
     drive = biased_drive()
     cfg = Config()
     cfg.filter.estimate_vo_rate_bias = True
-    from stereovo.gnss import GNSSPosition
     from stereovo.filter import make_filter
-    from stereovo.synthetic import DEFAULT_LLA0  # noqa: F401
+    from stereovo.gnss import GNSSPosition
+
     t = np.array([m.t for m in drive.motions])
     fixes = from_reference(t, ecef_to_lla(drive.reference.T_ecef_cam0[:, :3, 3]), "dgps", [list(OUTAGE)], 1.0, 3)
     flt = make_filter(drive.T_ecef_cam0[0], cfg, -drive.true_motions[1].T / drive.dt, np.zeros(3),
@@ -84,7 +83,7 @@ def test_the_bias_learned_is_the_imposed_one():
 
 def test_mutation_the_bias_seen_with_the_wrong_sign_does_not_help(monkeypatch):
     drive = biased_drive()
-    without, _ = run(drive, False)
+    without = run(drive, False)
 
     class Flipped(vrb.VORateBiasEKF):
         def update(self, m):
@@ -95,7 +94,7 @@ def test_mutation_the_bias_seen_with_the_wrong_sign_does_not_help(monkeypatch):
             return vrb.ErrorStateEKF.update(self, replace(m, H=H))
 
     monkeypatch.setattr(vrb, "VORateBiasEKF", Flipped)
-    flipped, _ = run(drive, True)
+    flipped = run(drive, True)
     assert flipped > 0.5 * without, (flipped, without)
 
 
