@@ -193,7 +193,9 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables.
 
     ``realism`` (a profile name) and ``size`` (W, H) render every route that way instead of as its
-    scenario says; such drives and runs are kept apart (``<name>-<profile>-<W>x<H>``)."""
+    scenario says; such drives and runs are kept apart (``<name>-<profile>-<W>x<H>``). A ``config``'s run
+    folders carry its file's stem too, so that ``reuse_motions`` never takes another configuration's
+    front-end motions (the drives are shared: a configuration does not change the render)."""
     from stereovo.app import run_drive
     from stereovo.paper_tables import paper_key_for, write_bench_report
     from stereovo.simulated import complete_drive, simulated_drive
@@ -204,11 +206,12 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     variant = "".join(f"-{t}" for t in (realism, size_tag) if t)
     for scenario in scenarios or sim_scenarios():
         name = scenario.stem
-        key = name + variant  # the drive's and the run's folder
+        key = name + variant  # the drive's folder
+        run_dir = scratch / (key + (f"-{Path(config).stem}" if config else ""))  # the run's
         console.rule(key)
         try:
             done = complete_drive(drives_dir / key)
-            if reuse_motions and done is not None and (scratch / key / "motions.npz").exists():
+            if reuse_motions and done is not None and (run_dir / "motions.npz").exists():
                 drive = done  # the filter alone runs again: no need to re-check the drive
             else:
                 drive = simulated_drive(scenario, drives_dir / key, kitti_root, progress=True, realism=realism, size=size)
@@ -216,10 +219,10 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
             console.print(f"[yellow]skipped {name}:[/] {escape(str(exc))}")
             missing.append(f"{name} ({exc})")
             continue
-        metrics = run_drive(drive, scratch / key, config, title=key, reuse_motions=reuse_motions)
-        _keep_small(scratch / key, out / name)
+        metrics = run_drive(drive, run_dir, config, title=key, reuse_motions=reuse_motions)
+        _keep_small(run_dir, out / name)
         runs[name], keys[name] = metrics, paper_key_for(name)
-        diagnostics[name] = rate_diagnostics(drive, scratch / key, config)
+        diagnostics[name] = rate_diagnostics(drive, run_dir, config)
     if not runs:
         raise StereoVOError("no simulated route could be run")
     title = "Simulated drives: VO and VO+NHC against exact ground truth"

@@ -187,3 +187,39 @@ def test_bench_kitti_odometry_runs_alone(tmp_path):
     assert r.exit_code == 2 and "--kitti-odometry runs alone" in r.output
     r = _invoke("bench")
     assert r.exit_code == 2 and "--kitti-odometry ROOT" in r.output
+
+
+def test_a_configurations_runs_are_kept_apart_from_the_defaults(tmp_path, monkeypatch):
+    """``stereovo bench --sim --config X --reuse-motions`` must not take the default run's motions:
+    each configuration's run folder is its own (the drive, which no configuration changes, is shared).
+    The drive and the run are stand-ins here: what is checked is where each run goes and what it reuses."""
+    import stereovo.app
+    import stereovo.bench as bench
+    import stereovo.paper_tables
+    import stereovo.simulated
+
+    seen = []
+
+    def run_drive(drive, run_dir, config, title, reuse_motions):
+        seen.append((run_dir, reuse_motions and (run_dir / "motions.npz").exists()))
+        run_dir.mkdir(parents=True, exist_ok=True)
+        (run_dir / "motions.npz").write_bytes(b"")
+        return {}
+
+    monkeypatch.setattr(stereovo.simulated, "complete_drive", lambda d: d)
+    monkeypatch.setattr(stereovo.simulated, "simulated_drive", lambda scenario, d, *a, **k: d)
+    monkeypatch.setattr(stereovo.app, "run_drive", run_drive)
+    monkeypatch.setattr(bench, "_keep_small", lambda run_dir, dest: None)
+    monkeypatch.setattr(bench, "rate_diagnostics", lambda drive, run_dir, config: {})
+    monkeypatch.setattr(bench, "targets_markdown", lambda runs, diagnostics: "")
+    report = tmp_path / "report.md"
+    monkeypatch.setattr(stereovo.paper_tables, "write_bench_report", lambda out, *a, **k: {"markdown": report})
+    scenario = tmp_path / "residential_1.toml"
+    config = tmp_path / "centre_rotation.toml"
+    config.write_text("[motion]\nrotation_from = \"centre\"\n")
+    common = dict(scratch=tmp_path / "runs", scenarios=[scenario], reuse_motions=True)
+    bench.bench_sim(tmp_path / "out", tmp_path / "drives", None, **common)
+    bench.bench_sim(tmp_path / "out", tmp_path / "drives", config, **common)
+    (default_dir, reused_default), (config_dir, reused_other) = seen
+    assert default_dir != config_dir and config_dir.name.endswith("centre_rotation")
+    assert not reused_other  # the default's motions were there, and were not taken
