@@ -15,7 +15,7 @@ of an epoch is in :mod:`stereovo.filter`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from filterpy.kalman import KalmanFilter
@@ -178,4 +178,55 @@ class ErrorStateEKF:
         # The reset of a small attitude error changes P only to second order (G = I - [eps/2]x):
         # left out, as is usual for error-state filters with small corrections.
         self.kf.x = np.zeros((DIM_X, 1))
+        return corrected
+
+
+class AugmentedErrorStateEKF(ErrorStateEKF):
+    """The paper's twelve error states and ``len(p0_extra)`` more after them, each a constant with a
+    random walk: Phi is the identity on them, Q ``q_extra * dt``, P0 ``diag(p0_extra)``; a measurement
+    with the paper's 12 columns sees none of them. Subclasses hold the nominal values of the extra
+    states and take their errors in :meth:`feed_extra` at each feedback (stereovo/mount_yaw.py: the
+    mount yaw; stereovo/vo_rate_bias.py: VO's rate bias)."""
+
+    def __init__(self, cfg: FilterConfig, p0_extra, q_extra):
+        self.cfg = cfg
+        self.q_extra = np.asarray(q_extra, dtype=float)
+        n = DIM_X + len(self.q_extra)
+        self.kf = KalmanFilter(dim_x=n, dim_z=6)
+        self.kf.x = np.zeros((n, 1))
+        self.kf.P = self._pad(initial_covariance(cfg), np.asarray(p0_extra, dtype=float))
+        self._zero_Q = np.zeros((n, n))
+        self._I = np.eye(n)
+
+    def _pad(self, M: np.ndarray, corner=0.0) -> np.ndarray:
+        """A 12-column (and 12-row if square) matrix of the paper's filter, zero on the extra states
+        (``corner`` on their diagonal when square)."""
+        k = len(self.q_extra)
+        rows = M.shape[0] + (k if M.shape[0] == DIM_X else 0)
+        out = np.zeros((rows, DIM_X + k))
+        out[: M.shape[0], :DIM_X] = M
+        if rows == DIM_X + k:
+            out[DIM_X:, DIM_X:] = np.diag(np.broadcast_to(corner, (k,)))
+        return out
+
+    def add_process_noise(self, dt: float) -> None:
+        self.kf.predict(F=self._I, Q=self._pad(process_noise(self.cfg, dt), self.q_extra * dt))
+
+    def propagate(self, Phi: np.ndarray) -> None:
+        self.kf.predict(F=self._pad(Phi, 1.0), Q=self._zero_Q)
+
+    def update(self, m: Measurement) -> UpdateResult:
+        H = m.H if m.H.shape[1] == self.kf.dim_x else self._pad(m.H)
+        return super().update(replace(m, H=H))
+
+    def feed_extra(self, dx: np.ndarray) -> None:
+        """The extra states' errors into their nominal values."""
+        raise NotImplementedError
+
+    def feedback(self, nominal: NominalState) -> NominalState:
+        """The paper's feedback on the first twelve, :meth:`feed_extra` on the rest; x reset to zero."""
+        self.feed_extra(self.kf.x[DIM_X:, 0].copy())
+        self.kf.x = self.kf.x[:DIM_X]  # the paper's feedback resets x to 12 zeros
+        corrected = super().feedback(nominal)
+        self.kf.x = np.zeros((self.kf.dim_x, 1))
         return corrected

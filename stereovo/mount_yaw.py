@@ -15,10 +15,9 @@ import copy
 from dataclasses import dataclass, replace
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from stereovo.config import Config, FilterConfig, MountYawConfig
-from stereovo.ekf import DIM_X, ErrorStateEKF, Measurement, NominalState, UpdateResult, initial_covariance, process_noise
+from stereovo.ekf import AugmentedErrorStateEKF, UpdateResult
 from stereovo.errors import StereoVOError
 from stereovo.measurement import find
 from stereovo.nhc import MOUNT
@@ -33,7 +32,7 @@ def check_mount_yaw_config(config: Config) -> None:
         raise StereoVOError(f"[mount_yaw] sigma must be positive to estimate the mount yaw, got {cfg.sigma}")
 
 
-class MountYawEKF(ErrorStateEKF):
+class MountYawEKF(AugmentedErrorStateEKF):
     """The 12-state error filter augmented with the mount-yaw error d_delta (index MOUNT = 12).
 
     delta is a constant with a tiny random walk (``q``): Phi is the identity on it, the VO update
@@ -42,49 +41,17 @@ class MountYawEKF(ErrorStateEKF):
     """
 
     def __init__(self, cfg: FilterConfig, mount: MountYawConfig):
-        self.cfg, self.mount = cfg, mount
-        n = DIM_X + 1
-        self.kf = KalmanFilter(dim_x=n, dim_z=6)
-        self.kf.x = np.zeros((n, 1))
-        P0 = np.zeros((n, n))
-        P0[:DIM_X, :DIM_X] = initial_covariance(cfg)
-        P0[MOUNT, MOUNT] = mount.sigma**2
-        self.kf.P = P0
-        self._zero_Q = np.zeros((n, n))
-        self._I = np.eye(n)
+        super().__init__(cfg, [mount.sigma**2], [mount.q])
+        self.mount = mount
         self.mount_yaw = float(mount.value)
 
     @property
     def mount_yaw_sigma(self) -> float:
         return float(np.sqrt(self.kf.P[MOUNT, MOUNT]))
 
-    @staticmethod
-    def _pad(M: np.ndarray, corner: float = 0.0) -> np.ndarray:
-        """A 12-column (and 12-row if square) matrix of the paper's filter, padded for d_delta."""
-        rows = M.shape[0] + (1 if M.shape[0] == DIM_X else 0)
-        out = np.zeros((rows, DIM_X + 1))
-        out[: M.shape[0], :DIM_X] = M
-        if rows == DIM_X + 1:
-            out[MOUNT, MOUNT] = corner
-        return out
-
-    def add_process_noise(self, dt: float) -> None:
-        self.kf.predict(F=self._I, Q=self._pad(process_noise(self.cfg, dt), self.mount.q * dt))
-
-    def propagate(self, Phi: np.ndarray) -> None:
-        self.kf.predict(F=self._pad(Phi, 1.0), Q=self._zero_Q)
-
-    def update(self, m: Measurement) -> UpdateResult:
-        H = m.H if m.H.shape[1] == DIM_X + 1 else self._pad(m.H)
-        return super().update(replace(m, H=H))
-
-    def feedback(self, nominal: NominalState) -> NominalState:
-        """As the paper's filter, plus delta += d_delta; x is then reset to zero (13 entries)."""
-        self.mount_yaw += float(self.kf.x[MOUNT, 0])
-        self.kf.x = self.kf.x[:DIM_X]  # the paper's feedback on the first 12 (it resets x to 12 zeros)
-        corrected = super().feedback(nominal)
-        self.kf.x = np.zeros((DIM_X + 1, 1))
-        return corrected
+    def feed_extra(self, dx: np.ndarray) -> None:
+        """delta += d_delta."""
+        self.mount_yaw += float(dx[0])
 
 
 @dataclass

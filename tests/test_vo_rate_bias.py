@@ -16,6 +16,7 @@ import pytest
 import stereovo.vo_rate_bias as vrb
 from stereovo.config import Config
 from stereovo.datasets.gnss import from_reference
+from stereovo.ekf import RATE, ErrorStateEKF
 from stereovo.errors import StereoVOError
 from stereovo.filter import run_filter
 from stereovo.geodesy import ecef_to_lla
@@ -90,8 +91,8 @@ def test_mutation_the_bias_seen_with_the_wrong_sign_does_not_help(monkeypatch):
             if m.name != "vo":
                 return super().update(m)
             H = self._pad(m.H)
-            H[:, vrb.BIAS] = -H[:, vrb.DIM_X - 3 : vrb.DIM_X]
-            return vrb.ErrorStateEKF.update(self, replace(m, H=H))
+            H[:, vrb.BIAS] = -H[:, RATE]
+            return ErrorStateEKF.update(self, replace(m, H=H))
 
     monkeypatch.setattr(vrb, "VORateBiasEKF", Flipped)
     flipped = run(drive, True)
