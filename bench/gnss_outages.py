@@ -32,6 +32,7 @@ import argparse
 import json
 import os
 import sys
+from copy import deepcopy
 from dataclasses import asdict
 from pathlib import Path
 
@@ -167,11 +168,8 @@ def main(argv: list[str] | None = None) -> int:
     raw = args.kitti_root / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if want("raw 0039"):
         if raw.is_dir():
-            import tomllib
-
-            table = tomllib.loads(args.config.read_text()) if args.config else {}
-            table["gnss"] = {"enabled": True, "from_reference": "dgps", "outages": [[6.0, 16.0]]}
-            kc = Config.from_dict(table)  # the simulated cases' configuration, GNSS from its OXTS record
+            kc = deepcopy(cfg)  # the simulated cases' configuration, GNSS from its OXTS record
+            kc.gnss = Config.from_dict({"gnss": {"enabled": True, "from_reference": "dgps", "outages": [[6.0, 16.0]]}}).gnss
             cases.append(run_case("raw 0039", raw, args.kitti_motions / raw.name.removesuffix("_sync") / "motions.npz", kc, args.out, args.allow_vo, sfx))
         else:
             skipped.append(f"raw 0039: no KITTI extract at {raw}")

@@ -98,7 +98,7 @@ class MotionConfig:
     # parameters. "centre": rotation from a fit weighted by libviso2's reweighting (motion.centre_sigmas:
     # points near the image's vertical centre line up to 1 / centre_weight_floor times the weight of
     # those at the borders), translation re-fit with that rotation held and the default weights, R_pnp
-    # the covariance of that two-step estimator (motion.centre_rotation)
+    # eq. 4 at the result (motion.centre_rotation says why not the two-step estimator's own)
     rotation_from: Literal["joint", "centre"] = "joint"
     centre_weight_floor: float = 0.05  # libviso2's
 
