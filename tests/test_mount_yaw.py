@@ -350,23 +350,24 @@ def test_slow_epochs_leave_delta_alone_and_failed_epochs_coast():
 
 # ------------------------------------------------------------------------------ the rendered drive
 @pytest.mark.render
-def test_rendered_misaligned_mount():
+def test_rendered_misaligned_mount(scenario_run_of):
     """scenarios/misaligned_mount.toml (camera yawed 1 degree left, mount_rpy_deg = [0, 0, 1]):
-    the estimate is within 0.2 degree of the truth, and with the option NHC no longer hurts."""
+    the estimate is within 0.2 degree of the truth, and with the option NHC no longer hurts.
+    The front end's motions are the scenario suite's (the option changes only the filter)."""
     pytest.importorskip("sim.gl", reason="the scenario is simulated with MuJoCo")
-    from stereovo.simulated import SCENARIOS, simulated_drive
+    from stereovo.simulated import SCENARIOS
 
-    from stereovo.datasets import KittiRaw
     from stereovo.evaluation import drive_metrics
     from stereovo.geodesy import T_ecef_enu
     from stereovo.pipeline import run, start_state
 
-    drive = simulated_drive(SCENARIOS / "misaligned_mount.toml")
-    ds = KittiRaw(drive)
-    meta = json.loads(next(drive.rglob("sim_meta.json")).read_text())
+    sr = scenario_run_of(SCENARIOS / "misaligned_mount.toml")
+    ds = sr.dataset
+    meta = json.loads(next(ds.root.rglob("sim_meta.json")).read_text())
     true_delta = meta["mount_rpy_deg"][2] * DEG  # yaw about the vehicle's up axis, > 0 = left: ours
     on = config(estimate=True)
-    r_on = run(ds, on, progress=False)
+    assert on.tracking == sr.config.tracking and on.motion == sr.config.motion  # the same front end
+    r_on = run(ds, on, progress=False, motions=sr.result.motions)
     r_off = run(ds, config(), progress=False, motions=r_on.motions)
     ref = ds.reference.T_enu_cam0
     vo = drive_metrics(r_on.T_enu_vo, ref).horizontal_rms_m
