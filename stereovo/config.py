@@ -144,6 +144,11 @@ class FilterConfig:
     # makes it observable: through the heading it builds while fixes arrive, for the outages after.
     # On the real extracts VO's yaw rate runs 0.2-0.7 mrad/s off the gyro (results/kitti/vo_motion.md).
     estimate_vo_rate_bias: bool = False
+    # which of VO's rates carry a bias state: the pitch and yaw rates (camera x and y), or the yaw
+    # rate alone, or all three. A fix sees a roll-rate bias only through the lever arm (a roll of
+    # the antenna about camera 0): on the KITTI-like tunnel with "all" it wandered to -5 +- 1.7
+    # mrad/s, which through the next turns took the 121 s outage 36 m off (5.5 m with pitch_yaw)
+    vo_rate_bias_axes: Literal["pitch_yaw", "yaw", "all"] = "pitch_yaw"
     vo_rate_bias_sigma: float = 0.002  # rad/s, prior sigma per axis
     vo_rate_bias_q: float = 1e-10  # (rad/s)^2 / s: 0.08 mrad/s of random walk per minute
 
@@ -246,6 +251,14 @@ class GNSSConfig:
     gate_reset_s: float = 10.0  # above the 2-8 s of the simulated multipath jumps (sim/gnss.py)
     sigma_scale: float = 1.0  # the receiver's reported sigmas times this
     min_sigma: float = 0.01  # m, floor of each ENU sigma
+    # Off by default: the receiver's slowly varying error (a DGPS's is most of its 0.4 m CEP, with a
+    # correlation time of tens of seconds) as three first-order Gauss-Markov error states (ECEF,
+    # receiver_error_sigma per axis, receiver_error_tau); each fix's R is then its reported variance
+    # less receiver_error_sigma^2 (floored at min_sigma). Without them the filter takes the error's
+    # slow wander as white noise and turns it into heading and, with estimate_vo_rate_bias, into b
+    receiver_error: bool = False
+    receiver_error_sigma: float = 0.33  # m per axis (the simulated and OXTS-made DGPS: 0.33 m, tau 30 s)
+    receiver_error_tau: float = 30.0  # s
     max_time_offset: float = 0.005  # s: a fix applies at the epoch whose end time is this close to it
     # A real drive without a gnss/ folder (KITTI raw): a stream made from the reference with this
     # receiver's noise ("rtk", "dgps", "standard"; "" = none), at reference_rate_hz, with seed
@@ -288,6 +301,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("direction_bias", "prior_sigma"): (0.0, False), ("direction_bias", "max_yaw_rate"): (0.0, False), ("direction_bias", "min_speed"): (0.0, True),
     ("mount_yaw", "sigma"): (0.0, True), ("mount_yaw", "q"): (0.0, True), ("mount_yaw", "min_speed"): (0.0, True),
     ("gnss", "gate_chi2"): (0.0, False), ("gnss", "sigma_scale"): (0.0, False), ("gnss", "min_sigma"): (0.0, True),
+    ("gnss", "receiver_error_sigma"): (0.0, False), ("gnss", "receiver_error_tau"): (0.0, False),
     ("gnss", "gate_reset_s"): (0.0, False), ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
     ("gnss", "reference_seed"): (0, True),
 }  # fmt: skip

@@ -15,6 +15,7 @@ of an epoch is in :mod:`stereovo.filter`.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, replace
 
 import numpy as np
@@ -124,6 +125,13 @@ class ErrorStateEKF:
     mount_yaw_sigma: float = 0.0
     vo_rate_bias: np.ndarray | None = None  # not a state here (stereovo.vo_rate_bias.VORateBiasEKF carries it)
 
+    def extra_values(self) -> tuple:
+        """The nominal values of the states beyond the paper's (none here), for a filter's snapshot."""
+        return ()
+
+    def restore_extra_values(self, values: tuple) -> None:
+        pass
+
     def __init__(self, cfg: FilterConfig):
         self.cfg = cfg
         self.kf = KalmanFilter(dim_x=DIM_X, dim_z=6)
@@ -181,27 +189,68 @@ class ErrorStateEKF:
         return corrected
 
 
-class AugmentedErrorStateEKF(ErrorStateEKF):
-    """The paper's twelve error states and ``len(p0_extra)`` more after them, each a constant with a
-    random walk: Phi is the identity on them, Q ``q_extra * dt``, P0 ``diag(p0_extra)``; a measurement
-    with the paper's 12 columns sees none of them. Subclasses hold the nominal values of the extra
-    states and take their errors in :meth:`feed_extra` at each feedback (stereovo/mount_yaw.py: the
-    mount yaw; stereovo/vo_rate_bias.py: VO's rate bias)."""
+class ExtraStates:
+    """A block of error states beside the paper's twelve (beyond the paper): constants with a random
+    walk (``tau`` infinite) or first-order Gauss-Markov processes of correlation time ``tau`` (s),
+    driven by white noise of PSD ``q`` ((unit)^2/s each), initial variances ``p0``::
 
-    def __init__(self, cfg: FilterConfig, p0_extra, q_extra):
+        x' = a x + w,   a = exp(-dt / tau),   Q = q dt (random walk) or q tau / 2 (1 - a^2)
+
+    (a Gauss-Markov process's steady-state variance is q tau / 2). ``value`` holds their nominal
+    values, which each feedback moves by the estimated errors and which decay with ``a``. A
+    subclass says which measurements see them (:meth:`observe`), e.g. the VO update a rate bias
+    (stereovo/vo_rate_bias.py) or a GNSS fix its receiver's slowly varying error (stereovo/gnss.py).
+    """
+
+    name = "extra"
+
+    def __init__(self, p0, q, tau: float = math.inf):
+        self.p0 = np.asarray(p0, dtype=float)
+        self.q = np.broadcast_to(np.asarray(q, dtype=float), self.p0.shape).copy()
+        self.tau = float(tau)
+        self.value = np.zeros(len(self.p0))
+        self.cols = slice(DIM_X, DIM_X + len(self.p0))  # where the filter put them (set by it)
+
+    def decay(self, dt: float) -> float:
+        return 1.0 if math.isinf(self.tau) else math.exp(-dt / self.tau)
+
+    def process_variance(self, dt: float) -> np.ndarray:
+        if math.isinf(self.tau):
+            return self.q * dt
+        return self.q * self.tau / 2.0 * (1.0 - self.decay(dt) ** 2)
+
+    def observe(self, m: Measurement) -> Measurement:
+        """``m`` as it sees these states: fill their columns of ``m.H`` (a fresh array of the whole
+        state's width) and shift z by what their nominal values predict. Default: unseen."""
+        return m
+
+
+class AugmentedErrorStateEKF(ErrorStateEKF):
+    """The paper's twelve error states and the ``blocks`` of :class:`ExtraStates` after them; a
+    measurement with the paper's 12 columns sees none of them unless a block's :meth:`observe`
+    says so. Each feedback moves the blocks' nominal values (:meth:`feed_extra`; the mount-yaw
+    filter of stereovo/mount_yaw.py keeps its own). Phi is ``a`` on them (1 for a random walk)."""
+
+    def __init__(self, cfg: FilterConfig, blocks):
         self.cfg = cfg
-        self.q_extra = np.asarray(q_extra, dtype=float)
-        n = DIM_X + len(self.q_extra)
+        self.blocks = list(blocks)
+        n = DIM_X
+        for b in self.blocks:
+            b.cols = slice(n, n + len(b.p0))
+            n = b.cols.stop
         self.kf = KalmanFilter(dim_x=n, dim_z=6)
         self.kf.x = np.zeros((n, 1))
-        self.kf.P = self._pad(initial_covariance(cfg), np.asarray(p0_extra, dtype=float))
+        self.kf.P = self._pad(initial_covariance(cfg), np.concatenate([b.p0 for b in self.blocks]))
         self._zero_Q = np.zeros((n, n))
         self._I = np.eye(n)
+
+    def block(self, name: str) -> ExtraStates | None:
+        return next((b for b in self.blocks if b.name == name), None)
 
     def _pad(self, M: np.ndarray, corner=0.0) -> np.ndarray:
         """A 12-column (and 12-row if square) matrix of the paper's filter, zero on the extra states
         (``corner`` on their diagonal when square)."""
-        k = len(self.q_extra)
+        k = self.kf.dim_x - DIM_X
         rows = M.shape[0] + (k if M.shape[0] == DIM_X else 0)
         out = np.zeros((rows, DIM_X + k))
         out[: M.shape[0], :DIM_X] = M
@@ -210,18 +259,36 @@ class AugmentedErrorStateEKF(ErrorStateEKF):
         return out
 
     def add_process_noise(self, dt: float) -> None:
-        self.kf.predict(F=self._I, Q=self._pad(process_noise(self.cfg, dt), self.q_extra * dt))
+        """Eq. 11-12's P += Q, and the extra states' own transition (the identity for random walks)."""
+        F, Q = self._I, self._pad(process_noise(self.cfg, dt), np.concatenate([b.process_variance(dt) for b in self.blocks]))
+        if any(not math.isinf(b.tau) for b in self.blocks):
+            F = self._I.copy()
+            for b in self.blocks:
+                a = b.decay(dt)
+                F[b.cols, b.cols] *= a
+                b.value = b.value * a
+        self.kf.predict(F=F, Q=Q)
 
     def propagate(self, Phi: np.ndarray) -> None:
         self.kf.predict(F=self._pad(Phi, 1.0), Q=self._zero_Q)
 
     def update(self, m: Measurement) -> UpdateResult:
-        H = m.H if m.H.shape[1] == self.kf.dim_x else self._pad(m.H)
-        return super().update(replace(m, H=H))
+        m = replace(m, H=m.H.copy() if m.H.shape[1] == self.kf.dim_x else self._pad(m.H))
+        for b in self.blocks:
+            m = b.observe(m)
+        return super().update(m)
 
     def feed_extra(self, dx: np.ndarray) -> None:
         """The extra states' errors into their nominal values."""
-        raise NotImplementedError
+        for b in self.blocks:
+            b.value = b.value + dx[b.cols.start - DIM_X : b.cols.stop - DIM_X]
+
+    def extra_values(self) -> tuple:
+        return tuple(b.value.copy() for b in self.blocks)
+
+    def restore_extra_values(self, values: tuple) -> None:
+        for b, v in zip(self.blocks, values):
+            b.value = v.copy()
 
     def feedback(self, nominal: NominalState) -> NominalState:
         """The paper's feedback on the first twelve, :meth:`feed_extra` on the rest; x reset to zero."""

@@ -35,7 +35,7 @@ import numpy as np
 
 from stereovo.config import Config
 from stereovo.direction_bias import DirectionBiasEstimate, turn_velocity
-from stereovo.ekf import DIM_X, ErrorStateEKF, NominalState, UpdateResult, transition_matrix
+from stereovo.ekf import DIM_X, AugmentedErrorStateEKF, ErrorStateEKF, NominalState, UpdateResult, transition_matrix
 from stereovo.errors import StereoVOError
 from stereovo.measurement import MeasurementModel, Stage, UpdateContext, find
 from stereovo.mechanisation import attitude_increment, euler_rotation, mechanise, omega_from_euler, so3_exp, velocity_from_translation
@@ -104,10 +104,16 @@ class VONHCFilter:
         if cfg.filter.estimate_vo_rate_bias and (cfg.mount_yaw.estimate or cfg.filter.order == "mechanise_first"):
             raise StereoVOError("[filter] estimate_vo_rate_bias needs [filter] order = \"update_first\" and "
                                 "[mount_yaw] estimate = false")  # fmt: skip
+        blocks = [b for model in extra_measurements for b in getattr(model, "extra_states", ())]  # e.g. a receiver's error
+        if ekf is not None and blocks:
+            raise StereoVOError("[gnss] receiver_error adds states the mount-yaw bank's filters do not carry: "
+                                "switch [mount_yaw] estimate or [gnss] receiver_error off")  # fmt: skip
         if ekf is None and cfg.filter.estimate_vo_rate_bias:
             from stereovo.vo_rate_bias import VORateBiasEKF
 
-            ekf = VORateBiasEKF(cfg.filter)
+            ekf = VORateBiasEKF(cfg.filter, blocks)
+        elif ekf is None and blocks:
+            ekf = AugmentedErrorStateEKF(cfg.filter, blocks)
         self.ekf = ekf if ekf is not None else ErrorStateEKF(cfg.filter)
         self.r_e, self.R_c_e = T0[:3, 3].copy(), T0[:3, :3].copy()
         self.v_c = np.zeros(3) if v_c0 is None else np.asarray(v_c0, dtype=float).copy()
@@ -240,7 +246,7 @@ class VONHCFilter:
         return (self.r_e.copy(), self.R_c_e.copy(), self.v_c.copy(), self.omega_ec_c.copy(),
                 self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), self.ekf.mount_yaw,
                 self.direction_bias.state() if self.direction_bias is not None else None,
-                None if self.ekf.vo_rate_bias is None else self.ekf.vo_rate_bias.copy())  # fmt: skip
+                self.ekf.extra_values())  # fmt: skip
 
     def _roll_back_to(self, t_start: float) -> None:
         """Restore the state of the epoch at ``t_start`` if a later epoch has moved it since (a
@@ -250,15 +256,14 @@ class VONHCFilter:
             t_i, snap = self._snapshots[i]
             if abs(t_i - t_start) <= tol:
                 if i < len(self._snapshots) - 1:
-                    r_e, R_c_e, v_c, w, x, P, mount, direction, rate_bias = snap
+                    r_e, R_c_e, v_c, w, x, P, mount, direction, extra = snap
                     self.r_e, self.R_c_e, self.v_c, self.omega_ec_c = r_e.copy(), R_c_e.copy(), v_c.copy(), w.copy()
                     self.ekf.kf.x, self.ekf.kf.P = x.copy(), P.copy()
                     if mount is not None:
                         self.ekf.mount_yaw = mount
                     if direction is not None:
                         self.direction_bias.restore(direction)
-                    if rate_bias is not None:
-                        self.ekf.vo_rate_bias = rate_bias.copy()
+                    self.ekf.restore_extra_values(extra)  # a rate bias, a receiver's error
                 self._snapshots = [self._snapshots[i]]  # older states are done, later ones superseded
                 return
 

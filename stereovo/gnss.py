@@ -26,13 +26,13 @@ and a stream without OK motions is refused (:func:`check_vo_for_gnss`).
 from __future__ import annotations
 
 import copy
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from stereovo.config import Config, GNSSConfig
 from stereovo.datasets.gnss import GNSSFixes
-from stereovo.ekf import ATT, DIM_X, POS, Measurement, UpdateResult
+from stereovo.ekf import ATT, DIM_X, POS, ExtraStates, Measurement, UpdateResult
 from stereovo.errors import StereoVOError
 from stereovo.filter import VONHCFilter, make_filter
 from stereovo.geodesy import R_ecef_enu, T_ecef_enu
@@ -42,10 +42,37 @@ from stereovo.types import Motion, MotionStatus
 
 
 def fix_covariance(lla: np.ndarray, sigma_enu: np.ndarray, cfg: GNSSConfig) -> np.ndarray:
-    """(3, 3) ECEF covariance of a fix from its reported ENU sigmas."""
-    s = np.maximum(np.asarray(sigma_enu, dtype=float) * cfg.sigma_scale, cfg.min_sigma)
+    """(3, 3) ECEF covariance of a fix from its reported ENU sigmas (less the part the receiver-error
+    states carry, with ``cfg.receiver_error``)."""
+    s = np.asarray(sigma_enu, dtype=float) * cfg.sigma_scale
+    if cfg.receiver_error:
+        s = np.sqrt(np.maximum(s**2 - cfg.receiver_error_sigma**2, 0.0))
+    s = np.maximum(s, cfg.min_sigma)
     R = R_ecef_enu(float(lla[0]), float(lla[1]))
     return R @ np.diag(s**2) @ R.T
+
+
+class ReceiverError(ExtraStates):
+    """The receiver's slowly varying position error e (ECEF, 3 states): first-order Gauss-Markov,
+    ``receiver_error_sigma`` per axis in steady state, correlation time ``receiver_error_tau``
+    (PSD q = 2 sigma^2 / tau). A fix measures the antenna plus e plus white noise, so its H has I on
+    d_e and its innovation is taken less the nominal e::
+
+        z = r_gnss_e - (r_e + R_c_e l_c) - e_hat,   H = [I3, 0, -[R_c_e l_c]x, 0 | I3]
+    """
+
+    name = "gnss_receiver_error"
+
+    def __init__(self, cfg: GNSSConfig, measurement: str = "gnss"):
+        sigma2, tau = cfg.receiver_error_sigma**2, cfg.receiver_error_tau
+        super().__init__([sigma2] * 3, 2.0 * sigma2 / tau, tau)
+        self.measurement = measurement
+
+    def observe(self, m: Measurement) -> Measurement:
+        if m.name != self.measurement:
+            return m
+        m.H[:, self.cols] = np.eye(3)
+        return replace(m, z=m.z - self.value.reshape(3, 1))
 
 
 def gnss_jacobian(l_e: np.ndarray) -> np.ndarray:
@@ -82,6 +109,8 @@ class GNSSPosition:
         self.R = np.array([fix_covariance(fixes.lla[i], fixes.sigma_enu[i], cfg) for i in range(len(fixes))]).reshape(-1, 3, 3)
         self.l_c = np.asarray(lever_arm_c, dtype=float).reshape(3)
         self.log = GNSSLog()
+        #: the states this measurement brings to the filter (VONHCFilter asks its extra measurements)
+        self.extra_states = (ReceiverError(cfg, name),) if cfg.receiver_error else ()
         self._last_accepted: float | None = None  # time of the last fix applied (None: none asked yet)
         self._ungated = False  # re-acquiring: fixes applied ungated until one passes the gate again
 

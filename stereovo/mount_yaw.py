@@ -17,7 +17,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from stereovo.config import Config, FilterConfig, MountYawConfig
-from stereovo.ekf import AugmentedErrorStateEKF, UpdateResult
+from stereovo.ekf import AugmentedErrorStateEKF, ExtraStates, UpdateResult
 from stereovo.errors import StereoVOError
 from stereovo.measurement import find
 from stereovo.nhc import MOUNT
@@ -41,7 +41,7 @@ class MountYawEKF(AugmentedErrorStateEKF):
     """
 
     def __init__(self, cfg: FilterConfig, mount: MountYawConfig):
-        super().__init__(cfg, [mount.sigma**2], [mount.q])
+        super().__init__(cfg, [ExtraStates([mount.sigma**2], [mount.q])])
         self.mount = mount
         self.mount_yaw = float(mount.value)
 

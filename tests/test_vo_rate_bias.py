@@ -16,7 +16,7 @@ import pytest
 import stereovo.vo_rate_bias as vrb
 from stereovo.config import Config
 from stereovo.datasets.gnss import from_reference
-from stereovo.ekf import RATE, ErrorStateEKF
+from stereovo.ekf import RATE
 from stereovo.errors import StereoVOError
 from stereovo.filter import run_filter
 from stereovo.geodesy import ecef_to_lla
@@ -86,15 +86,13 @@ def test_mutation_the_bias_seen_with_the_wrong_sign_does_not_help(monkeypatch):
     drive = biased_drive()
     without = run(drive, False)
 
-    class Flipped(vrb.VORateBiasEKF):
-        def update(self, m):
-            if m.name != "vo":
-                return super().update(m)
-            H = self._pad(m.H)
-            H[:, vrb.BIAS] = -H[:, RATE]
-            return ErrorStateEKF.update(self, replace(m, H=H))
+    class Flipped(vrb.VORateBias):
+        def observe(self, m):
+            if m.name == "vo":
+                m.H[:, self.cols] = -m.H[:, RATE][:, self.axes]
+            return m
 
-    monkeypatch.setattr(vrb, "VORateBiasEKF", Flipped)
+    monkeypatch.setattr(vrb, "VORateBias", Flipped)
     flipped = run(drive, True)
     assert flipped > 0.5 * without, (flipped, without)
 
@@ -117,3 +115,34 @@ def test_a_combination_it_cannot_serve_is_refused_by_name():
     drive = make_drive([straight(50)], VONoise(seed=1))
     with pytest.raises(StereoVOError, match="estimate_vo_rate_bias"):
         run_filter(drive.T_ecef_cam0[0], drive.motions, cfg)
+
+
+@pytest.mark.parametrize("axes, estimated", [("yaw", (1,)), ("pitch_yaw", (0, 1)), ("all", (0, 1, 2))])
+def test_the_axes_chosen_are_the_only_rates_corrected(axes, estimated):
+    """``vo_rate_bias_axes``: one bias state per chosen rate axis; the others keep VO's rate as it is
+    (a roll-rate bias, which a fix sees only through the lever arm, is left out by default)."""
+    drive = biased_drive()
+    cfg = Config()
+    cfg.filter.estimate_vo_rate_bias = True
+    cfg.filter.vo_rate_bias_axes = axes
+    from stereovo.filter import make_filter
+    from stereovo.gnss import GNSSPosition
+
+    t = np.array([m.t for m in drive.motions])
+    fixes = from_reference(t, ecef_to_lla(drive.reference.T_ecef_cam0[:, :3, 3]), "dgps", [list(OUTAGE)], 1.0, 3)
+    flt = make_filter(drive.T_ecef_cam0[0], cfg, -drive.true_motions[1].T / drive.dt, np.zeros(3),
+                      extra_measurements=(GNSSPosition(fixes, np.zeros(3), cfg.gnss),))  # fmt: skip
+    assert flt.ekf.kf.x.shape[0] == 12 + len(estimated)
+    for m in drive.motions[1:]:
+        ep = flt.step(m)
+        if m.t > OUTAGE[0]:
+            break
+    b = ep.vo_rate_bias
+    assert b[1] == pytest.approx(BIAS, abs=0.3 * BIAS), b  # the yaw rate's bias, learned on every choice
+    for axis in {0, 1, 2} - set(estimated):
+        assert b[axis] == 0.0, b
+
+
+def test_an_unknown_axes_choice_is_refused_by_name():
+    with pytest.raises(StereoVOError, match="vo_rate_bias_axes"):
+        Config.from_dict({"filter": {"vo_rate_bias_axes": "roll"}})
