@@ -311,6 +311,10 @@ def record_schema():
         ("vo_rel_pct", f64), ("vo_nhc_rel_pct", f64), ("vo_h_rms_m", f64), ("vo_nhc_h_rms_m", f64),
         ("vo_final_pct", f64), ("vo_nhc_final_pct", f64), ("ratio", f64),
         ("nhc_applied_fraction", f64), ("flagged_epochs", i64),
+        # with [gnss] enabled (null otherwise): the drive's outages, and each GNSS estimator's
+        # horizontal error at their ends, RMS over them (stereovo/outages.py)
+        ("outages", i64), ("outage_distance_m", f64), ("vo_gnss_outage_end_m", f64),
+        ("vo_nhc_gnss_outage_end_m", f64), ("vo_nhc_gnss_outage_worst_pct", f64),
         ("sim_seconds", f64), ("vo_seconds", f64), ("filter_seconds", f64), ("task_seconds", f64), ("task_cpu_seconds", f64),
         ("worker", s), ("finished_utc", s),
     ])  # fmt: skip
@@ -429,7 +433,7 @@ def drive_task(drive: DriveSpec, configs: list[ConfigSpec], version: str, campai
                     "nhc_applied_fraction": float(r.nhc_applied[1:].mean()), "flagged_epochs": len(r.flagged),
                     "sim_seconds": sim_seconds, "vo_seconds": vo_seconds, "filter_seconds": r.filter_seconds,
                     "worker": f"{socket.gethostname()}:{os.getpid()}", "finished_utc": _utc(),
-                })  # fmt: skip
+                } | outage_columns(r, ds))  # fmt: skip
         task_seconds, task_cpu = time.perf_counter() - t_task, time.process_time() - cpu_task
         for rec in records:
             rec["task_seconds"], rec["task_cpu_seconds"] = task_seconds, task_cpu
@@ -437,6 +441,30 @@ def drive_task(drive: DriveSpec, configs: list[ConfigSpec], version: str, campai
     finally:
         if not keep_drive:
             shutil.rmtree(out, ignore_errors=True)
+
+
+def outage_columns(result, ds) -> dict:
+    """The record's GNSS columns: null without GNSS, else the outages' count and distance, the RMS
+    over them of VO+GNSS's and VO+NHC+GNSS's end errors, and VO+NHC+GNSS's worst end error in per
+    cent of its outage's distance."""
+    import numpy as np
+
+    from stereovo.gnss import VO_GNSS, VO_NHC_GNSS
+    from stereovo.outages import outage_metrics
+
+    if "gnss" not in result.extra:
+        return {}
+    rows = outage_metrics(result.timestamps, ds.reference.T_enu_cam0, result.extra["gnss"].T_enu, result.extra["gnss_fixes"].outages)
+    if not rows:
+        return {"outages": 0}
+
+    def rms(name: str) -> float:
+        return float(np.sqrt(np.mean([r["estimators"][name]["error_end_m"] ** 2 for r in rows])))
+
+    pct = [r["estimators"][VO_NHC_GNSS]["error_end_pct_of_distance"] for r in rows]
+    return {"outages": len(rows), "outage_distance_m": float(sum(r["distance_m"] for r in rows)),
+            "vo_gnss_outage_end_m": rms(VO_GNSS), "vo_nhc_gnss_outage_end_m": rms(VO_NHC_GNSS),
+            "vo_nhc_gnss_outage_worst_pct": max((p for p in pct if p is not None), default=None)}  # fmt: skip
 
 
 def simulate_drive(drive: DriveSpec, out: Path) -> Path:

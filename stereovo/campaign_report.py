@@ -120,6 +120,30 @@ def ratio_forest(by_group: dict[Group, list[dict]], ratios: dict[Group, PairedRa
     return _save(fig, path)
 
 
+def outage_lines(by_group: dict[Group, list[dict]]) -> list[str]:
+    """The GNSS outages section (configurations with ``[gnss] enabled`` on drives with outages):
+    per group the RMS end errors' medians over the drives and the paired verdict of VO+NHC+GNSS
+    against VO+GNSS (the filter with NHC disabled), by the same statistics as NHC's without GNSS."""
+    with_outages = {g: [r for r in rs if r.get("outages")] for g, rs in by_group.items()}
+    with_outages = {g: rs for g, rs in with_outages.items() if rs}
+    if not with_outages:
+        return []
+    lines = ["", "## GNSS outages", "",
+             "Per drive: the horizontal error at the end of each GNSS outage, RMS over the drive's outages, for "
+             "VO+GNSS (NHC disabled) and VO+NHC+GNSS; the verdict is NHC's with GNSS (paired ratio of the two).", "",
+             "| scenario | profile | configuration | drives | outages per drive | VO+GNSS median (m) | VO+NHC+GNSS median (m) | "
+             "worst end (% of outage distance) | VO+NHC+GNSS / VO+GNSS | 95 % CI | verdict |",
+             "| --- | --- | --- | ---: | ---: | ---: | ---: | ---: | ---: | --- | --- |"]  # fmt: skip
+    for g, rs in with_outages.items():
+        pr = paired_ratio([r["vo_gnss_outage_end_m"] for r in rs], [r["vo_nhc_gnss_outage_end_m"] for r in rs])
+        ci = f"[{pr.ci_low:.3f}, {pr.ci_high:.3f}]" if math.isfinite(pr.ci_low) else "n/a"
+        worst = max((r["vo_nhc_gnss_outage_worst_pct"] for r in rs if r["vo_nhc_gnss_outage_worst_pct"] is not None), default=math.nan)
+        lines.append(f"| {g[0]} | {g[1]} | {g[2]} | {len(rs)} | {_median([r['outages'] for r in rs]):.0f} | "
+                     f"{_median([r['vo_gnss_outage_end_m'] for r in rs]):.2f} | {_median([r['vo_nhc_gnss_outage_end_m'] for r in rs]):.2f} | "
+                     f"{worst:.2f} | {pr.geometric_mean:.3f} | {ci} | **{verdict(pr)}** |")  # fmt: skip
+    return lines
+
+
 def write_report(table, out: Path, name: str, description: str = "", planned: int | None = None) -> Path:
     """DIR/report.md and DIR/figures/*.png from the records (a pyarrow Table); returns report.md."""
     rows = table.to_pylist()
@@ -159,6 +183,7 @@ def write_report(table, out: Path, name: str, description: str = "", planned: in
                      f"{_median([r['vo_nhc_rel_pct'] for r in rs]):.4f} | {pr.geometric_mean:.3f} | {ci} | {p} | **{verdict(pr)}** |")  # fmt: skip
     lines += ["", "One line each:", ""]
     lines += [f"- {g[0]} ({g[1]}, {g[2]}): {verdict_line(pr)}" for g, pr in ratios.items()]
+    lines += outage_lines(by_group)
     lines += ["", "## Figures", ""]
     if by_group:
         ratio_forest(by_group, ratios, figures / "ratios.png")

@@ -78,6 +78,9 @@ def test_the_repository_campaigns_load():
     long = load_campaign(REPO / "campaigns" / "long_routes.toml")
     assert {d.scenario for d in long.drives} == {"residential_1", "residential_2", "residential_3"}
     assert len({d.seed for d in long.drives}) >= MIN_PAIRS
+    gnss = load_campaign(REPO / "campaigns" / "gnss_outages.toml")  # issue 17: both GNSS scenarios
+    assert {d.scenario for d in gnss.drives} == {"gnss_tunnel", "gnss_urban_canyon"}
+    assert all(c.data.get("gnss", {}).get("enabled") for c in gnss.configs) and len({d.seed for d in gnss.drives}) >= MIN_PAIRS
 
 
 def test_the_record_key_changes_with_what_shapes_the_result(tmp_path):
@@ -290,3 +293,33 @@ def test_the_command_refuses_an_unknown_profile_before_any_drive(tmp_path):
     res = CliRunner().invoke(app, ["campaign", str(tiny_campaign(tmp_path, profiles=["foggy"])), "--out", str(tmp_path / "out")])
     assert res.exit_code == 2 and "realism profile(s) ['foggy'] unknown to the simulator (it knows: clean" in res.output
     assert not (tmp_path / "out").exists()
+
+
+@pytest.mark.render
+def test_a_gnss_drive_records_its_outages_and_the_report_judges_them(tmp_path):
+    """A configuration with [gnss] enabled on a drive with an outage: the record holds the outage's
+    end errors of VO+GNSS and VO+NHC+GNSS; one without GNSS leaves those columns null."""
+    import pyarrow as pa
+
+    from stereovo.campaign import code_version, drive_task, load_campaign, record_schema
+    from stereovo.campaign_report import write_report
+
+    scenario = tmp_path / "gnss_straight.toml"
+    scenario.write_text('name = "gnss_straight"\nseed = 3\n[speed]\ncruise = 8.0\ninitial = 8.0\n'
+                        '[route]\nsegments = [ { straight = 60 } ]\n'
+                        '[gnss]\nreceiver = "dgps"\nrate_hz = 1.0\noutages = [[1.5, 3.5]]\n')  # fmt: skip
+    camp = tmp_path / "gnss.toml"
+    camp.write_text(f'name = "gnss"\nscenarios = ["{scenario}"]\nseeds = 1\nframes = 40\nsize = [320, 240]\n'
+                    f'[configurations]\ndefault = "default"\ngnss = "{REPO / "configs" / "gnss.toml"}"\n')  # fmt: skip
+    spec = load_campaign(camp)
+    records = drive_task(spec.drives[0], spec.configs, code_version(), "gnss", str(tmp_path / "drives"))
+    by = {r["config"]: r for r in records}
+    assert by["default"]["status"] == by["gnss"]["status"] == "ok", records
+    assert by["default"].get("outages") is None  # no GNSS: its columns stay null
+    g = by["gnss"]
+    assert g["outages"] == 1 and 10.0 < g["outage_distance_m"] < 25.0  # about 2 s at 8 m/s
+    assert 0.0 < g["vo_gnss_outage_end_m"] < 5.0 and 0.0 < g["vo_nhc_gnss_outage_end_m"] < 5.0
+    assert g["vo_nhc_gnss_outage_worst_pct"] == pytest.approx(100.0 * g["vo_nhc_gnss_outage_end_m"] / g["outage_distance_m"])
+    report = write_report(pa.Table.from_pylist(records, schema=record_schema()), tmp_path / "out", "gnss").read_text()
+    assert "## GNSS outages" in report and "| gnss_straight | clean | gnss | 1 | 1 |" in report
+    assert "| gnss_straight | clean | default | 1 | 1 |" not in report  # the configuration without GNSS has no row
