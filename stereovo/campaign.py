@@ -195,10 +195,11 @@ def _size(where: str, value: Any) -> Optional[tuple[int, int]]:
 
 
 def load_campaign(path: Path | str, seeds: Optional[int] = None, frames: Optional[int] = None,
-                  size: Optional[tuple[int, int]] = None, profiles: Optional[list[str]] = None) -> CampaignSpec:
+                  size: Optional[tuple[int, int]] = None, profiles: Optional[list[str]] = None,
+                  scenarios: Optional[list[str]] = None) -> CampaignSpec:
     """Read and check a campaign file, every scenario, configuration and profile included, before any
     drive is simulated. ``seeds``, ``frames``, ``size`` and ``profiles`` override the file's (a quick
-    look, or one profile of several)."""
+    look, or one profile of several); ``scenarios`` (names) keeps only those of the file's."""
     from sim.scenario import ScenarioError, load_scenario
 
     path = Path(path)
@@ -248,6 +249,11 @@ def load_campaign(path: Path | str, seeds: Optional[int] = None, frames: Optiona
     dup = {n for n in names if names.count(n) > len(seed_list) * len(profiles)}
     if dup:
         raise _err(path, f"two scenario files share the name(s) {sorted(dup)}")
+    if scenarios:
+        missing = sorted(set(scenarios) - set(names))
+        if missing:
+            raise _err(path, f"scenario(s) {missing} not in the campaign (it has: {', '.join(dict.fromkeys(names))})")
+        drives = [d for d in drives if d.scenario in set(scenarios)]
     return CampaignSpec(str(data.get("name", path.stem)), path, str(data.get("description", "")), drives, configs)
 
 

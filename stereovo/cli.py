@@ -196,6 +196,7 @@ def campaign(
     frames: Optional[int] = typer.Option(None, help="frames per drive, instead of the file's"),
     size: Optional[str] = typer.Option(None, metavar="WxH", help="image size, instead of the file's"),
     profile: Optional[list[str]] = typer.Option(None, "--profile", help="realism profile(s) to run, instead of the file's (repeatable)"),
+    scenario: Optional[list[str]] = typer.Option(None, "--scenario", help="only this scenario of the file's (by name; repeatable)"),
     keep_drives: bool = typer.Option(False, "--keep-drives", help="keep the simulated drives in OUT/drives (default: deleted after use)"),
     limit: Optional[int] = typer.Option(None, help="run at most this many drives now (the rest on a later run)"),
     memory_limit: str = typer.Option("3GiB", help="memory per local worker (Dask's format)"),
@@ -206,7 +207,7 @@ def campaign(
 
     wh = None if size is None else _parse_size(size)
     try:
-        spec = load_campaign(file, seeds=seeds, frames=frames, size=wh, profiles=profile or None)
+        spec = load_campaign(file, seeds=seeds, frames=frames, size=wh, profiles=profile or None, scenarios=scenario or None)
         s = run_campaign(spec, out, workers=workers, scheduler=scheduler, keep_drives=keep_drives, limit=limit,
                          memory_limit=memory_limit, console=console, progress=progress)  # fmt: skip
     except StereoVOError as exc:

@@ -52,6 +52,9 @@ def test_the_campaign_file_is_checked_before_any_drive(tmp_path):
     assert {d.profile for d in load_campaign(both, profiles=["kitti"]).drives} == {"kitti"}
     with pytest.raises(StereoVOError, match="realism profile.*'foggy'.*unknown to the simulator"):
         load_campaign(both, profiles=["foggy"])
+    assert {d.scenario for d in load_campaign(tiny_campaign(tmp_path), scenarios=["turn_90"]).drives} == {"turn_90"}
+    with pytest.raises(StereoVOError, match=r"scenario\(s\) \['u_turn'\] not in the campaign \(it has: turn_90, straight_200m\)"):
+        load_campaign(tiny_campaign(tmp_path), scenarios=["u_turn"])
     with pytest.raises(StereoVOError, match="unknown keys.*'sedes'"):
         load_campaign(tiny_campaign(tmp_path, extra="sedes = 3\n"))
     with pytest.raises(StereoVOError, match="realism profile.*'foggy'.*unknown to the simulator"):
