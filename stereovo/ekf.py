@@ -175,7 +175,7 @@ class ErrorStateEKF:
     def feedback(self, nominal: NominalState) -> NominalState:
         """Closed loop: the estimated errors correct the nominal states, then x is reset to zero."""
         x = self.kf.x[:, 0]
-        if not np.any(x):
+        if not x.any():
             return nominal
         corrected = NominalState(
             r_e=nominal.r_e + x[POS],

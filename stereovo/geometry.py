@@ -1,14 +1,13 @@
 """Rotation and rigid-transform helpers shared by the estimator, the reference and the evaluation.
 
 Eq. 1's rotation has one implementation, :func:`euler_rotation` (hand-written, batched, with its
-derivatives for the Gauss-Newton fit); scipy's Rotation is its inverse here (:func:`R_to_euler`)
-and its oracle in the tests.
+derivatives for the Gauss-Newton fit), read back by :func:`R_to_euler`; scipy's Rotation is the
+oracle of both in the tests.
 """
 
 from __future__ import annotations
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 
 def euler_rotation(angles: np.ndarray, derivatives: bool = False):
@@ -49,9 +48,18 @@ def euler_rotation(angles: np.ndarray, derivatives: bool = False):
 
 
 def R_to_euler(R: np.ndarray) -> np.ndarray:
-    """Inverse of :func:`euler_rotation`: (alpha, beta, gamma) with beta in (-pi/2, pi/2)."""
-    # scipy's intrinsic "XYZ" composes Rx(a) Ry(b) Rz(g), which is exactly eq. 1.
-    return Rotation.from_matrix(R).as_euler("XYZ")
+    """Inverse of :func:`euler_rotation`: (alpha, beta, gamma) with beta in [-pi/2, pi/2].
+
+    Read off the entries :func:`euler_rotation` writes: R[0, 2] = sin(beta), R[0, :2] = cos(beta)
+    (cos gamma, -sin gamma), R[1:, 2] = cos(beta) (-sin alpha, cos alpha). The same angles as scipy's
+    ``from_matrix(R).as_euler("XYZ")`` (intrinsic X, Y', Z'', eq. 1; tests/test_mechanisation.py
+    compares them) at a tenth of its cost: it runs for every epoch of every synthetic drive and
+    every reference increment. Away from beta = +-pi/2 (a relative motion is far from it)."""
+    R = np.asarray(R, dtype=float)
+    beta = np.arctan2(R[..., 0, 2], np.hypot(R[..., 0, 0], R[..., 0, 1]))
+    alpha = np.arctan2(-R[..., 1, 2], R[..., 2, 2])
+    gamma = np.arctan2(-R[..., 0, 1], R[..., 0, 0])
+    return np.stack([alpha, beta, gamma], axis=-1)
 
 
 def skew(v: np.ndarray) -> np.ndarray:

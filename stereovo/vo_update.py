@@ -22,12 +22,12 @@ def check_motion(m: Motion) -> None:
     """Reject a motion the filter cannot use, naming its frame."""
     where = f"frame {m.index} (t={m.t})"
     angles, T = np.asarray(m.angles, dtype=float), np.asarray(m.T, dtype=float)
-    if angles.shape != (3,) or T.shape != (3,) or not (np.all(np.isfinite(angles)) and np.all(np.isfinite(T))):
+    if angles.shape != (3,) or T.shape != (3,) or not (np.isfinite(angles).all() and np.isfinite(T).all()):
         raise StereoVOError(f"{where}: motion angles {angles} / T {T} must be 3 finite numbers each")
     if m.R_pnp is None:
         raise StereoVOError(f"{where}: an OK motion must carry R_pnp (6x6)")
     R = np.asarray(m.R_pnp, dtype=float)
-    if R.shape != (6, 6) or not np.all(np.isfinite(R)):
+    if R.shape != (6, 6) or not np.isfinite(R).all():
         raise StereoVOError(f"{where}: R_pnp must be a finite 6x6 matrix, got shape {R.shape}")
     if float(np.abs(R - R.T).max()) > 1e-9 * float(np.abs(R).max()) or float(np.diag(R).min()) <= 0.0:
         raise StereoVOError(f"{where}: R_pnp must be symmetric with a positive diagonal")

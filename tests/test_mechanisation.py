@@ -49,6 +49,20 @@ def numerical_jacobian(f, x0: np.ndarray, h: float) -> np.ndarray:
     return np.column_stack(cols)
 
 
+def test_euler_angles_read_back_as_scipy_reads_them():
+    """geometry.R_to_euler against scipy's intrinsic "XYZ" (eq. 1), one rotation and a batch,
+    over the whole range of each angle (beta within (-pi/2, pi/2))."""
+    from stereovo.geometry import R_to_euler
+
+    rng = np.random.default_rng(3)
+    a = rng.uniform([-np.pi, -1.55, -np.pi], [np.pi, 1.55, np.pi], (500, 3))
+    R = euler_rotation(a)
+    assert np.allclose(R_to_euler(R), Rotation.from_matrix(R).as_euler("XYZ"), atol=1e-12)
+    assert np.allclose(R_to_euler(R[7]), a[7], atol=1e-12) and R_to_euler(R[7]).shape == (3,)
+    tiny = np.array([2e-4, -3e-3, 1e-5])  # an epoch's motion
+    assert np.allclose(R_to_euler(euler_rotation(tiny)), tiny, rtol=1e-12, atol=1e-17)
+
+
 def test_forward_motion_gives_positive_forward_velocity():
     # Camera 1 m ahead of camera 0 along its Z axis: eq. 1 gives T_z = -1, so v_c = -T/dt (docs/PAPER-NOTES.md note 1).
     T_w_c0 = np.eye(4)
