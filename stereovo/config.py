@@ -138,8 +138,8 @@ class FilterConfig:
     # the factor on R_pnp's sigmas that exact truth measures on the rendered long routes with the
     # kitti profile (NEES 16.9-18.4 against 6: 1.68-1.75); 1: all of the excess in the floor
     model_error_scale_cap: float = 1.7
-    # Beyond the paper, off by default (stereovo/vo_rate_bias.py): VO's angular-rate bias as three
-    # more error states, a constant with a slow random walk that the VO update sees beside the rate
+    # Beyond the paper, off by default (stereovo/vo_rate_bias.py): VO's angular-rate bias as more
+    # error states (one per axis of vo_rate_bias_axes), a constant with a slow random walk that the VO update sees beside the rate
     # (VO measures omega + b) and nothing else does, so that only an absolute measurement (GNSS)
     # makes it observable: through the heading it builds while fixes arrive, for the outages after.
     # On the real extracts VO's yaw rate runs 0.2-0.7 mrad/s off the gyro (results/kitti/vo_motion.md).

@@ -228,8 +228,8 @@ class ExtraStates:
 class AugmentedErrorStateEKF(ErrorStateEKF):
     """The paper's twelve error states and the ``blocks`` of :class:`ExtraStates` after them; a
     measurement with the paper's 12 columns sees none of them unless a block's :meth:`observe`
-    says so. Each feedback moves the blocks' nominal values (:meth:`feed_extra`; the mount-yaw
-    filter of stereovo/mount_yaw.py keeps its own). Phi is ``a`` on them (1 for a random walk)."""
+    says so. Each feedback moves the blocks' nominal values (:meth:`feed_extra`). Phi is ``a`` on
+    them (1 for a random walk)."""
 
     def __init__(self, cfg: FilterConfig, blocks):
         self.cfg = cfg

@@ -244,7 +244,7 @@ class VONHCFilter:
     # --- the state at the start of a motion (a motion that bridges flagged frames) ---
     def _snapshot(self) -> tuple:
         return (self.r_e.copy(), self.R_c_e.copy(), self.v_c.copy(), self.omega_ec_c.copy(),
-                self.ekf.kf.x.copy(), self.ekf.kf.P.copy(), self.ekf.mount_yaw,
+                self.ekf.kf.x.copy(), self.ekf.kf.P.copy(),
                 self.direction_bias.state() if self.direction_bias is not None else None,
                 self.ekf.extra_values())  # fmt: skip
 
@@ -256,14 +256,12 @@ class VONHCFilter:
             t_i, snap = self._snapshots[i]
             if abs(t_i - t_start) <= tol:
                 if i < len(self._snapshots) - 1:
-                    r_e, R_c_e, v_c, w, x, P, mount, direction, extra = snap
+                    r_e, R_c_e, v_c, w, x, P, direction, extra = snap
                     self.r_e, self.R_c_e, self.v_c, self.omega_ec_c = r_e.copy(), R_c_e.copy(), v_c.copy(), w.copy()
                     self.ekf.kf.x, self.ekf.kf.P = x.copy(), P.copy()
-                    if mount is not None:
-                        self.ekf.mount_yaw = mount
                     if direction is not None:
                         self.direction_bias.restore(direction)
-                    self.ekf.restore_extra_values(extra)  # a rate bias, a receiver's error
+                    self.ekf.restore_extra_values(extra)  # a mount yaw, a rate bias, a receiver's error
                 self._snapshots = [self._snapshots[i]]  # older states are done, later ones superseded
                 return
 

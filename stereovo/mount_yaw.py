@@ -41,17 +41,18 @@ class MountYawEKF(AugmentedErrorStateEKF):
     """
 
     def __init__(self, cfg: FilterConfig, mount: MountYawConfig):
-        super().__init__(cfg, [ExtraStates([mount.sigma**2], [mount.q])])
+        delta = ExtraStates([mount.sigma**2], [mount.q])
+        delta.value = np.array([float(mount.value)])  # the nominal delta, which each feedback moves by d_delta
+        super().__init__(cfg, [delta])
         self.mount = mount
-        self.mount_yaw = float(mount.value)
+
+    @property
+    def mount_yaw(self) -> float:
+        return float(self.blocks[0].value[0])
 
     @property
     def mount_yaw_sigma(self) -> float:
         return float(np.sqrt(self.kf.P[MOUNT, MOUNT]))
-
-    def feed_extra(self, dx: np.ndarray) -> None:
-        """delta += d_delta."""
-        self.mount_yaw += float(dx[0])
 
 
 @dataclass
