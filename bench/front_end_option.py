@@ -38,7 +38,8 @@ TWINS = {"twin_2011_09_26_drive_0039": "twin of raw 0039", "twin_2011_09_26_driv
 
 #: option name -> (its title in the table, the [motion] key, its value when on)
 OPTIONS = {"regional_noise": ("regional noise weighting", "regional_noise", True),
-           "centre_rotation": ("rotation from the centre-weighted fit", "rotation_from", "centre")}  # fmt: skip
+           "centre_rotation": ("rotation from the centre-weighted fit", "rotation_from", "centre"),
+           "tracking_weighting": ("tracking-chain pixel noise as the fit's weight", "weighting", "tracking")}  # fmt: skip
 
 
 def config(option: str, on: bool) -> Config:

@@ -66,7 +66,7 @@ class MotionConfig:
     # stereo triangulation error propagated through the motion (motion.triangulation_whitening).
     # It makes R_pnp consistent with the real error (tests/test_motion.py) and, on the eight short
     # simulated scenarios, cut VO's relative horizontal error by 13 % (geometric mean).
-    weighting: Literal["triangulation", "identity"] = "triangulation"
+    weighting: Literal["triangulation", "identity", "tracking"] = "triangulation"
     # observation rows per point (motion.py's docstring): "left" (default) (uL, vL, uR), immune to a
     # rectification's residual vertical disparity; "separate" the paper's (uL, vL, uR, vR), which
     # turns that residual into rotation-rate biases (-1.9 to -2.3 mrad/s of pitch on the KITTI raw
@@ -100,6 +100,9 @@ class MotionConfig:
     # those at the borders), translation re-fit with that rotation held and the default weights, R_pnp
     # eq. 4 at the result (motion.centre_rotation says why not the two-step estimator's own)
     rotation_from: Literal["joint", "centre"] = "joint"
+    # R_pnp: "eq4" (default) sigma^2 (H^T P H)^-1, every point's pixels equally noisy; "sandwich"
+    # the heteroscedasticity-consistent covariance of the same fit (motion.sandwich_covariance)
+    covariance: Literal["eq4", "sandwich"] = "eq4"
     centre_weight_floor: float = 0.05  # libviso2's
 
 

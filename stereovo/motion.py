@@ -96,14 +96,29 @@ def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarra
     return params, H, L
 
 
-def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig,
-                            stereo_rows: str = "separate") -> np.ndarray:
-    """Whitening W (n, r, r) for current observations whose 3D points come from noisy stereo.
+def tracking_chain(stereo_rows: str) -> tuple[np.ndarray, np.ndarray]:
+    """The pixel-error covariances the tracker's passes make (stereovo/tracking.py; ``weighting =
+    "tracking"``): S_prev over the previous (uL, vL, uR), S_cur over the current rows, unit variance.
 
-    With equal pixel noise on the previous (uL, vL, uR) and the current rows (``stereo_rows``), the
-    predicted current pixels carry the triangulation error too: Sigma = s^2 (I + G G^T), with
-    G = d pred / d prev_obs = (d pi / d C_c) R (d C_p / d prev_obs). P = Sigma^-1 = W^T W (up to s^2).
+    The previous left pixel is where the point is defined (the corner found there, or where the last
+    temporal pass put it): no error of its own. The previous right pixel is the stereo match of that
+    spot (error m_p); the current left pixel the temporal pass's answer (t, both axes); the current
+    right pixel the stereo match of the spot at that answer, so it carries t as well as its own
+    match error m_c: uR_c - uR = t_u + m_c,u, vR_c - vR = t_v + m_c,v. Each pass equally noisy:
+    S_prev = diag(0, 0, 1), S_cur[uL, uR] = [[1, 1], [1, 2]]. The independent model (the default
+    ``"triangulation"``) counts the temporal motion twice, once per image of the pair, where the
+    tracker measures it once; the final fit's uL and uR residuals are correlated by +0.56 to +0.66
+    on the real KITTI extracts (bench/pixel_noise.py), where that model predicts none.
     """
+    S_prev = np.diag([0.0, 0.0, 1.0])
+    full = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [1.0, 0.0, 2.0, 0.0], [0.0, 1.0, 0.0, 2.0]])
+    rows = STEREO_ROWS[stereo_rows]
+    return S_prev, full[np.ix_(rows, rows)]
+
+
+def prediction_jacobian(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig, stereo_rows: str = "separate") -> np.ndarray:
+    """G (n, r, 3) = d pred / d prev_obs = (d pi / d C_c) R (d C_p / d prev_obs): how the previous
+    (uL, vL, uR) move the predicted current rows (``stereo_rows``) through the triangulated point."""
     uL, uR = prev_obs[:, 0], prev_obs[:, 2]
     b, fx, fy = rig.baseline, rig.fx, rig.fy
     d = uL - uR
@@ -119,9 +134,26 @@ def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: Stere
     J_tri[:, 2, 2] = Z / d
     R = euler_rotation(params[:3])
     dP = rig.projection_jacobian(X_p @ R.T + params[3:])
-    rows = STEREO_ROWS[stereo_rows]
-    G = dP[:, rows] @ R @ J_tri
-    Sigma = np.eye(len(rows)) + G @ np.swapaxes(G, 1, 2)
+    return dP[:, STEREO_ROWS[stereo_rows]] @ R @ J_tri
+
+
+def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig, stereo_rows: str = "separate",
+                            noise: tuple[np.ndarray, np.ndarray] | None = None, G: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+    """Whitening W (n, r, r) for current observations whose 3D points come from noisy stereo.
+
+    The predicted current pixels carry the previous pair's triangulation error: Sigma = s^2 (S_cur
+    + G S_prev G^T), G of :func:`prediction_jacobian` (computed here unless given), S_prev the
+    covariance of the previous (uL, vL, uR) and S_cur of the current rows (``stereo_rows``).
+    ``noise = None``: every pixel independent and equally noisy (S_prev = S_cur = I); or ``noise =
+    (S_prev, S_cur)``, e.g. :func:`tracking_chain`'s. P = Sigma^-1 = W^T W
+    (up to s^2).
+    """
+    G = prediction_jacobian(params, prev_obs, rig, stereo_rows) if G is None else G
+    if noise is None:
+        Sigma = np.eye(G.shape[1]) + G @ np.swapaxes(G, 1, 2)
+    else:
+        S_prev, S_cur = noise
+        Sigma = S_cur + G @ S_prev @ np.swapaxes(G, 1, 2)
     # W = L^-1 with Sigma = L L^T gives W^T W = Sigma^-1
     return np.linalg.inv(np.linalg.cholesky(Sigma))
 
@@ -161,12 +193,29 @@ def pnp_covariance(H: np.ndarray, sigma2: float) -> np.ndarray:
     return sigma2 * np.linalg.inv(H.T @ H)
 
 
+def sandwich_covariance(H: np.ndarray, L: np.ndarray, r: int, truncation: float = 1.0) -> np.ndarray:
+    """The motion's covariance without eq. 4's assumption that every point's pixels are equally
+    noisy (``MotionConfig.covariance = "sandwich"``): White's heteroscedasticity-consistent
+    estimator with the points as the independent units,
+    (H^T H)^-1 [sum_i (H_i^T L_i)(H_i^T L_i)^T] (H^T H)^-1 * n / (n - 6),
+    for the whitened H (n*r, 6) and L (n*r) of the final fit, r rows per point. ``truncation``
+    undoes the inlier test's cut of the residuals' tails (as eq. 4's sigma^2 is undone). Where the
+    points that decide the motion (large flow, near, at the borders) are the noisier ones, eq. 4
+    calls the motion more certain than it is."""
+    g = np.einsum("nrk,nr->nk", H.reshape(-1, r, 6), L.reshape(-1, r))
+    B = np.linalg.inv(H.T @ H)
+    n = len(g)
+    return truncation * n / max(n - 6, 1) * B @ (g.T @ g) @ B
+
+
 @dataclass
 class MotionEstimate:
     params: np.ndarray
     R_pnp: np.ndarray
     inliers: np.ndarray  # boolean mask over the input points
-    residual_rms: float
+    residual_rms: float  # of the whitened residuals
+    residuals: np.ndarray | None = None  # (inliers, r) obs - pred in pixels, the fit's rows
+    G: np.ndarray | None = None  # (inliers, r, 3) d pred / d previous (uL, vL, uR) (prediction_jacobian)
 
 
 class MotionEstimator:
@@ -237,10 +286,13 @@ class MotionEstimator:
                 break
             inl = new
         W = None
-        if c.weighting == "triangulation" and prev_obs is not None:
-            W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows)
-        elif c.weighting not in ("identity", "triangulation"):
-            raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity or triangulation)")
+        G = None
+        if c.weighting in ("triangulation", "tracking") and prev_obs is not None:
+            G = prediction_jacobian(params, prev_obs[inl], self.rig, c.stereo_rows)
+            noise = tracking_chain(c.stereo_rows) if c.weighting == "tracking" else None
+            W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows, noise, G)
+        elif c.weighting not in ("identity", "triangulation", "tracking"):
+            raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity, triangulation or tracking)")
         if row_sigmas is not None:  # W D^-1: (W D^-1)^T (W D^-1) = (D Sigma D)^-1
             D_inv = 1.0 / np.asarray(row_sigmas, float)[inl]
             W = D_inv[:, None, :] * (np.eye(len(rows)) if W is None else W)
@@ -258,7 +310,12 @@ class MotionEstimator:
         h = 0.5 * (threshold / max(sigma_robust, 1e-12)) ** 2
         sigma2 /= 1.0 - h * np.exp(-h) / max(-np.expm1(-h), 1e-12)
         R_pnp = pnp_covariance(H, sigma2)
-        return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))))
+        if c.covariance == "sandwich":
+            R_pnp = sandwich_covariance(H, L, len(rows), sigma2 * dof / max(float(L @ L), 1e-300))
+        elif c.covariance != "eq4":
+            raise ValueError(f"unknown motion.covariance {c.covariance!r} (eq4 or sandwich)")
+        pred, _ = predict(params, X_p[inl], self.rig, jacobian=False, rows=rows)
+        return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))), obs[inl] - pred, G)
 
 
 def motion_from_estimate(index: int, t: float, dt: float, est: MotionEstimate | str, tracks: int) -> Motion:

@@ -271,7 +271,7 @@ def test_config_reads_filter_and_nhc_sections_from_toml(tmp_path):
         ("[motion]\nransac_iterations = -5", r"\[motion\] ransac_iterations must be at least 1, got -5"),
         ("[motion]\nransac_iterations = 0", r"\[motion\] ransac_iterations must be at least 1, got 0"),
         ("[motion]\nransac_iterations = 50.7", r"\[motion\] ransac_iterations must be a whole number, got 50.7"),
-        ('[motion]\nweighting = "identiy"', r"\[motion\] weighting must be 'triangulation' or 'identity', got 'identiy'"),
+        ('[motion]\nweighting = "identiy"', r"\[motion\] weighting must be 'triangulation' or 'identity' or 'tracking', got 'identiy'"),
         ("[motion]\nweighting = 1", r"\[motion\] weighting must be a string"),
         ('[filter]\norder = "sideways"', r"\[filter\] order must be 'update_first' or 'mechanise_first'"),
         ("[filter]\nq_velocity = nan", r"\[filter\] q_velocity must be a finite number, got nan"),
