@@ -277,8 +277,9 @@ def save_motions(path: Path, motions: list[Motion]) -> None:
 def load_motions(path: Path) -> list[Motion]:
     """The motion stream :func:`save_motions` wrote; a StereoVOError naming the file if it cannot be read."""
     try:
-        z = np.load(path, allow_pickle=False)
-        offset = z["disparity_offset"] if "disparity_offset" in z.files else np.zeros(len(z["index"]))  # older files
+        with np.load(path, allow_pickle=False) as npz:  # each npz[key] reads and inflates its array again: once
+            z = {key: npz[key] for key in npz.files}
+        offset = z["disparity_offset"] if "disparity_offset" in z else np.zeros(len(z["index"]))  # older files
         return [
             Motion(int(z["index"][i]), float(z["t"][i]), float(z["dt"][i]), z["angles"][i].copy(), z["T"][i].copy(),
                    None if np.isnan(z["R_pnp"][i]).any() else z["R_pnp"][i].copy(), int(z["inliers"][i]),
