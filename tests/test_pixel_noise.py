@@ -6,6 +6,8 @@ and show no chain where there is none."""
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 import pytest
 from scipy import stats
@@ -48,6 +50,7 @@ def epoch(rng: np.random.Generator, chain: bool, A: float = 0.0):
     return RIG.triangulate(prev[:, :2], prev[:, 2]), cur, prev[:, :3]
 
 
+@functools.lru_cache(maxsize=None)
 def run(weighting: str, chain: bool, trials: int = 250, seed: int = 3, A: float = 0.0):
     """Motion errors (trials, 6), NEES under R_pnp, and the residual moments of the fits."""
     rng = np.random.default_rng(seed)
@@ -122,3 +125,31 @@ def test_the_chain_shares_the_temporal_error_and_is_positive_definite():
         S_prev, S_cur = tracking_chain(rows)
         assert S_cur.shape == (r, r) and np.all(np.linalg.eigvalsh(S_cur) > 0)
         assert S_cur[0, 2] == 1.0 and S_cur[2, 2] == 2.0 and S_prev[2, 2] == 1.0 and S_prev[0, 0] == 0.0
+
+
+def heteroscedastic_run(covariance: str, trials: int = 200, seed: int = 7) -> np.ndarray:
+    """NEES of motions from points whose pixel noise grows toward the camera (0.05 px at 60 m, 0.28
+    px at 4 m), where the near points are the ones that decide the translation."""
+    rng = np.random.default_rng(seed)
+    est = MotionEstimator(RIG, MotionConfig(weighting="triangulation", covariance=covariance))
+    nees = []
+    for _ in range(trials):
+        X = street(rng)
+        s = (0.03 + 1.0 / X[:, 2])[:, None]
+        prev = predict(np.zeros(6), X, RIG, jacobian=False)[0] + s * rng.normal(size=(len(X), 4))
+        cur = predict(P_TRUE, X, RIG, jacobian=False)[0] + s * rng.normal(size=(len(X), 4))
+        e = est.estimate(RIG.triangulate(prev[:, :2], prev[:, 2]), cur, prev_obs=prev[:, :3])
+        d = e.params - P_TRUE
+        nees.append(float(d @ np.linalg.solve(e.R_pnp, d)))
+    return np.array(nees)
+
+
+def test_sandwich_covariance_takes_most_of_eq4s_overconfidence_where_the_decisive_points_are_noisy():
+    """``[motion] covariance = "sandwich"``: eq. 4 (its mutant: one noise for every point) puts the
+    mean NEES far above the chi-square 99 % band (22 here); the sandwich removes at least two thirds
+    of that excess over 6. Neither is in the band: with equal noise on every point eq. 4 gives 7.1
+    and the sandwich 8.2 on these streets (a known small-sample excess of the estimator)."""
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 6 * 200) / 200
+    eq4, sandwich = heteroscedastic_run("eq4").mean(), heteroscedastic_run("sandwich").mean()
+    assert eq4 > hi
+    assert sandwich - 6.0 < (eq4 - 6.0) / 3.0
