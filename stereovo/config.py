@@ -65,7 +65,11 @@ class MotionConfig:
     # point's current pixels weighted by the inverse of their covariance including the previous
     # stereo triangulation error propagated through the motion (motion.triangulation_whitening).
     # It makes R_pnp consistent with the real error (tests/test_motion.py) and, on the eight short
-    # simulated scenarios, cut VO's relative horizontal error by 13 % (geometric mean).
+    # simulated scenarios, cut VO's relative horizontal error by 13 % (geometric mean). "tracking"
+    # (beyond the paper, off): the same with the pixel-error covariance the tracker's passes make
+    # (motion.tracking_chain: the current right pixel shares the temporal pass's error); VO+NHC
+    # 0.75-0.79 of this default's on the KITTI-like long routes, 0.39-0.77 on the clean ones, 0.97-1.00
+    # on the real extracts (README, "Tracking weighting")
     weighting: Literal["triangulation", "identity", "tracking"] = "triangulation"
     # observation rows per point (motion.py's docstring): "left" (default) (uL, vL, uR), immune to a
     # rectification's residual vertical disparity; "separate" the paper's (uL, vL, uR, vR), which

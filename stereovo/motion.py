@@ -108,7 +108,9 @@ def tracking_chain(stereo_rows: str) -> tuple[np.ndarray, np.ndarray]:
     S_prev = diag(0, 0, 1), S_cur[uL, uR] = [[1, 1], [1, 2]]. The independent model (the default
     ``"triangulation"``) counts the temporal motion twice, once per image of the pair, where the
     tracker measures it once; the final fit's uL and uR residuals are correlated by +0.56 to +0.66
-    on the real KITTI extracts (bench/pixel_noise.py), where that model predicts none.
+    on the real KITTI extracts, as this chain predicts for the same points (+0.60 to +0.68) and the
+    independent model does not (+0.10 to +0.27, through the triangulation alone;
+    results/kitti/pixel_noise.md).
     """
     S_prev = np.diag([0.0, 0.0, 1.0])
     full = np.array([[1.0, 0.0, 1.0, 0.0], [0.0, 1.0, 0.0, 1.0], [1.0, 0.0, 2.0, 0.0], [0.0, 1.0, 0.0, 2.0]])

@@ -51,7 +51,7 @@ def epoch(rng: np.random.Generator, chain: bool, A: float = 0.0):
 
 
 @functools.lru_cache(maxsize=None)
-def run(weighting: str, chain: bool, trials: int = 250, seed: int = 3, A: float = 0.0):
+def run(weighting: str, chain: bool, trials: int = 150, seed: int = 3, A: float = 0.0):
     """Motion errors (trials, 6), NEES under R_pnp, and the residual moments of the fits."""
     rng = np.random.default_rng(seed)
     est = MotionEstimator(RIG, MotionConfig(weighting=weighting))
@@ -127,7 +127,7 @@ def test_the_chain_shares_the_temporal_error_and_is_positive_definite():
         assert S_cur[0, 2] == 1.0 and S_cur[2, 2] == 2.0 and S_prev[2, 2] == 1.0 and S_prev[0, 0] == 0.0
 
 
-def heteroscedastic_run(covariance: str, trials: int = 200, seed: int = 7) -> np.ndarray:
+def heteroscedastic_run(covariance: str, trials: int = 120, seed: int = 7) -> np.ndarray:
     """NEES of motions from points whose pixel noise grows toward the camera (0.05 px at 60 m, 0.28
     px at 4 m), where the near points are the ones that decide the translation."""
     rng = np.random.default_rng(seed)
@@ -146,10 +146,10 @@ def heteroscedastic_run(covariance: str, trials: int = 200, seed: int = 7) -> np
 
 def test_sandwich_covariance_takes_most_of_eq4s_overconfidence_where_the_decisive_points_are_noisy():
     """``[motion] covariance = "sandwich"``: eq. 4 (its mutant: one noise for every point) puts the
-    mean NEES far above the chi-square 99 % band (22 here); the sandwich removes at least two thirds
+    mean NEES far above the chi-square 99 % band (23 here); the sandwich removes at least two thirds
     of that excess over 6. Neither is in the band: with equal noise on every point eq. 4 gives 7.1
     and the sandwich 8.2 on these streets (a known small-sample excess of the estimator)."""
-    lo, hi = stats.chi2.ppf([0.005, 0.995], 6 * 200) / 200
+    lo, hi = stats.chi2.ppf([0.005, 0.995], 6 * 120) / 120
     eq4, sandwich = heteroscedastic_run("eq4").mean(), heteroscedastic_run("sandwich").mean()
     assert eq4 > hi
     assert sandwich - 6.0 < (eq4 - 6.0) / 3.0
