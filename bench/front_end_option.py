@@ -1,6 +1,8 @@
 """A front-end option off (the default) and on, on the real KITTI extracts, their rendered twins and
-the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.py) or
-``--option centre_rotation`` (``[motion] rotation_from = "centre"``, stereovo/motion.py).
+the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.py),
+``--option centre_rotation`` (``[motion] rotation_from = "centre"``, stereovo/motion.py),
+``--option tracking_weighting`` (``[motion] weighting = "tracking"``) or ``--option tracking_sandwich``
+(that and ``covariance = "sandwich"``).
 
 Per drive, VO and VO+NHC horizontal RMS / distance with the option off and on, and VO+NHC with
 ``[direction_bias] estimate`` beside them; on the real extracts against both references (the
@@ -36,16 +38,19 @@ TWINS = {"twin_2011_09_26_drive_0039": "twin of raw 0039", "twin_2011_09_26_driv
          "twin_odometry_00": "twin of odometry 00"}  # fmt: skip
 
 
-#: option name -> (its title in the table, the [motion] key, its value when on)
-OPTIONS = {"regional_noise": ("regional noise weighting", "regional_noise", True),
-           "centre_rotation": ("rotation from the centre-weighted fit", "rotation_from", "centre"),
-           "tracking_weighting": ("tracking-chain pixel noise as the fit's weight", "weighting", "tracking")}  # fmt: skip
+#: option name -> (its title in the table, the [motion] keys and their values when on)
+OPTIONS = {"regional_noise": ("regional noise weighting", {"regional_noise": True}),
+           "centre_rotation": ("rotation from the centre-weighted fit", {"rotation_from": "centre"}),
+           "tracking_weighting": ("tracking-chain pixel noise as the fit's weight", {"weighting": "tracking"}),
+           "tracking_sandwich": ("tracking-chain weight with the sandwich covariance",
+                                 {"weighting": "tracking", "covariance": "sandwich"})}  # fmt: skip
 
 
 def config(option: str, on: bool) -> Config:
     cfg = Config()
     if on:
-        setattr(cfg.motion, OPTIONS[option][1], OPTIONS[option][2])
+        for key, value in OPTIONS[option][1].items():
+            setattr(cfg.motion, key, value)
     return cfg
 
 

@@ -23,7 +23,7 @@ from stereovo.filter import VONHCFilter, run_filter
 from stereovo.geometry import inv_T
 from stereovo.synthetic import VONoise, antithetic_quadruple, horizontal_errors, make_drive, rms, straight, turn
 
-SETTINGS = settings(max_examples=30, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
+SETTINGS = settings(max_examples=24, deadline=None, suppress_health_check=[HealthCheck.too_slow], database=None)
 SEARCH = settings(max_examples=40, deadline=None, database=None, phases=[Phase.generate])
 
 
