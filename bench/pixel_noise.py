@@ -19,43 +19,42 @@ Writes results/kitti/pixel_noise.md and pixel_noise.json.
 from __future__ import annotations
 
 from pathlib import Path
+from unittest import mock
 
 import numpy as np
 
 from bench.extracts import REPO, argument_parser, extract_paths, write_results
+from bench.front_end_option import TWINS
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
-from stereovo.datasets.base import ImageError, stream
 from stereovo.diagnostics import NEES_BAND_6DOF, motion_errors
 from stereovo.io import load_motions
-from stereovo.odometry import StereoOdometry
+from stereovo.motion import MotionEstimator
+from stereovo.pipeline import run_vo
 from stereovo.pixel_noise import ResidualMoments
 from stereovo.simulated import complete_drive
 
-TWINS = {"twin_2011_09_26_drive_0039": "twin of raw 0039", "twin_2011_09_26_drive_0005": "twin of raw 0005",
-         "twin_odometry_00": "twin of odometry 00"}  # fmt: skip
 ROUTES = ("residential_1", "residential_2", "residential_3")
 
 
 def run(path: Path, weighting: str) -> tuple[list, ResidualMoments, np.ndarray]:
-    """VO over a drive with the weighting; the residual moments of its fits and the reference's poses."""
+    """VO over a drive with the weighting (:func:`stereovo.pipeline.run_vo`, every fit's inliers
+    recorded on the way); the residual moments of its fits and the reference's poses."""
     cfg = Config()
     cfg.motion.weighting = weighting
     ds = open_dataset(path)
-    vo = StereoOdometry(ds.rig, cfg)
-    seen = ResidualMoments(cfg.motion.stereo_rows)
-    estimate = vo.estimator.estimate
+    seen = ResidualMoments()
+    estimate = MotionEstimator.estimate
 
-    def recording(*args, **kwargs):
-        est = estimate(*args, **kwargs)
+    def recording(self, X_p, obs, init=None, prev_obs=None, row_sigmas=None):
+        est = estimate(self, X_p, obs, init, prev_obs, row_sigmas)
         if not isinstance(est, str):
-            seen.add(est.residuals, est.G)
+            inl = est.inliers
+            seen.add_fit(est.params, X_p[inl], obs[inl], prev_obs[inl], self.rig)
         return est
 
-    vo.estimator.estimate = recording
-    motions = [vo.skip(it.frame, float(ds.timestamps[it.frame]), str(it)) if isinstance(it, ImageError) else vo.step(it)
-               for it in stream(ds)]  # fmt: skip
-    vo.finish()
+    with mock.patch.object(MotionEstimator, "estimate", recording):
+        motions, _ = run_vo(ds, cfg, progress=False)
     return motions, seen, ds.reference.T_enu_cam0
 
 
@@ -73,7 +72,7 @@ def drive_entry(path: Path, exact: bool) -> dict:
         (c, q), (c_i, q_i), (c_p, q_p) = seen.measured(), seen.independent(), seen.pure_chain()
         t2, a2, m2 = seen.variances()
         entry = {"corr_uL_uR": c, "var_ratio_uR_uL": q, "independent_predicts": [c_i, q_i], "pure_chain_predicts": [c_p, q_p],
-                 "sd_uL_px": float(np.sqrt(seen._mean(seen.rr)[0, 0])), "t_px": float(np.sqrt(max(t2, 0.0))),
+                 "sd_uL_px": float(np.sqrt(seen.mean_square()[0, 0])), "t_px": float(np.sqrt(max(t2, 0.0))),
                  "a_px": float(np.sqrt(max(a2, 0.0))), "m_px": float(np.sqrt(max(m2, 0.0)))}  # fmt: skip
         if exact:
             entry.update(nees_summary(motions, T_ref))

@@ -104,10 +104,10 @@ class MotionConfig:
     # those at the borders), translation re-fit with that rotation held and the default weights, R_pnp
     # eq. 4 at the result (motion.centre_rotation says why not the two-step estimator's own)
     rotation_from: Literal["joint", "centre"] = "joint"
+    centre_weight_floor: float = 0.05  # libviso2's
     # R_pnp: "eq4" (default) sigma^2 (H^T P H)^-1, every point's pixels equally noisy; "sandwich"
     # the heteroscedasticity-consistent covariance of the same fit (motion.sandwich_covariance)
     covariance: Literal["eq4", "sandwich"] = "eq4"
-    centre_weight_floor: float = 0.05  # libviso2's
 
 
 @dataclass
@@ -146,8 +146,8 @@ class FilterConfig:
     # kitti profile (NEES 16.9-18.4 against 6: 1.68-1.75); 1: all of the excess in the floor
     model_error_scale_cap: float = 1.7
     # Beyond the paper, off by default (stereovo/vo_rate_bias.py): VO's angular-rate bias as more
-    # error states (one per axis of vo_rate_bias_axes), a constant with a slow random walk that the VO update sees beside the rate
-    # (VO measures omega + b) and nothing else does, so that only an absolute measurement (GNSS)
+    # error states (one per axis of vo_rate_bias_axes), a constant with a slow random walk that the
+    # VO update sees beside the rate (VO measures omega + b) and nothing else does, so that only an absolute measurement (GNSS)
     # makes it observable: through the heading it builds while fixes arrive, for the outages after.
     # On the real extracts VO's yaw rate runs 0.2-0.7 mrad/s off the gyro (results/kitti/vo_motion.md).
     estimate_vo_rate_bias: bool = False

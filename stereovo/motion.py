@@ -140,17 +140,17 @@ def prediction_jacobian(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig
 
 
 def triangulation_whitening(params: np.ndarray, prev_obs: np.ndarray, rig: StereoRig, stereo_rows: str = "separate",
-                            noise: tuple[np.ndarray, np.ndarray] | None = None, G: np.ndarray | None = None) -> np.ndarray:  # fmt: skip
+                            noise: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:  # fmt: skip
     """Whitening W (n, r, r) for current observations whose 3D points come from noisy stereo.
 
     The predicted current pixels carry the previous pair's triangulation error: Sigma = s^2 (S_cur
-    + G S_prev G^T), G of :func:`prediction_jacobian` (computed here unless given), S_prev the
+    + G S_prev G^T), G of :func:`prediction_jacobian`, S_prev the
     covariance of the previous (uL, vL, uR) and S_cur of the current rows (``stereo_rows``).
     ``noise = None``: every pixel independent and equally noisy (S_prev = S_cur = I); or ``noise =
     (S_prev, S_cur)``, e.g. :func:`tracking_chain`'s. P = Sigma^-1 = W^T W
     (up to s^2).
     """
-    G = prediction_jacobian(params, prev_obs, rig, stereo_rows) if G is None else G
+    G = prediction_jacobian(params, prev_obs, rig, stereo_rows)
     if noise is None:
         Sigma = np.eye(G.shape[1]) + G @ np.swapaxes(G, 1, 2)
     else:
@@ -216,8 +216,6 @@ class MotionEstimate:
     R_pnp: np.ndarray
     inliers: np.ndarray  # boolean mask over the input points
     residual_rms: float  # of the whitened residuals
-    residuals: np.ndarray | None = None  # (inliers, r) obs - pred in pixels, the fit's rows
-    G: np.ndarray | None = None  # (inliers, r, 3) d pred / d previous (uL, vL, uR) (prediction_jacobian)
 
 
 class MotionEstimator:
@@ -288,11 +286,9 @@ class MotionEstimator:
                 break
             inl = new
         W = None
-        G = None
         if c.weighting in ("triangulation", "tracking") and prev_obs is not None:
-            G = prediction_jacobian(params, prev_obs[inl], self.rig, c.stereo_rows)
             noise = tracking_chain(c.stereo_rows) if c.weighting == "tracking" else None
-            W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows, noise, G)
+            W = triangulation_whitening(params, prev_obs[inl], self.rig, c.stereo_rows, noise)
         elif c.weighting not in ("identity", "triangulation", "tracking"):
             raise ValueError(f"unknown motion.weighting {c.weighting!r} (identity, triangulation or tracking)")
         if row_sigmas is not None:  # W D^-1: (W D^-1)^T (W D^-1) = (D Sigma D)^-1
@@ -308,16 +304,15 @@ class MotionEstimator:
         # residual variance (unit weight) scales eq. 4; the inlier test cut the residuals' tails off
         # at k = threshold / sigma (a radius in each image's 2-D error), so their mean square is
         # 1 - (k^2/2) e^(-k^2/2) / (1 - e^(-k^2/2)) of sigma^2 (truncated 2-D Gaussian): undone here
-        sigma2 = float(L @ L) / dof
         h = 0.5 * (threshold / max(sigma_robust, 1e-12)) ** 2
-        sigma2 /= 1.0 - h * np.exp(-h) / max(-np.expm1(-h), 1e-12)
-        R_pnp = pnp_covariance(H, sigma2)
-        if c.covariance == "sandwich":
-            R_pnp = sandwich_covariance(H, L, len(rows), sigma2 * dof / max(float(L @ L), 1e-300))
-        elif c.covariance != "eq4":
+        kept = 1.0 - h * np.exp(-h) / max(-np.expm1(-h), 1e-12)  # the truncated mean square's share
+        if c.covariance == "eq4":
+            R_pnp = pnp_covariance(H, float(L @ L) / dof / kept)
+        elif c.covariance == "sandwich":
+            R_pnp = sandwich_covariance(H, L, len(rows), 1.0 / kept)
+        else:
             raise ValueError(f"unknown motion.covariance {c.covariance!r} (eq4 or sandwich)")
-        pred, _ = predict(params, X_p[inl], self.rig, jacobian=False, rows=rows)
-        return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))), obs[inl] - pred, G)
+        return MotionEstimate(params, R_pnp, inl, float(np.sqrt(np.mean(L**2))))
 
 
 def motion_from_estimate(index: int, t: float, dt: float, est: MotionEstimate | str, tracks: int) -> Motion:

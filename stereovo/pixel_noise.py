@@ -24,28 +24,36 @@ from __future__ import annotations
 
 import numpy as np
 
-from stereovo.motion import STEREO_ROWS
+from stereovo.camera import StereoRig
+from stereovo.motion import STEREO_ROWS, predict, prediction_jacobian, tracking_chain
 
 
 class ResidualMoments:
     """A drive's mean second moments of the inlier residuals (uL, vL, uR) and of G."""
 
-    def __init__(self, stereo_rows: str = "left"):
-        self.idx = [STEREO_ROWS[stereo_rows].index(k) for k in (0, 1, 2)]  # uL, vL, uR among the fit's rows
+    def __init__(self):
         self.rr = np.zeros((3, 3))
         self.GG = np.zeros((3, 3))
         self.gg = np.zeros((3, 3))
         self.count = 0
 
     def add(self, residuals: np.ndarray, G: np.ndarray) -> None:
-        """One epoch's inlier residuals (n, r) (obs - pred, the fit's rows) and G (n, r, 3)
-        (:attr:`stereovo.motion.MotionEstimate.G`)."""
-        r = np.asarray(residuals, float)[:, self.idx]
-        G = np.asarray(G, float)[:, self.idx]
+        """One epoch's inlier residuals (n, 3) (obs - pred of uL, vL, uR) and G (n, 3, 3)."""
+        r, G = np.asarray(residuals, float), np.asarray(G, float)
         self.rr += r.T @ r
         self.GG += np.einsum("nij,nkj->ik", G, G)
         self.gg += G[:, :, 2].T @ G[:, :, 2]
         self.count += len(r)
+
+    def add_fit(self, params: np.ndarray, X_p: np.ndarray, obs: np.ndarray, prev_obs: np.ndarray, rig: StereoRig) -> None:
+        """:meth:`add` with the residuals and G of the motion ``params`` on an epoch's inliers: points
+        X_p observed as ``obs`` (n, 4: uL, vL, uR, vR), triangulated from ``prev_obs`` (n, 3)."""
+        pred, _ = predict(params, X_p, rig, jacobian=False, rows=STEREO_ROWS["left"])
+        self.add(np.asarray(obs)[:, :3] - pred, prediction_jacobian(params, prev_obs, rig, "left"))
+
+    def mean_square(self) -> np.ndarray:
+        """<r r^T> (3, 3) over uL, vL, uR."""
+        return self._mean(self.rr)
 
     def _mean(self, M: np.ndarray) -> np.ndarray:
         return M / max(self.count, 1)
@@ -64,8 +72,6 @@ class ResidualMoments:
 
     def pure_chain(self) -> tuple[float, float]:
         """The same as the weighting's chain (a = 0, m = t) predicts them."""
-        from stereovo.motion import tracking_chain
-
         S_prev, S_cur = tracking_chain("left")
         return self._corr_ratio(S_cur + S_prev[2, 2] * self._mean(self.gg))
 

@@ -14,8 +14,7 @@ from scipy import stats
 
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
-from stereovo.motion import MotionEstimator, predict
-from stereovo.motion import prediction_jacobian, tracking_chain
+from stereovo.motion import MotionEstimator, predict, prediction_jacobian, tracking_chain
 from stereovo.pixel_noise import ResidualMoments
 
 RIG = StereoRig(fx=721.5377, fy=721.5377, u0=609.56, v0=172.85, baseline=0.5372, width=1242, height=375)
@@ -55,12 +54,13 @@ def run(weighting: str, chain: bool, trials: int = 150, seed: int = 3, A: float 
     """Motion errors (trials, 6), NEES under R_pnp, and the residual moments of the fits."""
     rng = np.random.default_rng(seed)
     est = MotionEstimator(RIG, MotionConfig(weighting=weighting))
-    moments = ResidualMoments("left")
+    moments = ResidualMoments()
     errors, nees = [], []
     for _ in range(trials):
         X_p, cur, prev = epoch(rng, chain, A)
         e = est.estimate(X_p, cur, prev_obs=prev)
-        moments.add(e.residuals, e.G)
+        inl = e.inliers
+        moments.add_fit(e.params, X_p[inl], cur[inl], prev[inl], RIG)
         d = e.params - P_TRUE
         errors.append(d)
         nees.append(float(d @ np.linalg.solve(e.R_pnp, d)))
@@ -72,7 +72,7 @@ def test_the_moments_solve_for_the_chains_variances():
     absorbs, 15 % here)."""
     A = 0.08
     rng = np.random.default_rng(5)
-    moments = ResidualMoments("left")
+    moments = ResidualMoments()
     for _ in range(100):
         X_p, cur, prev = epoch(rng, True, A)
         pred = predict(P_TRUE, X_p, RIG, jacobian=False)[0][:, :3]
