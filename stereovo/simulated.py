@@ -13,7 +13,9 @@ estimator always runs anew: the suite judges the estimator as it is now.
 
 from __future__ import annotations
 
+import contextlib
 import csv
+import fcntl
 import hashlib
 import json
 import os
@@ -77,7 +79,22 @@ def simulated_drive(scenario: Path, root: Path | None = None, kitti_root: Path |
     if root is None and (realism is not None or size is not None):
         raise ValueError("simulated_drive: a realism profile or size of its own needs a root of its own")
     out = cache_root() / "drives" / f"{scenario.stem}-{drive_key(scenario)}" if root is None else Path(root)
-    return simulate(scenario, out, progress=progress, kitti_root=kitti_root, realism=realism, size=size)
+    with drive_lock(out):
+        return simulate(scenario, out, progress=progress, kitti_root=kitti_root, realism=realism, size=size)
+
+
+@contextlib.contextmanager
+def drive_lock(out: Path):
+    """Hold ``<out>.lock`` (an exclusive ``flock``) while the drive under ``out`` is simulated or
+    checked, so that processes sharing a cache (the test suite's workers, two benchmarks) render a
+    drive once: the second waits, then finds it finished. The kernel drops the lock with its process."""
+    out.parent.mkdir(parents=True, exist_ok=True)
+    with open(out.parent / f"{out.name}.lock", "a") as f:
+        fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
 
 
 # --- the scenario suite's scenarios ----------------------------------------------------------------

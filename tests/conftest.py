@@ -85,6 +85,33 @@ def scenario_run_of():
     return get
 
 
+def pytest_collection_modifyitems(config, items):
+    """pytest-xdist (``--dist loadgroup``, pyproject.toml): a test without an ``xdist_group`` of its
+    own is grouped by its file, so a file's module fixtures are built once, on one worker; the
+    scenario suite groups its tests by scenario (tests/test_scenarios.py), so the drives, the
+    suite's costliest setups, are spread over the workers."""
+    for item in items:
+        if item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.nodeid.split("::")[0]))
+
+
+def pytest_sessionfinish(session):
+    """On a pytest-xdist worker: hand this worker's scenario rows to the controller (next hook)."""
+    workeroutput = getattr(session.config, "workeroutput", None)
+    if workeroutput is not None:
+        import json
+
+        workeroutput["scenario_summary"] = json.dumps(SCENARIO_SUMMARY, default=float)
+
+
+@pytest.hookimpl(optionalhook=True)
+def pytest_testnodedown(node, error):
+    """On the controller of a pytest-xdist run: gather the workers' scenario rows."""
+    import json
+
+    SCENARIO_SUMMARY.update(json.loads(getattr(node, "workeroutput", {}).get("scenario_summary", "{}")))
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """The scenario suite's table (scenario x estimator x metric), and results/suite/summary.json."""
     if not SCENARIO_SUMMARY:

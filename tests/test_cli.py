@@ -767,6 +767,43 @@ def test_a_cached_drive_of_another_mujoco_is_left_aside_not_refused(tmp_path, mo
     assert simulated.drive_key(scenario) == new_key  # a key, not a draw
 
 
+def test_a_cached_drive_is_simulated_under_a_lock_others_wait_on(tmp_path, monkeypatch):
+    """Two processes sharing the cache (the suite's xdist workers, two benchmarks) must not render
+    into one drive folder at once: while one simulates, the drive's lock is held, so another's
+    ``flock`` on it would wait (here: fails at once with LOCK_NB), and it is free again after."""
+    pytest.importorskip("sim.gl", reason="the simulator needs MuJoCo")
+    import fcntl
+
+    import sim
+    from stereovo import simulated
+
+    monkeypatch.setenv("STEREOVO_CACHE", str(tmp_path))
+    scenario = SCENARIOS / "turn_90.toml"
+    out = tmp_path / "drives" / f"turn_90-{simulated.drive_key(scenario)}"
+    lock = out.parent / f"{out.name}.lock"
+
+    def try_lock():
+        with open(lock, "a") as f:
+            try:
+                fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                return False
+            fcntl.flock(f, fcntl.LOCK_UN)
+            return True
+
+    seen = []
+
+    def fake_simulate(scenario_path, root, **kw):
+        assert Path(root) == out
+        seen.append(try_lock())
+        return Path(root)
+
+    monkeypatch.setattr(sim, "simulate", fake_simulate)
+    assert simulated.simulated_drive(scenario) == out
+    assert seen == [False], "the drive was simulated without its lock held"
+    assert try_lock(), "the lock outlived the simulation"
+
+
 def test_bench_sim_renders_each_route_with_the_profile_and_size_asked_for(tmp_path, monkeypatch):
     """--realism / --size reach the simulator, and such drives go to folders of their own."""
     import stereovo.simulated

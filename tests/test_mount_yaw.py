@@ -350,6 +350,7 @@ def test_slow_epochs_leave_delta_alone_and_failed_epochs_coast():
 
 # ------------------------------------------------------------------------------ the rendered drive
 @pytest.mark.render
+@pytest.mark.xdist_group("scenario-misaligned_mount")  # the scenario suite's run of it, on its worker
 def test_rendered_misaligned_mount(scenario_run_of):
     """scenarios/misaligned_mount.toml (camera yawed 1 degree left, mount_rpy_deg = [0, 0, 1]):
     the estimate is within 0.2 degree of the truth, and with the option NHC no longer hurts.

@@ -30,7 +30,16 @@ pytestmark = pytest.mark.render
 
 SHORT = simulated.suite_scenarios(slow=False)
 LONG = simulated.suite_scenarios(slow=True)
-PARAMS = [pytest.param(p, id=p.stem) for p in SHORT] + [pytest.param(p, id=p.stem, marks=pytest.mark.slow) for p in LONG]
+
+def scenario_group(stem: str):
+    """The tests of one scenario run on one pytest-xdist worker, the scenarios spread over the
+    workers (tests/conftest.py: every other test is grouped by its file)."""
+    return pytest.mark.xdist_group(f"scenario-{stem}")
+
+
+PARAMS = [pytest.param(p, id=p.stem, marks=scenario_group(p.stem)) for p in SHORT] + [
+    pytest.param(p, id=p.stem, marks=[pytest.mark.slow, scenario_group(p.stem)]) for p in LONG
+]
 
 #: shortest straight segment the property is checked on (frames; 3 s at 10 Hz)
 MIN_SEGMENT = 30
@@ -98,6 +107,7 @@ def test_nhc_does_not_make_straight_segments_worse(scenario_run, request):
     assert not straight_violations(sr)
 
 
+@scenario_group("straight_200m")
 def test_mutation_flipped_nhc_breaks_the_straight_property(scenario_run_of, flipped_nhc_filter):
     """The property above can fail: with the NHC innovation's sign flipped it does, on a plain straight."""
 
