@@ -307,7 +307,7 @@ def record_schema():
     """The Parquet schema of a record: failed records hold nulls where an ok one holds numbers."""
     import pyarrow as pa
 
-    f64, i64, s = pa.float64(), pa.int64(), pa.string()
+    f64, i64, s, f64s = pa.float64(), pa.int64(), pa.string(), pa.list_(pa.float64())
     return pa.schema([
         ("record_id", s), ("campaign", s), ("drive_id", s), ("scenario", s), ("scenario_file", s), ("fingerprint", s),
         ("seed", i64), ("profile", s), ("frames_requested", i64), ("width", i64), ("height", i64),
@@ -318,9 +318,12 @@ def record_schema():
         ("vo_final_pct", f64), ("vo_nhc_final_pct", f64), ("ratio", f64),
         ("nhc_applied_fraction", f64), ("flagged_epochs", i64),
         # with [gnss] enabled (null otherwise): the drive's outages, and each GNSS estimator's
-        # horizontal error at their ends, RMS over them (stereovo/outages.py)
+        # horizontal error at their ends, RMS over them (stereovo/outages.py); then per outage, in
+        # the drive's order: duration, distance, turning, and each estimator's end error
         ("outages", i64), ("outage_distance_m", f64), ("vo_gnss_outage_end_m", f64),
         ("vo_nhc_gnss_outage_end_m", f64), ("vo_nhc_gnss_outage_worst_pct", f64),
+        ("outage_durations_s", f64s), ("outage_distances_m", f64s), ("outage_turning_deg", f64s),
+        ("vo_gnss_outage_ends_m", f64s), ("vo_nhc_gnss_outage_ends_m", f64s),
         ("sim_seconds", f64), ("vo_seconds", f64), ("filter_seconds", f64), ("task_seconds", f64), ("task_cpu_seconds", f64),
         ("worker", s), ("finished_utc", s),
     ])  # fmt: skip
@@ -451,8 +454,8 @@ def drive_task(drive: DriveSpec, configs: list[ConfigSpec], version: str, campai
 
 def outage_columns(result, ds) -> dict:
     """The record's GNSS columns: null without GNSS, else the outages' count and distance, the RMS
-    over them of VO+GNSS's and VO+NHC+GNSS's end errors, and VO+NHC+GNSS's worst end error in per
-    cent of its outage's distance."""
+    over them of VO+GNSS's and VO+NHC+GNSS's end errors, VO+NHC+GNSS's worst end error in per
+    cent of its outage's distance, and each outage's own figures (lists in the drive's order)."""
     import numpy as np
 
     from stereovo.gnss import VO_GNSS, VO_NHC_GNSS
@@ -467,10 +470,16 @@ def outage_columns(result, ds) -> dict:
     def rms(name: str) -> float:
         return float(np.sqrt(np.mean([r["estimators"][name]["error_end_m"] ** 2 for r in rows])))
 
+    def ends(name: str) -> list[float]:
+        return [r["estimators"][name]["error_end_m"] for r in rows]
+
     pct = [r["estimators"][VO_NHC_GNSS]["error_end_pct_of_distance"] for r in rows]
     return {"outages": len(rows), "outage_distance_m": float(sum(r["distance_m"] for r in rows)),
             "vo_gnss_outage_end_m": rms(VO_GNSS), "vo_nhc_gnss_outage_end_m": rms(VO_NHC_GNSS),
-            "vo_nhc_gnss_outage_worst_pct": max((p for p in pct if p is not None), default=None)}  # fmt: skip
+            "vo_nhc_gnss_outage_worst_pct": max((p for p in pct if p is not None), default=None),
+            "outage_durations_s": [r["duration_s"] for r in rows], "outage_distances_m": [r["distance_m"] for r in rows],
+            "outage_turning_deg": [r["turning_deg"] for r in rows],
+            "vo_gnss_outage_ends_m": ends(VO_GNSS), "vo_nhc_gnss_outage_ends_m": ends(VO_NHC_GNSS)}  # fmt: skip
 
 
 def simulate_drive(drive: DriveSpec, out: Path) -> Path:

@@ -141,7 +141,40 @@ def outage_lines(by_group: dict[Group, list[dict]]) -> list[str]:
         lines.append(f"| {g[0]} | {g[1]} | {g[2]} | {len(rs)} | {_median([r['outages'] for r in rs]):.0f} | "
                      f"{_median([r['vo_gnss_outage_end_m'] for r in rs]):.2f} | {_median([r['vo_nhc_gnss_outage_end_m'] for r in rs]):.2f} | "
                      f"{worst:.2f} | {pr.geometric_mean:.3f} | {ci} | **{verdict(pr)}** |")  # fmt: skip
-    return lines
+    return lines + per_outage_lines(with_outages)
+
+
+def per_outage_lines(with_outages: dict[Group, list[dict]]) -> list[str]:
+    """Per outage (the k-th of each drive; a scenario's outages are the same windows in every world):
+    its duration, distance and turning (medians over the drives), each GNSS estimator's end error
+    (median), VO+NHC+GNSS's in per cent of the distance (median and worst), and NHC's paired verdict
+    there. Records written before the per-outage columns existed have none: the table leaves them out."""
+    from stereovo.outages import STRAIGHT_MAX_TURN_DEG
+
+    lines = []
+    for g, rs in with_outages.items():
+        rs = [r for r in rs if r.get("vo_nhc_gnss_outage_ends_m")]
+        for k in range(max((len(r["vo_nhc_gnss_outage_ends_m"]) for r in rs), default=0)):
+            rk = [r for r in rs if len(r["vo_nhc_gnss_outage_ends_m"]) > k]
+            dist = [r["outage_distances_m"][k] for r in rk]
+            e_gnss, e_nhc = [r["vo_gnss_outage_ends_m"][k] for r in rk], [r["vo_nhc_gnss_outage_ends_m"][k] for r in rk]
+            pct = [100.0 * e / d for e, d in zip(e_nhc, dist) if d > 0]
+            turn = _median([r["outage_turning_deg"][k] for r in rk])
+            pr = paired_ratio(e_gnss, e_nhc)
+            ci = f"[{pr.ci_low:.3f}, {pr.ci_high:.3f}]" if math.isfinite(pr.ci_low) else "n/a"
+            lines.append(f"| {g[0]} | {g[1]} | {g[2]} | {k + 1} | {len(rk)} | {_median([r['outage_durations_s'][k] for r in rk]):.0f} | "
+                         f"{_median(dist):.0f} | {turn:.0f}{' (mostly straight)' if turn < STRAIGHT_MAX_TURN_DEG else ''} | "
+                         f"{_median(e_gnss):.2f} | {_median(e_nhc):.2f} | {_median(pct):.2f} / {max(pct, default=math.nan):.2f} | "
+                         f"{pr.geometric_mean:.3f} | {ci} | **{verdict(pr)}** |")  # fmt: skip
+    if not lines:
+        return []
+    return ["", "Per outage: the k-th outage of each drive, its duration, distance and turning (medians over the drives), "
+            "the end errors' medians, VO+NHC+GNSS's end error in per cent of the outage's distance (median / worst "
+            "drive), and NHC's paired verdict on that outage's end errors.", "",
+            "| scenario | profile | configuration | outage | drives | duration (s) | distance (m) | turning (deg) | "
+            "VO+GNSS median (m) | VO+NHC+GNSS median (m) | VO+NHC+GNSS end (% of distance, median / worst) | "
+            "VO+NHC+GNSS / VO+GNSS | 95 % CI | verdict |",
+            "| --- | --- | --- | ---: | ---: | ---: | ---: | --- | ---: | ---: | ---: | ---: | --- | --- |"] + lines  # fmt: skip
 
 
 def write_report(table, out: Path, name: str, description: str = "", planned: int | None = None) -> Path:

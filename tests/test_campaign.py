@@ -323,6 +323,13 @@ def test_a_gnss_drive_records_its_outages_and_the_report_judges_them(tmp_path):
     assert g["outages"] == 1 and 10.0 < g["outage_distance_m"] < 25.0  # about 2 s at 8 m/s
     assert 0.0 < g["vo_gnss_outage_end_m"] < 5.0 and 0.0 < g["vo_nhc_gnss_outage_end_m"] < 5.0
     assert g["vo_nhc_gnss_outage_worst_pct"] == pytest.approx(100.0 * g["vo_nhc_gnss_outage_end_m"] / g["outage_distance_m"])
+    # each outage's own figures: one outage, so its end errors are the RMS over the drive's outages
+    assert g["vo_gnss_outage_ends_m"] == pytest.approx([g["vo_gnss_outage_end_m"]])
+    assert g["vo_nhc_gnss_outage_ends_m"] == pytest.approx([g["vo_nhc_gnss_outage_end_m"]])
+    assert g["outage_distances_m"] == pytest.approx([g["outage_distance_m"]]) and 1.5 < g["outage_durations_s"][0] < 2.5
+    assert by["default"].get("vo_nhc_gnss_outage_ends_m") is None
     report = write_report(pa.Table.from_pylist(records, schema=record_schema()), tmp_path / "out", "gnss").read_text()
     assert "## GNSS outages" in report and "| gnss_straight | clean | gnss | 1 | 1 |" in report
+    end_pct = 100.0 * g["vo_nhc_gnss_outage_ends_m"][0] / g["outage_distances_m"][0]
+    assert f"(mostly straight) | {g['vo_gnss_outage_ends_m'][0]:.2f} | {g['vo_nhc_gnss_outage_ends_m'][0]:.2f} | {end_pct:.2f} / {end_pct:.2f} |" in report
     assert "| gnss_straight | clean | default | 1 | 1 |" not in report  # the configuration without GNSS has no row
