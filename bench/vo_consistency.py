@@ -1,7 +1,9 @@
 """Is VO's R_pnp the covariance of its motion errors, and where does its yaw-rate bias come from?
 
 1. On the long simulated routes (the motion streams ``stereovo bench --sim`` left in
-   runs/bench-sim/<route>/motions.npz, against the drives' exact truth): each epoch's motion error,
+   runs/bench-sim/<route><variant>/motions.npz, against the drives' exact truth in
+   drives/<route><variant>; the variants ``-kitti-1242x375`` and ``-clean-1242x375`` of ``--realism
+   kitti|clean --size 1242x375``, and ``""`` of the default 1384x1032 world): each epoch's motion error,
    its NEES under R_pnp (mean 6 if R_pnp is right), per parameter the RMS error over the mean sigma,
    and the mean error (bias) with its standard error.
 2. On synthetic streets (known points, exact projections, Gaussian pixel noise on every
@@ -12,7 +14,7 @@
 
 Writes results/vo_consistency.md.
 
-    python -m bench.vo_consistency [--drives-dir drives] [--runs runs/bench-sim] [--trials 3000]
+    python -m bench.vo_consistency [--drives-dir drives] [--runs runs/bench-sim] [--variant -kitti-1242x375 ...] [--trials 3000]
 """
 
 from __future__ import annotations
@@ -35,27 +37,36 @@ PARAMS = ["alpha", "beta", "gamma", "tx", "ty", "tz"]
 ROUTES = ["residential_1", "residential_2", "residential_3"]
 
 
-def route_rows(drives_dir: Path, runs_dir: Path) -> list[str]:
-    rows = []
-    for name in ROUTES:
-        drive = complete_drive(drives_dir / name)
-        motions_file = runs_dir / name / "motions.npz"
-        if drive is None or not motions_file.exists():
-            print(f"{name}: no drive under {drives_dir / name} or no {motions_file}; skipped")
-            continue
-        ds = open_dataset(drive)
-        z = motion_errors(load_motions(motions_file), ds.reference.T_enu_cam0)
-        e, s = z["errors"], z["sigmas"]
-        rms = np.sqrt(np.mean(e**2, axis=0))
-        ratio = rms / s.mean(axis=0)
-        bias, sem = e.mean(axis=0), e.std(axis=0) / np.sqrt(len(e))
-        print(f"{name}: {len(e)} epochs, NEES mean {z['nees'].mean():.1f}, RMS/sigma {np.round(ratio, 2)}")
-        rows.append(
-            f"| {name} | {len(e)} | {z['nees'].mean():.1f} | {np.median(z['nees']):.1f} | "
-            + " | ".join(f"{r:.2f}" for r in ratio)
-            + f" | {1e6 * bias[1]:+.1f} +- {1e6 * sem[1]:.1f} | {1e6 * bias[3]:+.0f} +- {1e6 * sem[3]:.0f} |"
-        )
-    return rows
+VARIANTS = ["-kitti-1242x375", "-clean-1242x375", ""]
+
+
+def route_rows(drives_dir: Path, runs_dir: Path, variants: list[str]) -> tuple[list[str], list[str]]:
+    """The table's rows, one per route and variant found, and one line per one not found (the
+    report says which were missing instead of printing a shorter table as if it were whole)."""
+    rows, missing = [], []
+    for variant in variants:
+        for name in ROUTES:
+            key = name + variant
+            drive = complete_drive(drives_dir / key)
+            motions_file = runs_dir / key / "motions.npz"
+            if drive is None or not motions_file.exists():
+                why = f"no finished drive under {drives_dir / key}" if drive is None else f"no {motions_file}"
+                print(f"{key}: {why}; skipped")
+                missing.append(f"- {key}: {why}")
+                continue
+            ds = open_dataset(drive)
+            z = motion_errors(load_motions(motions_file), ds.reference.T_enu_cam0)
+            e, s = z["errors"], z["sigmas"]
+            rms = np.sqrt(np.mean(e**2, axis=0))
+            ratio = rms / s.mean(axis=0)
+            bias, sem = e.mean(axis=0), e.std(axis=0) / np.sqrt(len(e))
+            print(f"{key}: {len(e)} epochs, NEES mean {z['nees'].mean():.1f}, RMS/sigma {np.round(ratio, 2)}")
+            rows.append(
+                f"| {key} | {len(e)} | {z['nees'].mean():.1f} | {np.median(z['nees']):.1f} | "
+                + " | ".join(f"{r:.2f}" for r in ratio)
+                + f" | {1e6 * bias[1]:+.1f} +- {1e6 * sem[1]:.1f} | {1e6 * bias[3]:+.0f} +- {1e6 * sem[3]:.0f} |"
+            )
+    return rows, missing
 
 
 def street(rng: np.random.Generator, n: int, asymmetric: bool) -> np.ndarray:
@@ -92,16 +103,23 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--drives-dir", type=Path, default=REPO / "drives")
     ap.add_argument("--runs", type=Path, default=REPO / "runs" / "bench-sim")
+    ap.add_argument("--variant", action="append", default=None,
+                    help=f"route folder suffix (repeatable; default: {' '.join(repr(v) for v in VARIANTS)})")
     ap.add_argument("--trials", type=int, default=3000)
     ap.add_argument("--out", type=Path, default=REPO / "results" / "vo_consistency.md")
     args = ap.parse_args()
+    rows, missing = route_rows(args.drives_dir, args.runs, args.variant or VARIANTS)
+    if not rows:
+        raise SystemExit(f"bench.vo_consistency: no long route with its motions under {args.drives_dir} and {args.runs}:\n"
+                         + "\n".join(missing) + "\nrun stereovo bench --sim first (the module docstring names the folders)")
 
     lines = [
         "# VO motion errors: consistency with R_pnp, and the yaw-rate bias",
         "",
         "Written by `python -m bench.vo_consistency`.",
         "",
-        "## Long simulated routes (default configuration, exact truth)",
+        "## Long simulated routes (default configuration, exact truth; route + world variant: -kitti-1242x375 the KITTI-like "
+        "sensor at KITTI's geometry, -clean-1242x375 the clean world there, no suffix the clean world at 1384x1032)",
         "",
         "NEES = e^T R_pnp^-1 e per epoch (6 if R_pnp is the covariance of the motion error e); RMS error "
         "over the mean sigma per parameter (1 if consistent); mean error of beta (the yaw angle per epoch, "
@@ -110,7 +128,9 @@ def main() -> None:
         "| route | epochs | NEES mean | NEES median | " + " | ".join(f"RMS/sigma {p}" for p in PARAMS) + " | mean beta error | mean tx error |",
         "| --- | ---: | ---: | ---: | " + " | ".join("---:" for _ in PARAMS) + " | ---: | ---: |",
     ]
-    lines += route_rows(args.drives_dir, args.runs)
+    lines += rows
+    if missing:
+        lines += ["", "Not found (not in the table):", *missing]
     lines += [
         "",
         f"## Synthetic streets ({args.trials} trials each, 0.3 px noise on every observation, 0.8 m straight ahead)",
