@@ -40,6 +40,14 @@ ROUTES = ["residential_1", "residential_2", "residential_3"]
 VARIANTS = ["-kitti-1242x375", "-clean-1242x375", ""]
 
 
+def _shown(path: Path) -> str:
+    """A path as the report shows it: relative to the repository where it lies inside it."""
+    try:
+        return str(Path(path).resolve().relative_to(REPO))
+    except ValueError:
+        return str(path)
+
+
 def route_rows(drives_dir: Path, runs_dir: Path, variants: list[str]) -> tuple[list[str], list[str]]:
     """The table's rows, one per route and variant found, and one line per one not found (the
     report says which were missing instead of printing a shorter table as if it were whole)."""
@@ -50,7 +58,7 @@ def route_rows(drives_dir: Path, runs_dir: Path, variants: list[str]) -> tuple[l
             drive = complete_drive(drives_dir / key)
             motions_file = runs_dir / key / "motions.npz"
             if drive is None or not motions_file.exists():
-                why = f"no finished drive under {drives_dir / key}" if drive is None else f"no {motions_file}"
+                why = f"no finished drive under {_shown(drives_dir / key)}" if drive is None else f"no {_shown(motions_file)}"
                 print(f"{key}: {why}; skipped")
                 missing.append(f"- {key}: {why}")
                 continue
