@@ -467,11 +467,11 @@ def outage_columns(result, ds) -> dict:
     if not rows:
         return {"outages": 0}
 
-    def rms(name: str) -> float:
-        return float(np.sqrt(np.mean([r["estimators"][name]["error_end_m"] ** 2 for r in rows])))
-
     def ends(name: str) -> list[float]:
         return [r["estimators"][name]["error_end_m"] for r in rows]
+
+    def rms(name: str) -> float:
+        return float(np.sqrt(np.mean(np.square(ends(name)))))
 
     pct = [r["estimators"][VO_NHC_GNSS]["error_end_pct_of_distance"] for r in rows]
     return {"outages": len(rows), "outage_distance_m": float(sum(r["distance_m"] for r in rows)),
