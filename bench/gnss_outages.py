@@ -22,6 +22,9 @@ frames); the report names them. The cases:
   one 10 s outage; outside it the estimators with GNSS are fed the reference plus noise, so only the
   outage scores them. Its motions: RUNS_KITTI/2011_09_26_drive_0039/motions.npz where present.
 
+Motions are kept per front end: ``motions.npz`` for the default [tracking] and [motion], ``motions-<hash>.npz``
+for a configuration that changes them (:func:`motions_name`).
+
 Targets (the issue's): after 60 s and about 500 m without GNSS, VO+NHC(+GNSS) at most 0.5 % of the
 distance driven in the outage, and at least 30 % below VO+GNSS, on mostly straight outages.
 """
@@ -29,6 +32,7 @@ distance driven in the outage, and at least 30 % below VO+GNSS, on mostly straig
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import sys
@@ -69,6 +73,16 @@ def same_route(a: Path, b: Path) -> None:
     diff = {k for k in da if da[k] != db[k]} - {"name", "description", "gnss", "source"}
     if diff:
         raise SystemExit(f"{a} and {b} differ in {sorted(diff)}: the cached render of one is not the other's")
+
+
+def motions_name(config: Config) -> str:
+    """The kept motions' file name for this configuration's front end: ``motions.npz`` for the default
+    [tracking] and [motion], ``motions-<hash>.npz`` otherwise, so that a configuration which changes
+    the front end (e.g. configs/gnss_tracking.toml) never reuses another front end's motions."""
+    front = {k: asdict(getattr(config, k)) for k in ("tracking", "motion")}
+    if front == {k: asdict(getattr(Config(), k)) for k in ("tracking", "motion")}:
+        return "motions.npz"
+    return f"motions-{hashlib.sha256(json.dumps(front, sort_keys=True, default=str).encode()).hexdigest()[:10]}.npz"
 
 
 def run_case(name: str, drive: Path, motions_file: Path, config: Config, out: Path, allow_vo: bool, suffix: str = "") -> dict:
@@ -129,7 +143,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--allow-vo", action="store_true", help="run the front end where no motions are kept (minutes a drive), keeping them there")
     ap.add_argument("--only", nargs="*", default=None, help="case names to run (default: all found)")
     ap.add_argument("--config", type=Path, default=None, help="a TOML configuration for the simulated cases (e.g. "
-                    "configs/sim_rear_axle.toml); raw 0039 keeps the defaults. [gnss] enabled is set")
+                    "configs/sim_rear_axle.toml), raw 0039's too with its [gnss] made from its OXTS record; [gnss] "
+                    "enabled is set. A configuration that changes [tracking] or [motion] keeps its own motions")
     ap.add_argument("--stem", default="outages", help="OUT/STEM.md and OUT/STEM.json (default outages)")
     args = ap.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
@@ -148,7 +163,7 @@ def main(argv: list[str] | None = None) -> int:
     tunnel = render("gnss_tunnel")
     if want("gnss_tunnel"):
         if tunnel.is_dir():
-            cases.append(run_case("gnss_tunnel", _drive_in(tunnel), args.work / "gnss_tunnel" / "motions.npz", cfg, args.out, args.allow_vo, sfx))
+            cases.append(run_case("gnss_tunnel", _drive_in(tunnel), args.work / "gnss_tunnel" / motions_name(cfg), cfg, args.out, args.allow_vo, sfx))
         else:
             skipped.append(f"gnss_tunnel: not rendered ({tunnel}; python -m sim scenarios/gnss_tunnel.toml --out {tunnel})")
     canyon = load_scenario(REPO / "scenarios" / "gnss_urban_canyon.toml")
@@ -164,13 +179,13 @@ def main(argv: list[str] | None = None) -> int:
         if name == "gnss_urban_canyon":
             same_route(REPO / "scenarios" / "gnss_urban_canyon.toml", REPO / "scenarios" / "residential_1.toml")
         copy = gnss_copy(_drive_in(src), args.work / name, spec, seed)
-        cases.append(run_case(name, copy, args.motions / base / "motions.npz", cfg, args.out, args.allow_vo, sfx))
+        cases.append(run_case(name, copy, args.motions / base / motions_name(cfg), cfg, args.out, args.allow_vo, sfx))
     raw = args.kitti_root / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if want("raw 0039"):
         if raw.is_dir():
             kc = deepcopy(cfg)  # the simulated cases' configuration, GNSS from its OXTS record
             kc.gnss = Config.from_dict({"gnss": {"enabled": True, "from_reference": "dgps", "outages": [[6.0, 16.0]]}}).gnss
-            cases.append(run_case("raw 0039", raw, args.kitti_motions / raw.name.removesuffix("_sync") / "motions.npz", kc, args.out, args.allow_vo, sfx))
+            cases.append(run_case("raw 0039", raw, args.kitti_motions / raw.name.removesuffix("_sync") / motions_name(kc), kc, args.out, args.allow_vo, sfx))
         else:
             skipped.append(f"raw 0039: no KITTI extract at {raw}")
 
