@@ -36,7 +36,7 @@ from stereovo.diagnostics import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error
 from stereovo.geometry import inv_T
 from stereovo.io import read_pose_file, write_atomic, write_text_atomic
 from stereovo.pipeline import run_vo
-from stereovo.reference import OXTS_FIELDS, interval_rates
+from stereovo.reference import OXTS_FIELDS, interval_rates, oxts_leftward_velocity
 
 REPO = Path(__file__).resolve().parents[1]
 EXTRACTS = {  # label -> (drive under the KITTI root, libviso2's poses)
@@ -55,7 +55,8 @@ UNITS = {
 def oxts_rates(ds) -> np.ndarray:
     """(N, 6) (v_c, omega) of each interval k-1 -> k from OXTS's velocities and gyros, in camera 0; NaN at 0.
 
-    Per packet: v_imu = (Ry(pitch) Rx(roll))^T (vf, vl, vu) (OXTS's velocities are in the level
+    Per packet: v_imu = (Ry(pitch) Rx(roll))^T (vf, v_left, vu), v_left the leftward velocity
+    (``oxts_leftward_velocity``: KITTI's vl field with the sign its records carry) (OXTS's velocities are in the level
     frame turned by yaw), omega_imu = (wx, wy, wz) (body); camera 0 moves at v_imu + omega x r
     (r: camera 0's origin in IMU coordinates), both rotated by R_cam0_imu. Over the interval: the
     mean of the two packets, and the velocity turned by half the interval's rotation (v - omega x v
@@ -67,7 +68,7 @@ def oxts_rates(ds) -> np.ndarray:
     o, t = ds.oxts, np.asarray(ds.timestamps, float)
     f = {name: o[:, i] for i, name in enumerate(OXTS_FIELDS)}
     R_level_imu = Rotation.from_euler("YX", np.stack([f["pitch"], f["roll"]], 1)).as_matrix()
-    v_imu = np.einsum("nji,nj->ni", R_level_imu, np.stack([f["vf"], f["vl"], f["vu"]], 1))
+    v_imu = np.einsum("nji,nj->ni", R_level_imu, np.stack([f["vf"], oxts_leftward_velocity(o), f["vu"]], 1))
     w_imu = np.stack([f["wx"], f["wy"], f["wz"]], 1)
     R_cam_imu, r = ds.T_cam0_imu[:3, :3], inv_T(ds.T_cam0_imu)[:3, 3]
     v_cam = (v_imu + np.cross(w_imu, r)) @ R_cam_imu.T

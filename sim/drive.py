@@ -54,8 +54,13 @@ class FrameInfo:
     vehicle: object  # sim.vehicle.VehicleModel
 
 
+#: bumped when what a drive's files say changes (cached drives keyed by simulator_version are then
+#: made again): 2, the OXTS vl field written with KITTI's own sign (sim/truth.py OXTS_VL_SIGN)
+DRIVE_FORMAT = 2
+
+
 def simulator_version() -> str:
-    return f"stereovo-sim {__version__} (MuJoCo {mujoco.__version__})"
+    return f"stereovo-sim {__version__} format {DRIVE_FORMAT} (MuJoCo {mujoco.__version__})"
 
 
 def _hfield(world: World, res: float = 1.0, max_cells: int = 4_000_000):

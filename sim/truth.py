@@ -67,6 +67,12 @@ def _R_ecef_enu(lat: float, lon: float) -> np.ndarray:
     return np.stack(cols, axis=1)
 
 
+#: KITTI's records carry the OXTS ``vl`` field positive to the RIGHT, whatever dataformat.txt says
+#: (stereovo.reference.OXTS_VL_SIGN, where it is measured): the testbench writes it as KITTI does, so
+#: that a reader of KITTI's files reads ours alike (tests/sim/test_ground_truth.py holds the two equal)
+OXTS_VL_SIGN = -1.0
+
+
 def oxts_packet(tr: Truth, georef: tuple[float, float, float]) -> np.ndarray:
     """The 30 OXTS fields of the KITTI raw devkit for the vehicle frame ``tr``."""
     lat0, lon0, alt0 = georef
@@ -82,7 +88,7 @@ def oxts_packet(tr: Truth, georef: tuple[float, float, float]) -> np.ndarray:
     w_lvl = R_level.T @ (R_enu_imu @ tr.w_body)
     return np.array(
         [lat, lon, alt, roll, pitch, yaw,
-         v_enu[1], v_enu[0], v_lvl[0], v_lvl[1], v_enu[2],
+         v_enu[1], v_enu[0], v_lvl[0], OXTS_VL_SIGN * v_lvl[1], v_enu[2],
          *tr.f_body, *f_lvl, *tr.w_body, *w_lvl,
          0.0, 0.0, *OXTS_STATUS]  # fmt: skip
     )

@@ -30,6 +30,17 @@ OXTS_FIELDS: tuple[str, ...] = (
     "pos_accuracy", "vel_accuracy", "navstat", "numsats", "posmode", "velmode", "orimode",
 )  # fmt: skip
 
+#: The sign that turns a KITTI OXTS record's ``vl`` field into the LEFTWARD velocity its dataformat.txt
+#: names: KITTI's records carry vl positive to the right. Measured on every record in the shared KITTI
+#: folder (two raw extracts, seven whole drives; ``python -m bench.oxts_lateral``,
+#: results/kitti/oxts_lateral.md): vl is the negative of the leftward velocity the same packet's
+#: (ve, vn) and yaw give (correlation -0.90 to -0.99, sample by sample), while ``al``, the leftward
+#: acceleration, agrees with vf * wu (slope 1.00: the frame's y axis is left); and our VO's lateral
+#: velocity of camera 0, which owes OXTS nothing, matches the record's rates better with vl negated.
+#: :func:`oxts_leftward_velocity` is the one reader of the field; the testbench writes it the same way
+#: (sim/truth.py), so that its files read as KITTI's do.
+OXTS_VL_SIGN = -1.0
+
 #: Rotation from the KITTI odometry camera frame (x right, y down, z forward) to a local ENU frame
 #: in which the car starts heading north: east = x, north = z, up = -y.
 R_ENU_CAM_ODOMETRY = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -79,6 +90,21 @@ def oxts_to_T_ecef_imu(packets: np.ndarray) -> np.ndarray:
 
 def _field(packets: np.ndarray, name: str) -> np.ndarray:
     return packets[:, OXTS_FIELDS.index(name)]
+
+
+def leftward_velocity_from_heading(packets: np.ndarray) -> np.ndarray:
+    """(N,) the leftward velocity a packet's own ENU velocity (ve, vn) and heading give, in the level
+    frame turned by yaw (yaw 0 = east, counter-clockwise): -sin(yaw) ve + cos(yaw) vn. What ``vl``
+    should say if it meant what dataformat.txt says (:data:`OXTS_VL_SIGN` is measured against it)."""
+    p = np.atleast_2d(packets)
+    yaw = _field(p, "yaw")
+    return -np.sin(yaw) * _field(p, "ve") + np.cos(yaw) * _field(p, "vn")
+
+
+def oxts_leftward_velocity(packets: np.ndarray) -> np.ndarray:
+    """(N,) the leftward velocity (m/s, parallel to the ground) of KITTI OXTS packets: the ``vl``
+    field with the sign KITTI's records actually carry (:data:`OXTS_VL_SIGN`)."""
+    return OXTS_VL_SIGN * _field(np.atleast_2d(packets), "vl")
 
 
 #: s: the OXTS record's rates (velocities, gyros) lag its poses and the camera by this much. The
@@ -236,7 +262,7 @@ class Reference:
     def from_oxts(cls, packets: np.ndarray, T_cam0_imu: np.ndarray, source: str = "oxts") -> Reference:
         """The paper's reference: OXTS -> ECEF IMU pose -> camera 0 (T_cam0_imu maps IMU to cam-0 coords)."""
         T_ecef_cam0 = oxts_to_T_ecef_imu(packets) @ inv_T(T_cam0_imu)
-        return cls.from_T_ecef_cam0(T_ecef_cam0, source, lateral_velocity=packets[:, OXTS_FIELDS.index("vl")])
+        return cls.from_T_ecef_cam0(T_ecef_cam0, source, lateral_velocity=oxts_leftward_velocity(packets))
 
     @classmethod
     def from_oxts_rates(cls, packets: np.ndarray, timestamps: np.ndarray, T_cam0_imu: np.ndarray,
@@ -246,7 +272,7 @@ class Reference:
         packets = np.atleast_2d(packets)
         T_ecef_imu = T_ecef_enu(packets[0, :3]) @ dead_reckoned_T_enu_imu(packets, timestamps, delay)
         return cls.from_T_ecef_cam0(T_ecef_imu @ inv_T(T_cam0_imu), source,
-                                    lateral_velocity=_field(packets, "vl"))  # fmt: skip
+                                    lateral_velocity=oxts_leftward_velocity(packets))  # fmt: skip
 
     @classmethod
     def from_camera_poses(cls, T_cam00_cam0: np.ndarray, lla0: np.ndarray = DEFAULT_LLA0, source: str = "") -> Reference:

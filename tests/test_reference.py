@@ -17,7 +17,8 @@ from hypothesis import strategies as st
 from stereovo import geodesy
 from stereovo.datasets import KittiRaw
 from stereovo.geodesy import R_ecef_enu, ecef_to_lla, lla_to_ecef
-from stereovo.reference import OXTS_FIELDS, Reference, oxts_to_T_ecef_imu
+from stereovo.reference import (OXTS_FIELDS, Reference, leftward_velocity_from_heading, oxts_leftward_velocity, oxts_to_T_ecef_imu,
+                                read_oxts_folder)
 
 WGS84_A = 6378137.0
 WGS84_B = 6356752.314245
@@ -207,3 +208,33 @@ def test_raw_extract_poses_are_proper_rotations(kitti_raw_drive):
     R = KittiRaw(kitti_raw_drive).reference.T_enu_cam0[:, :3, :3]
     assert np.einsum("nji,njk->nik", R, R) == pytest.approx(np.broadcast_to(np.eye(3), R.shape), abs=1e-12)
     assert np.linalg.det(R) == pytest.approx(np.ones(len(R)))
+
+
+@given(st.floats(-math.pi, math.pi), st.floats(-20.0, 20.0), st.floats(-2.0, 2.0))
+def test_leftward_velocity_from_heading_is_the_velocity_on_the_heading_frames_left_axis(yaw, forward, left):
+    # an independent construction: the level frame's left axis in ENU is Rz(yaw) e_y
+    v_enu = Rz(yaw) @ np.array([forward, left, 0.0])
+    p = packet(49.0, 8.4, 115.0, 0.0, 0.0, yaw)
+    p[OXTS_FIELDS.index("ve")], p[OXTS_FIELDS.index("vn")] = v_enu[0], v_enu[1]
+    assert leftward_velocity_from_heading(p)[0] == pytest.approx(left, abs=1e-9)
+
+
+def test_reference_lateral_velocity_reads_vl_with_kittis_sign():
+    p = np.array([packet(49.011, 8.4236, 115.0, 0.0, 0.0, 0.3, vl=0.25), packet(49.0111, 8.4237, 115.0, 0.0, 0.0, 0.3, vl=-0.1)])
+    assert Reference.from_oxts(p, T_CAM0_IMU).lateral_velocity.tolist() == pytest.approx([-0.25, 0.1])
+    assert oxts_leftward_velocity(p).tolist() == pytest.approx([-0.25, 0.1])
+
+
+@pytest.mark.parametrize("drive", ["2011_09_26_drive_0039_sync", "2011_09_26_drive_0005_sync"])
+def test_kittis_vl_runs_against_its_own_headings_leftward_velocity(kitti, drive):
+    """KITTI's records carry vl positive to the right (dataformat.txt: "leftward"): read through
+    OXTS_VL_SIGN it agrees with the leftward velocity the same packets' (ve, vn) and yaw give
+    (measured 0.99 / 0.97); the mutant, vl read as documented, correlates at -0.99 / -0.97."""
+    oxts = kitti / "raw" / "2011_09_26" / drive / "oxts"
+    if not oxts.is_dir():
+        pytest.skip(f"KITTI raw extract {oxts} not found")
+    pk = read_oxts_folder(oxts)
+    from_heading = leftward_velocity_from_heading(pk)
+    assert np.corrcoef(oxts_leftward_velocity(pk), from_heading)[0, 1] > 0.9
+    documented = pk[:, OXTS_FIELDS.index("vl")]  # the mutant: the field as dataformat.txt describes it
+    assert np.corrcoef(documented, from_heading)[0, 1] < 0.0

@@ -15,7 +15,7 @@ from sim.rig import RigSpec
 from sim.truth import Truth, oxts_packet
 from stereovo.datasets import KittiRaw
 from stereovo.geodesy import T_ecef_enu
-from stereovo.reference import oxts_to_T_ecef_imu
+from stereovo.reference import OXTS_FIELDS, oxts_to_T_ecef_imu
 from tests.sim.conftest import scenario_path
 
 MM, DEG = 1e-3, 0.01
@@ -79,6 +79,9 @@ def test_reader_reference_equals_mujoco_camera(tmp_path, name, frames):
     mj_vl = np.array([rec[k]["v_local"][1] for k in range(frames)])
     assert np.abs(table["v_lateral"] - mj_vl).max() < 1e-6
     assert np.abs(vl - mj_vl).max() < 2e-3  # OXTS vl is parallel to the ground, the body's y axis rolls a little
+    # the file carries vl as KITTI's records do, positive to the right (stereovo.reference.OXTS_VL_SIGN)
+    vl_file = np.array([np.loadtxt(f)[OXTS_FIELDS.index("vl")] for f in sorted((drive / "oxts" / "data").glob("*.txt"))])
+    assert np.abs(vl_file + mj_vl).max() < 2e-3
     # and against the rear axle's own motion: central differences of its positions, in the body axes
     for k in range(1, frames - 1):
         dt = rec[k + 1]["t"] - rec[k - 1]["t"]
