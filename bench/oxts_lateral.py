@@ -12,6 +12,11 @@ KITTI folder (the raw extracts' and the whole drives' under reference/oxts), non
    against the record's rates carried into camera 0 (``bench.vo_real.oxts_rates``) with vl read with
    either sign (RMS and mean of the difference).
 
+With vl so read, each record also says where the OXTS unit sits from the car's point of zero lateral
+velocity (the rear axle, less the tyres' slip): the leftward velocity regressed on the yaw rate wu
+over the epochs above 2 m/s with a lateral acceleration below 1 m/s^2 (v_left = x * wu + c, x the
+unit's distance ahead of that point).
+
 Writes results/kitti/oxts_lateral.md and .json. ``stereovo.reference.OXTS_VL_SIGN`` is set from it.
 
     python -m bench.oxts_lateral [--kitti-root ../shared/kitti] [--out results/kitti]
@@ -28,7 +33,7 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_rates
 from stereovo.pipeline import run_vo
-from stereovo.reference import OXTS_FIELDS, OXTS_VL_SIGN, leftward_velocity_from_heading, read_oxts_folder
+from stereovo.reference import OXTS_FIELDS, OXTS_VL_SIGN, leftward_velocity_from_heading, oxts_leftward_velocity, read_oxts_folder
 
 RAW = ("raw/2011_09_26/2011_09_26_drive_0039_sync", "raw/2011_09_26/2011_09_26_drive_0005_sync")
 
@@ -43,7 +48,19 @@ def record_row(packets: np.ndarray) -> dict:
             "rms_vl_plus_heading": float(np.sqrt(np.mean((f["vl"] + from_heading) ** 2))),
             "rms_vl_minus_heading": float(np.sqrt(np.mean((f["vl"] - from_heading) ** 2))),
             "slope_al_on_centripetal": float(np.polyfit(centripetal, f["al"], 1)[0]),
-            "corr_al_centripetal": float(np.corrcoef(f["al"], centripetal)[0, 1])}  # fmt: skip
+            "corr_al_centripetal": float(np.corrcoef(f["al"], centripetal)[0, 1]),
+            "unit_ahead_of_zero_lateral_point_m": zero_lateral_point(packets)}  # fmt: skip
+
+
+def zero_lateral_point(packets: np.ndarray, max_lateral_acceleration: float = 1.0, min_speed: float = 2.0) -> float:
+    """The OXTS unit's distance (m) ahead of the car's point of zero lateral velocity: the slope of
+    the leftward velocity on wu, fitted with an offset, over gentle epochs (NaN with fewer than 20)."""
+    vf, wu = packets[:, OXTS_FIELDS.index("vf")], packets[:, OXTS_FIELDS.index("wu")]
+    keep = (vf > min_speed) & (np.abs(vf * wu) < max_lateral_acceleration)
+    if keep.sum() < 20:
+        return float("nan")
+    A = np.stack([wu[keep], np.ones(int(keep.sum()))], axis=1)
+    return float(np.linalg.lstsq(A, oxts_leftward_velocity(packets)[keep], rcond=None)[0][0])
 
 
 def vo_row(path: Path) -> dict:
@@ -69,12 +86,13 @@ def markdown(records: dict[str, dict], vo: dict[str, dict]) -> str:
              "Written by `python -m bench.oxts_lateral` (module docstring: the three checks). `from heading`: the "
              "leftward velocity the packet's own (ve, vn) and yaw give. A sign flip shows as a negative correlation "
              "and an RMS of the sum far below that of the difference.", "",
-             "| record | packets | corr(vl, from heading) | slope | RMS vl + from heading (m/s) | RMS vl - from heading (m/s) | al on vf wu: slope, corr |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+             "| record | packets | corr(vl, from heading) | slope | RMS vl + from heading (m/s) | RMS vl - from heading (m/s) | al on vf wu: slope, corr | unit ahead of the zero-lateral point (m) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
     for name, r in records.items():
         lines.append(f"| {name} | {r['packets']} | {r['corr_vl_heading']:+.3f} | {r['slope_vl_on_heading']:+.2f} | "
                      f"{r['rms_vl_plus_heading']:.3f} | {r['rms_vl_minus_heading']:.3f} | "
-                     f"{r['slope_al_on_centripetal']:+.2f}, {r['corr_al_centripetal']:+.3f} |")  # fmt: skip
+                     f"{r['slope_al_on_centripetal']:+.2f}, {r['corr_al_centripetal']:+.3f} | "
+                     f"{r['unit_ahead_of_zero_lateral_point_m']:+.2f} |")  # fmt: skip
     if vo:
         lines += ["", "Our VO's lateral velocity of camera 0 (x right) minus the OXTS rates' (bench.vo_real.oxts_rates, "
                   "calibration and lever arm included), vl read either way (mm/s):", "",
@@ -87,7 +105,11 @@ def markdown(records: dict[str, dict], vo: dict[str, dict]) -> str:
               + (f"; the leftward acceleration al agrees with the centripetal one on all (slopes "
                  f"{min(r['slope_al_on_centripetal'] for r in records.values()):.2f}-"
                  f"{max(r['slope_al_on_centripetal'] for r in records.values()):.2f})." if records else "."),
-              f"`stereovo.reference.OXTS_VL_SIGN` = {OXTS_VL_SIGN:+.0f}: KITTI's records carry vl positive to the right.", ""]  # fmt: skip
+              f"`stereovo.reference.OXTS_VL_SIGN` = {OXTS_VL_SIGN:+.0f}: KITTI's records carry vl positive to the right.",
+              "", "Last column (vl so read; module docstring): median over the records "
+              f"{np.nanmedian([r['unit_ahead_of_zero_lateral_point_m'] for r in records.values()]):+.2f} m, i.e. the OXTS "
+              "unit sits that far behind the car's zero-lateral-velocity point (with vl read as documented it would "
+              "seem as far ahead).", ""]  # fmt: skip
     return "\n".join(lines)
 
 
