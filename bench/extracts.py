@@ -88,6 +88,29 @@ def sound_reference(ds) -> int:
     return first_measured_frame(ds.reference.T_enu_cam0, ds.timestamps)
 
 
+#: the raw drive each odometry extract starts (KITTI odometry devkit's mapping), its OXTS under reference/oxts
+ODOMETRY_RAW = {"odometry 00": "2011_10_03_drive_0027"}
+
+
+def turn_onto_velocity(name: str, ds, kitti_root: Path, first: int = 0) -> float | None:
+    """Turn ``ds``'s reference onto its OXTS record's own velocity (in place) and return the angle (rad):
+    the record's mean angle of velocity from heading on the straights of frames ``first`` on
+    (``stereovo.reference.straight_slip_angle``; a car does not crab on a straight, so it is the
+    record's heading error there, which the reference's heading carries). The record: a raw drive's
+    own, an odometry extract's raw drive's under ``reference/oxts`` (:data:`ODOMETRY_RAW`). None where
+    there is no record or too few straight packets."""
+    from stereovo.reference import read_oxts_folder, straight_slip_angle
+
+    packets = ds.oxts
+    if packets is None and name in ODOMETRY_RAW and (kitti_root / "reference" / "oxts" / ODOMETRY_RAW[name]).is_dir():
+        packets = read_oxts_folder(kitti_root / "reference" / "oxts" / ODOMETRY_RAW[name])[: first + len(ds)]
+    slip = None if packets is None else straight_slip_angle(packets[first:] if ds.oxts is None else packets)
+    if slip is None:
+        return None
+    ds.reference = ds.reference.turned(slip[0], source=f"{ds.reference.source}, heading turned onto the velocity")
+    return slip[0]
+
+
 def write_results(out: Path, stem: str, payload, text: str) -> None:
     """OUT/STEM.json and OUT/STEM.md, each written whole; the table printed."""
     write_text_atomic(out / f"{stem}.json", json.dumps(payload, indent=2))

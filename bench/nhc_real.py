@@ -29,7 +29,7 @@ import copy
 import os
 from pathlib import Path
 
-from bench.extracts import argument_parser, extract_paths, scenario_drives, sound_reference, write_results
+from bench.extracts import argument_parser, extract_paths, scenario_drives, sound_reference, turn_onto_velocity, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -69,15 +69,19 @@ def final_sigma_v(motions, ds, config: Config) -> float:
     return flt.model_error.lateral_velocity_sigma if flt.model_error is not None else float("nan")
 
 
-def drive_row(path: Path, kitti: bool, sound: bool = False) -> dict:
+def drive_row(path: Path, kitti: bool, sound: bool = False, turn: tuple[str, Path] | None = None) -> dict | None:
     """NHC's effect under each configuration; ``sound``: judged by the sounder reference
-    (``bench.extracts.sound_reference``: OXTS rates dead-reckoned, or from the first measured frame)."""
+    (``bench.extracts.sound_reference``: OXTS rates dead-reckoned, or from the first measured frame);
+    ``turn`` (extract name, KITTI root): that reference with its heading turned onto the record's own
+    velocity (``bench.extracts.turn_onto_velocity``; None where the record cannot say)."""
     ds = open_dataset(path)
     motions, _ = run_vo(ds, Config(), progress=False)
     if sound:
         first = sound_reference(ds)
         if first:
             ds, motions = ds.limit(first), motions[first:]
+        if turn is not None and turn_onto_velocity(turn[0], ds, turn[1], first) is None:
+            return None
     ref = ds.reference.T_enu_cam0
     row = {}
     for name, cfg in configurations(kitti).items():
@@ -114,7 +118,9 @@ def markdown(rows: dict[str, dict]) -> str:
     out = ["# NHC on real and simulated drives: VO+NHC horizontal RMS over VO's", "",
            "Written by `python -m bench.nhc_real` (module docstring: method). Below 1: NHC helps. A real extract's "
            "second row is judged by the sounder reference (raw: the OXTS rates dead-reckoned; odometry 00: from its "
-           "first measured frame; `results/kitti/reference_error.md`).", "",
+           "first measured frame; `results/kitti/reference_error.md`); a third, where the OXTS record has 20 straight "
+           "packets, judges by that reference with its heading turned onto the record's own velocity (the record's "
+           "heading error there taken out; `reference_error.md`, `oxts_lateral.md`).", "",
            "| drive | VO RMS / distance (%) | NHC on | " + " | ".join(names) + " | sigma_v at the end (m/s) |",
            "| --- | ---: | ---: | " + " | ".join("---:" for _ in names) + " | ---: |"]
     for drive, r in rows.items():
@@ -137,6 +143,9 @@ def main(argv: list[str] | None = None) -> None:
         rows[name] = drive_row(path, kitti=real)
         if real:
             rows[f"{name}, sounder reference"] = drive_row(path, kitti=True, sound=True)
+            turned = drive_row(path, kitti=True, sound=True, turn=(name, args.kitti_root))
+            if turned is not None:
+                rows[f"{name}, sounder reference, heading on the record's velocity"] = turned
     write_results(args.out, "nhc_real", rows, markdown(rows))
 
 

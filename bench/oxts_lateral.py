@@ -33,7 +33,8 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_rates
 from stereovo.pipeline import run_vo
-from stereovo.reference import OXTS_FIELDS, OXTS_VL_SIGN, leftward_velocity_from_heading, oxts_leftward_velocity, read_oxts_folder
+from stereovo.reference import (OXTS_FIELDS, OXTS_VL_SIGN, leftward_velocity_from_heading, oxts_leftward_velocity, read_oxts_folder,
+                                straight_slip_angle)  # fmt: skip
 
 RAW = ("raw/2011_09_26/2011_09_26_drive_0039_sync", "raw/2011_09_26/2011_09_26_drive_0005_sync")
 
@@ -43,13 +44,18 @@ def record_row(packets: np.ndarray) -> dict:
     f = {k: packets[:, OXTS_FIELDS.index(k)] for k in ("vl", "vf", "wu", "al")}
     from_heading = leftward_velocity_from_heading(packets)
     centripetal = f["vf"] * f["wu"]
+    slip = straight_slip_angle(packets)
+    straight = (np.abs(f["wu"]) < 0.02) & (f["vf"] > 2.0)  # straight_slip_angle's packets
     return {"packets": len(packets), "corr_vl_heading": float(np.corrcoef(f["vl"], from_heading)[0, 1]),
             "slope_vl_on_heading": float(np.polyfit(from_heading, f["vl"], 1)[0]),
             "rms_vl_plus_heading": float(np.sqrt(np.mean((f["vl"] + from_heading) ** 2))),
             "rms_vl_minus_heading": float(np.sqrt(np.mean((f["vl"] - from_heading) ** 2))),
             "slope_al_on_centripetal": float(np.polyfit(centripetal, f["al"], 1)[0]),
             "corr_al_centripetal": float(np.corrcoef(f["al"], centripetal)[0, 1]),
-            "unit_ahead_of_zero_lateral_point_m": zero_lateral_point(packets)}  # fmt: skip
+            "unit_ahead_of_zero_lateral_point_m": zero_lateral_point(packets),
+            "slip_on_straights_deg": None if slip is None else float(np.degrees(slip[0])),
+            "slip_on_straights_median_deg": None if slip is None else float(np.degrees(np.median(np.arctan2(
+                oxts_leftward_velocity(packets)[straight], f["vf"][straight]))))}  # fmt: skip
 
 
 def zero_lateral_point(packets: np.ndarray, max_lateral_acceleration: float = 1.0, min_speed: float = 2.0) -> float:
@@ -86,13 +92,14 @@ def markdown(records: dict[str, dict], vo: dict[str, dict]) -> str:
              "Written by `python -m bench.oxts_lateral` (module docstring: the three checks). `from heading`: the "
              "leftward velocity the packet's own (ve, vn) and yaw give. A sign flip shows as a negative correlation "
              "and an RMS of the sum far below that of the difference.", "",
-             "| record | packets | corr(vl, from heading) | slope | RMS vl + from heading (m/s) | RMS vl - from heading (m/s) | al on vf wu: slope, corr | unit ahead of the zero-lateral point (m) |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+             "| record | packets | corr(vl, from heading) | slope | RMS vl + from heading (m/s) | RMS vl - from heading (m/s) | al on vf wu: slope, corr | unit ahead of the zero-lateral point (m) | velocity from heading on straights, mean / median (deg) |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
     for name, r in records.items():
         lines.append(f"| {name} | {r['packets']} | {r['corr_vl_heading']:+.3f} | {r['slope_vl_on_heading']:+.2f} | "
                      f"{r['rms_vl_plus_heading']:.3f} | {r['rms_vl_minus_heading']:.3f} | "
                      f"{r['slope_al_on_centripetal']:+.2f}, {r['corr_al_centripetal']:+.3f} | "
-                     f"{r['unit_ahead_of_zero_lateral_point_m']:+.2f} |")  # fmt: skip
+                     f"{r['unit_ahead_of_zero_lateral_point_m']:+.2f} | " +
+                     (f"{r['slip_on_straights_deg']:+.3f} / {r['slip_on_straights_median_deg']:+.3f} |" if r["slip_on_straights_deg"] is not None else "n/a |"))  # fmt: skip
     if vo:
         lines += ["", "Our VO's lateral velocity of camera 0 (x right) minus the OXTS rates' (bench.vo_real.oxts_rates, "
                   "calibration and lever arm included), vl read either way (mm/s):", "",

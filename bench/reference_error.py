@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extracts_with_libviso2, write_results
+from bench.extracts import ODOMETRY_RAW, argument_parser, extracts_with_libviso2, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.evaluation import drive_metrics
@@ -33,10 +33,8 @@ from stereovo.io import read_pose_file
 from stereovo.odometry import accumulate
 from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
 from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
-                                first_measured_frame, oxts_consistency, read_oxts_folder)  # fmt: skip
+                                first_measured_frame, oxts_consistency, read_oxts_folder, straight_slip_angle)  # fmt: skip
 
-#: the raw drive each odometry extract starts (KITTI odometry devkit's mapping), its OXTS under reference/oxts
-ODOMETRY_RAW = {"odometry 00": "2011_10_03_drive_0027"}
 
 
 def started_on(ref: Reference, t: np.ndarray, motions: list, T_lib: np.ndarray | None = None,
@@ -108,10 +106,15 @@ def raw_row(name: str, path: Path, lib_path: Path) -> dict:
           for ref_name, R in (("recorded", rec), ("dead-reckoned", dr.T_enu_cam0))}
     _, T_vo, T_l = on["recorded"]
     series = {"our VO": heading_rates(T_vo, t), "libviso2": heading_rates(T_l, t), "recorded heading": heading_rates(rec, t)}
+    against = {"recorded poses": scores(ds.reference, t, motions, T_lib),
+               "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)}
+    slip = straight_slip_angle(ds.oxts)
+    if slip is not None:
+        against[f"rates, heading turned onto the velocity ({np.degrees(slip[0]):+.2f} deg)"] = scores(dr.turned(slip[0]), t, motions, T_lib)
     return {"frames": len(ds), "consistency": oxts_consistency(ds.oxts, t, ds.oxts_rate_delay),
             "rate_delay": rate_delay(t, series, ds.oxts[:, OXTS_FIELDS.index("wu")]),
-            "against": {"recorded poses": scores(ds.reference, t, motions, T_lib),
-                        "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)},
+            "slip_on_straights": None if slip is None else {"deg": float(np.degrees(slip[0])), "epochs": slip[1]},
+            "against": against,
             "_plot": {"recorded": rec[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
                       "VO": on["dead-reckoned"][1][:, :2, 3]},
             "_heading": {f"{who} vs {ref_name}": 1e3 * (heading(T) - heading(R))
@@ -147,6 +150,14 @@ def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -
         series = {"our VO": heading_rates(accumulate(T_ref[0], motions[1:]), t),
                   "libviso2": heading_rates(T_ref[0] @ T_lib, t), "ground truth": heading_rates(T_ref, t)}  # fmt: skip
         row["rate_delay"] = rate_delay(t, series, pk[:, OXTS_FIELDS.index("wu")], first)  # after the extrapolated start
+        # the ground truth is the OXTS poses through the day's calibration: its heading carries the
+        # record's, which over these frames points away from the record's own velocity (a car on a
+        # straight does not crab): the ground truth turned by that angle, from the first measured frame
+        slip = straight_slip_angle(pk[first:])
+        row["slip_on_straights"] = None if slip is None else {"deg": float(np.degrees(slip[0])), "epochs": slip[1]}
+        if slip is not None:
+            row["against"][f"ground truth from frame {first}, heading turned onto the velocity ({np.degrees(slip[0]):+.2f} deg)"] = \
+                scores(ds.reference.turned(slip[0]), t, motions, T_lib, first)
     row["_plot"] = plot
     return row
 
@@ -193,6 +204,20 @@ def markdown(rows: dict[str, dict]) -> str:
         for k, d in delayed.items():
             for name, v in d.items():
                 out.append(f"| {k} | {name} | {1e3 * v['best_delay_s']:.0f} | {v['rms_at_best_mrad_s']:.2f} | {v['rms_at_zero_mrad_s']:.2f} |")
+        out.append("")
+    slips = {k: r.get("slip_on_straights") for k, r in rows.items() if "slip_on_straights" in r}
+    if slips:
+        out += ["## The record's velocity against its own heading on the straights", "",
+                "The mean of atan2(v_left, vf) over the extract's straight packets (|wu| < 0.02 rad/s, above 2 m/s; "
+                "`stereovo.reference.straight_slip_angle`, vl read with KITTI's sign, `oxts_lateral.md`). A car does not "
+                "crab on a straight: over the whole shared drives this angle is within 0.1 degrees of zero on six of seven "
+                "(`oxts_lateral.md`), so an extract's angle far from it is the record's heading error there, which every "
+                "reference built on the "
+                "record's heading carries (the ground truth too). The `heading turned onto the velocity` rows below "
+                "take it out; 20 straight packets at least.", "",
+                "| extract | angle (deg) | straight packets |", "| --- | ---: | ---: |"]  # fmt: skip
+        for k, v in slips.items():
+            out.append(f"| {k} | {v['deg']:+.3f} | {v['epochs']} |" if v else f"| {k} | n/a | fewer than 20 |")
         out.append("")
     out += ["## Scores against each reference", "",
             "| extract | reference | distance (m) | our VO | our VO+NHC | libviso2 | VO / libviso2 | VO+NHC / VO |",

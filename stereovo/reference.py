@@ -101,6 +101,22 @@ def leftward_velocity_from_heading(packets: np.ndarray) -> np.ndarray:
     return -np.sin(yaw) * _field(p, "ve") + np.cos(yaw) * _field(p, "vn")
 
 
+def straight_slip_angle(packets: np.ndarray, max_yaw_rate: float = 0.02, min_speed: float = 2.0,
+                        min_epochs: int = 20) -> tuple[float, int] | None:  # fmt: skip
+    """(rad, epochs) the mean angle of an OXTS record's velocity from its own heading on the straights
+    (|wu| below ``max_yaw_rate``, above ``min_speed``): atan2(v_left, vf), :func:`oxts_leftward_velocity`.
+    A car on a straight does not crab, so a mean far from zero is the record's heading error over those
+    packets (over the shared whole drives: within 0.1 degrees on six of seven, and 0.63 on 2011_09_30_drive_0028,
+    whose median is 0.08: part of that drive has such an error; ``results/kitti/oxts_lateral.md``);
+    None with fewer than ``min_epochs`` straight packets."""
+    p = np.atleast_2d(packets)
+    vf, wu = _field(p, "vf"), _field(p, "wu")
+    keep = (np.abs(wu) < max_yaw_rate) & (vf > min_speed)
+    if keep.sum() < min_epochs:
+        return None
+    return float(np.mean(np.arctan2(oxts_leftward_velocity(p)[keep], vf[keep]))), int(keep.sum())
+
+
 def oxts_leftward_velocity(packets: np.ndarray) -> np.ndarray:
     """(N,) the leftward velocity (m/s, parallel to the ground) of KITTI OXTS packets: the ``vl``
     field with the sign KITTI's records actually carry (:data:`OXTS_VL_SIGN`)."""
@@ -248,6 +264,15 @@ class Reference:
 
     def __len__(self) -> int:
         return len(self.T_enu_cam0)
+
+    def turned(self, angle: float, source: str | None = None) -> Reference:
+        """The same reference with every camera attitude turned by ``angle`` (rad, counter-clockwise
+        seen from above) about the local vertical, positions kept: a heading error taken out."""
+        c, s = np.cos(angle), np.sin(angle)
+        Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+        T = self.T_enu_cam0.copy()
+        T[:, :3, :3] = Rz @ T[:, :3, :3]
+        return Reference(T, self.lla0.copy(), self.source if source is None else source, self.lateral_velocity)
 
     @property
     def T_ecef_cam0(self) -> np.ndarray:

@@ -9,9 +9,9 @@ import pytest
 
 from stereovo.datasets import open_dataset
 from stereovo.errors import DatasetError
-from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
+from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, OXTS_VL_SIGN, Reference, constant_velocity_prefix,
                                 dead_reckoned_T_enu_imu, extrapolated_start_note, first_measured_frame, oxts_consistency,
-                                oxts_to_T_ecef_imu)  # fmt: skip
+                                oxts_to_T_ecef_imu, read_oxts_folder, straight_slip_angle)  # fmt: skip
 from stereovo.geodesy import T_ecef_enu
 from stereovo.geometry import inv_T
 
@@ -159,3 +159,57 @@ def test_the_rates_are_taken_their_delay_late():
     assert oxts_consistency(p, t)["gap_max_m"] > 0.2
     late, t = turning_record()
     assert oxts_consistency(late, t)["gap_max_m"] < 0.02
+
+
+def _straight_packets(n: int, v_left: float, vf: float = 10.0, wu: float = 0.0) -> np.ndarray:
+    p = np.zeros((n, len(OXTS_FIELDS)))
+    p[:, OXTS_FIELDS.index("vf")] = vf
+    p[:, OXTS_FIELDS.index("vl")] = OXTS_VL_SIGN * v_left  # written as KITTI writes it
+    p[:, OXTS_FIELDS.index("wu")] = wu
+    return p
+
+
+def test_straight_slip_angle_is_the_velocity_from_the_heading_on_the_straights():
+    p = np.concatenate([_straight_packets(30, 0.1), _straight_packets(10, -2.0, wu=0.3)])  # the turn is left out
+    angle, n = straight_slip_angle(p)
+    assert n == 30 and angle == pytest.approx(np.arctan2(0.1, 10.0), abs=1e-12)
+    assert straight_slip_angle(_straight_packets(19, 0.1)) is None  # too few to say
+
+
+def test_turned_reference_turns_each_camera_about_the_vertical_and_keeps_its_position():
+    # a camera moving north along its own axis, recorded with a heading 0.01 rad too far right (clockwise)
+    n, a = 5, 0.01
+    T = np.tile(np.eye(4), (n, 1, 1))
+    R_true = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # camera z north, y down
+    c, s = np.cos(-a), np.sin(-a)
+    T[:, :3, :3] = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]]) @ R_true
+    T[:, 1, 3] = np.arange(n) * 1.0
+    fixed = Reference(T, np.zeros(3)).turned(a)
+    assert fixed.T_enu_cam0[:, :3, :3] == pytest.approx(np.tile(R_true, (n, 1, 1)), abs=1e-12)
+    assert fixed.T_enu_cam0[:, :3, 3] == pytest.approx(T[:, :3, 3])
+    # the mutant, turned the other way, doubles the error instead
+    assert not np.allclose(Reference(T, np.zeros(3)).turned(-a).T_enu_cam0[:, :3, :3], R_true, atol=1e-3)
+
+
+def test_sequence_00_ground_truth_turned_by_its_records_slip_travels_along_the_camera_axis(kitti):
+    """The ground truth of sequence 00's first 100 frames is the OXTS record's heading through the
+    calibration; over those frames the record's velocity points 0.6 degrees left of its heading, and
+    the ground truth's direction of travel in camera 0 is -10 mrad. Turned by that angle it is near 0."""
+    from stereovo.diagnostics import pose_increment_rates
+
+    seq, oxts = kitti / "odometry" / "sequences" / "00", kitti / "reference" / "oxts" / "2011_10_03_drive_0027"
+    if not (seq.is_dir() and oxts.is_dir()):
+        pytest.skip(f"needs {seq} and {oxts}")
+    ds = open_dataset(seq)
+    first = first_measured_frame(ds.reference.T_enu_cam0, ds.timestamps)
+    slip, _ = straight_slip_angle(read_oxts_folder(oxts)[first : len(ds)])
+    t = np.asarray(ds.timestamps, float)
+
+    def direction_mrad(ref):  # v_x / v_z of camera 0 on the straights, mrad
+        r = pose_increment_rates(ref.T_enu_cam0, t)[first + 1 :]
+        straight = np.abs(r[:, 4]) < 0.01
+        return 1e3 * np.mean(r[straight, 0] / r[straight, 2])
+
+    assert np.degrees(slip) == pytest.approx(0.6, abs=0.1)
+    assert direction_mrad(ds.reference) < -6.0
+    assert abs(direction_mrad(ds.reference.turned(slip))) < 3.0
