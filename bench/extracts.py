@@ -33,13 +33,16 @@ SCENARIOS = ("straight_200m", "hill", "roundabout", "s_curve", "stop_and_go", "t
 
 
 def scenario_drives() -> dict[str, Path]:
-    """The clean scenario drives the suite rendered and cached, by name ("sim <scenario>")."""
-    cache = Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "drives"
+    """The clean scenario drives the suite rendered and cached, by name ("sim <scenario>"): each the
+    one this simulator and MuJoCo would make (``stereovo.simulated.drive_key``), never a drive an
+    older version left in the cache beside it."""
+    from stereovo.simulated import cache_root, complete_drive, drive_key
+
     found = {}
     for name in SCENARIOS:
-        hit = sorted(cache.glob(f"{name}-*/*/*_sync"))
-        if hit:
-            found[f"sim {name}"] = hit[-1]
+        drive = complete_drive(cache_root() / "drives" / f"{name}-{drive_key(REPO / 'scenarios' / f'{name}.toml')}")
+        if drive is not None:
+            found[f"sim {name}"] = drive
     return found
 
 
@@ -94,17 +97,17 @@ ODOMETRY_RAW = {"odometry 00": "2011_10_03_drive_0027"}
 
 def turn_onto_velocity(name: str, ds, kitti_root: Path, first: int = 0) -> float | None:
     """Turn ``ds``'s reference onto its OXTS record's own velocity (in place) and return the angle (rad):
-    the record's mean angle of velocity from heading on the straights of frames ``first`` on
-    (``stereovo.reference.straight_slip_angle``; a car does not crab on a straight, so it is the
-    record's heading error there, which the reference's heading carries). The record: a raw drive's
+    the angle of the record's velocity from its heading over frames ``first`` on
+    (``stereovo.reference.velocity_heading_offset``; a car does not crab, so it is the record's heading
+    error there, which the reference's heading carries). The record: a raw drive's
     own, an odometry extract's raw drive's under ``reference/oxts`` (:data:`ODOMETRY_RAW`). None where
-    there is no record or too few straight packets."""
-    from stereovo.reference import read_oxts_folder, straight_slip_angle
+    there is no record or too few gentle packets."""
+    from stereovo.reference import read_oxts_folder, velocity_heading_offset
 
     packets = ds.oxts
     if packets is None and name in ODOMETRY_RAW and (kitti_root / "reference" / "oxts" / ODOMETRY_RAW[name]).is_dir():
         packets = read_oxts_folder(kitti_root / "reference" / "oxts" / ODOMETRY_RAW[name])[: first + len(ds)]
-    slip = None if packets is None else straight_slip_angle(packets[first:] if ds.oxts is None else packets)
+    slip = None if packets is None else velocity_heading_offset(packets[first:] if ds.oxts is None else packets)
     if slip is None:
         return None
     ds.reference = ds.reference.turned(slip[0], source=f"{ds.reference.source}, heading turned onto the velocity")

@@ -33,8 +33,8 @@ from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_rates
 from stereovo.pipeline import run_vo
-from stereovo.reference import (OXTS_FIELDS, OXTS_VL_SIGN, leftward_velocity_from_heading, oxts_leftward_velocity, read_oxts_folder,
-                                straight_slip_angle)  # fmt: skip
+from stereovo.reference import (OXTS_FIELDS, OXTS_VL_SIGN, leftward_velocity_from_heading, read_oxts_folder,
+                                velocity_heading_offset)  # fmt: skip
 
 RAW = ("raw/2011_09_26/2011_09_26_drive_0039_sync", "raw/2011_09_26/2011_09_26_drive_0005_sync")
 
@@ -44,29 +44,15 @@ def record_row(packets: np.ndarray) -> dict:
     f = {k: packets[:, OXTS_FIELDS.index(k)] for k in ("vl", "vf", "wu", "al")}
     from_heading = leftward_velocity_from_heading(packets)
     centripetal = f["vf"] * f["wu"]
-    slip = straight_slip_angle(packets)
-    straight = (np.abs(f["wu"]) < 0.02) & (f["vf"] > 2.0)  # straight_slip_angle's packets
+    fit = velocity_heading_offset(packets)
     return {"packets": len(packets), "corr_vl_heading": float(np.corrcoef(f["vl"], from_heading)[0, 1]),
             "slope_vl_on_heading": float(np.polyfit(from_heading, f["vl"], 1)[0]),
             "rms_vl_plus_heading": float(np.sqrt(np.mean((f["vl"] + from_heading) ** 2))),
             "rms_vl_minus_heading": float(np.sqrt(np.mean((f["vl"] - from_heading) ** 2))),
             "slope_al_on_centripetal": float(np.polyfit(centripetal, f["al"], 1)[0]),
             "corr_al_centripetal": float(np.corrcoef(f["al"], centripetal)[0, 1]),
-            "unit_ahead_of_zero_lateral_point_m": zero_lateral_point(packets),
-            "slip_on_straights_deg": None if slip is None else float(np.degrees(slip[0])),
-            "slip_on_straights_median_deg": None if slip is None else float(np.degrees(np.median(np.arctan2(
-                oxts_leftward_velocity(packets)[straight], f["vf"][straight]))))}  # fmt: skip
-
-
-def zero_lateral_point(packets: np.ndarray, max_lateral_acceleration: float = 1.0, min_speed: float = 2.0) -> float:
-    """The OXTS unit's distance (m) ahead of the car's point of zero lateral velocity: the slope of
-    the leftward velocity on wu, fitted with an offset, over gentle epochs (NaN with fewer than 20)."""
-    vf, wu = packets[:, OXTS_FIELDS.index("vf")], packets[:, OXTS_FIELDS.index("wu")]
-    keep = (vf > min_speed) & (np.abs(vf * wu) < max_lateral_acceleration)
-    if keep.sum() < 20:
-        return float("nan")
-    A = np.stack([wu[keep], np.ones(int(keep.sum()))], axis=1)
-    return float(np.linalg.lstsq(A, oxts_leftward_velocity(packets)[keep], rcond=None)[0][0])
+            "unit_ahead_of_zero_lateral_point_m": None if fit is None else fit[1],
+            "velocity_from_heading_deg": None if fit is None else float(np.degrees(fit[0]))}  # fmt: skip
 
 
 def vo_row(path: Path) -> dict:
@@ -92,14 +78,14 @@ def markdown(records: dict[str, dict], vo: dict[str, dict]) -> str:
              "Written by `python -m bench.oxts_lateral` (module docstring: the three checks). `from heading`: the "
              "leftward velocity the packet's own (ve, vn) and yaw give. A sign flip shows as a negative correlation "
              "and an RMS of the sum far below that of the difference.", "",
-             "| record | packets | corr(vl, from heading) | slope | RMS vl + from heading (m/s) | RMS vl - from heading (m/s) | al on vf wu: slope, corr | unit ahead of the zero-lateral point (m) | velocity from heading on straights, mean / median (deg) |",
+             "| record | packets | corr(vl, from heading) | slope | RMS vl + from heading (m/s) | RMS vl - from heading (m/s) | al on vf wu: slope, corr | unit ahead of the zero-lateral point (m) | velocity from heading (deg) |",
              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
     for name, r in records.items():
         lines.append(f"| {name} | {r['packets']} | {r['corr_vl_heading']:+.3f} | {r['slope_vl_on_heading']:+.2f} | "
                      f"{r['rms_vl_plus_heading']:.3f} | {r['rms_vl_minus_heading']:.3f} | "
                      f"{r['slope_al_on_centripetal']:+.2f}, {r['corr_al_centripetal']:+.3f} | "
-                     f"{r['unit_ahead_of_zero_lateral_point_m']:+.2f} | " +
-                     (f"{r['slip_on_straights_deg']:+.3f} / {r['slip_on_straights_median_deg']:+.3f} |" if r["slip_on_straights_deg"] is not None else "n/a |"))  # fmt: skip
+                     + (f"{r['unit_ahead_of_zero_lateral_point_m']:+.2f} | {r['velocity_from_heading_deg']:+.3f} |"
+                        if r["velocity_from_heading_deg"] is not None else "n/a | n/a |"))  # fmt: skip
     if vo:
         lines += ["", "Our VO's lateral velocity of camera 0 (x right) minus the OXTS rates' (bench.vo_real.oxts_rates, "
                   "calibration and lever arm included), vl read either way (mm/s):", "",
@@ -113,10 +99,11 @@ def markdown(records: dict[str, dict], vo: dict[str, dict]) -> str:
                  f"{min(r['slope_al_on_centripetal'] for r in records.values()):.2f}-"
                  f"{max(r['slope_al_on_centripetal'] for r in records.values()):.2f})." if records else "."),
               f"`stereovo.reference.OXTS_VL_SIGN` = {OXTS_VL_SIGN:+.0f}: KITTI's records carry vl positive to the right.",
-              "", "Last column (vl so read; module docstring): median over the records "
-              f"{np.nanmedian([r['unit_ahead_of_zero_lateral_point_m'] for r in records.values()]):+.2f} m, i.e. the OXTS "
-              "unit sits that far behind the car's zero-lateral-velocity point (with vl read as documented it would "
-              "seem as far ahead).", ""]  # fmt: skip
+              "", "Last two columns (vl so read; module docstring): the OXTS unit sits "
+              f"{-np.nanmedian([r['unit_ahead_of_zero_lateral_point_m'] for r in records.values() if r['unit_ahead_of_zero_lateral_point_m'] is not None]):.2f} m "
+              "behind the car's zero-lateral-velocity point (median over the records; with vl read as documented it "
+              "would seem as far ahead); a record whose velocity points away from its heading carries that heading "
+              "error into every reference built on it (`reference_error.md`).", ""]  # fmt: skip
     return "\n".join(lines)
 
 

@@ -33,7 +33,7 @@ from stereovo.io import read_pose_file
 from stereovo.odometry import accumulate
 from stereovo.pipeline import run_filter_enu, run_vo, start_velocity
 from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, Reference, constant_velocity_prefix,
-                                first_measured_frame, oxts_consistency, read_oxts_folder, straight_slip_angle)  # fmt: skip
+                                first_measured_frame, oxts_consistency, read_oxts_folder, velocity_heading_offset)  # fmt: skip
 
 
 
@@ -108,12 +108,12 @@ def raw_row(name: str, path: Path, lib_path: Path) -> dict:
     series = {"our VO": heading_rates(T_vo, t), "libviso2": heading_rates(T_l, t), "recorded heading": heading_rates(rec, t)}
     against = {"recorded poses": scores(ds.reference, t, motions, T_lib),
                "record's rates, dead-reckoned": scores(dr, t, motions, T_lib)}
-    slip = straight_slip_angle(ds.oxts)
+    slip = velocity_heading_offset(ds.oxts)
     if slip is not None:
         against[f"rates, heading turned onto the velocity ({np.degrees(slip[0]):+.2f} deg)"] = scores(dr.turned(slip[0]), t, motions, T_lib)
     return {"frames": len(ds), "consistency": oxts_consistency(ds.oxts, t, ds.oxts_rate_delay),
             "rate_delay": rate_delay(t, series, ds.oxts[:, OXTS_FIELDS.index("wu")]),
-            "slip_on_straights": None if slip is None else {"deg": float(np.degrees(slip[0])), "epochs": slip[1]},
+            "velocity_from_heading": None if slip is None else {"deg": float(np.degrees(slip[0])), "epochs": slip[2]},
             "against": against,
             "_plot": {"recorded": rec[:, :2, 3], "dead-reckoned": dr.T_enu_cam0[:, :2, 3],
                       "VO": on["dead-reckoned"][1][:, :2, 3]},
@@ -151,10 +151,10 @@ def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -
                   "libviso2": heading_rates(T_ref[0] @ T_lib, t), "ground truth": heading_rates(T_ref, t)}  # fmt: skip
         row["rate_delay"] = rate_delay(t, series, pk[:, OXTS_FIELDS.index("wu")], first)  # after the extrapolated start
         # the ground truth is the OXTS poses through the day's calibration: its heading carries the
-        # record's, which over these frames points away from the record's own velocity (a car on a
-        # straight does not crab): the ground truth turned by that angle, from the first measured frame
-        slip = straight_slip_angle(pk[first:])
-        row["slip_on_straights"] = None if slip is None else {"deg": float(np.degrees(slip[0])), "epochs": slip[1]}
+        # record's, which over these frames points away from the record's own velocity (a car does not
+        # crab): the ground truth turned by that angle, from the first measured frame
+        slip = velocity_heading_offset(pk[first:])
+        row["velocity_from_heading"] = None if slip is None else {"deg": float(np.degrees(slip[0])), "epochs": slip[2]}
         if slip is not None:
             row["against"][f"ground truth from frame {first}, heading turned onto the velocity ({np.degrees(slip[0]):+.2f} deg)"] = \
                 scores(ds.reference.turned(slip[0]), t, motions, T_lib, first)
@@ -205,17 +205,16 @@ def markdown(rows: dict[str, dict]) -> str:
             for name, v in d.items():
                 out.append(f"| {k} | {name} | {1e3 * v['best_delay_s']:.0f} | {v['rms_at_best_mrad_s']:.2f} | {v['rms_at_zero_mrad_s']:.2f} |")
         out.append("")
-    slips = {k: r.get("slip_on_straights") for k, r in rows.items() if "slip_on_straights" in r}
+    slips = {k: r.get("velocity_from_heading") for k, r in rows.items() if "velocity_from_heading" in r}
     if slips:
-        out += ["## The record's velocity against its own heading on the straights", "",
-                "The mean of atan2(v_left, vf) over the extract's straight packets (|wu| < 0.02 rad/s, above 2 m/s; "
-                "`stereovo.reference.straight_slip_angle`, vl read with KITTI's sign, `oxts_lateral.md`). A car does not "
-                "crab on a straight: over the whole shared drives this angle is within 0.1 degrees of zero on six of seven "
-                "(`oxts_lateral.md`), so an extract's angle far from it is the record's heading error there, which every "
-                "reference built on the "
-                "record's heading carries (the ground truth too). The `heading turned onto the velocity` rows below "
-                "take it out; 20 straight packets at least.", "",
-                "| extract | angle (deg) | straight packets |", "| --- | ---: | ---: |"]  # fmt: skip
+        out += ["## The record's velocity against its own heading", "",
+                "The angle beta of `v_left / vf = x wu / vf + beta` over the extract's gentle packets (above 2 m/s, lateral "
+                "acceleration below 1 m/s^2; `stereovo.reference.velocity_heading_offset`, vl read with KITTI's sign, "
+                "`oxts_lateral.md`). A car does not crab: over the whole shared drives beta is within 0.08 degrees of zero "
+                "on six of seven, so an extract's beta far from it is the record's heading error there, which every "
+                "reference built on the record's heading carries (the ground truth too). The `heading turned onto the "
+                "velocity` rows below take it out (`Reference.turned`, positions kept); 20 gentle packets at least.", "",
+                "| extract | beta (deg) | gentle packets |", "| --- | ---: | ---: |"]  # fmt: skip
         for k, v in slips.items():
             out.append(f"| {k} | {v['deg']:+.3f} | {v['epochs']} |" if v else f"| {k} | n/a | fewer than 20 |")
         out.append("")

@@ -101,20 +101,27 @@ def leftward_velocity_from_heading(packets: np.ndarray) -> np.ndarray:
     return -np.sin(yaw) * _field(p, "ve") + np.cos(yaw) * _field(p, "vn")
 
 
-def straight_slip_angle(packets: np.ndarray, max_yaw_rate: float = 0.02, min_speed: float = 2.0,
-                        min_epochs: int = 20) -> tuple[float, int] | None:  # fmt: skip
-    """(rad, epochs) the mean angle of an OXTS record's velocity from its own heading on the straights
-    (|wu| below ``max_yaw_rate``, above ``min_speed``): atan2(v_left, vf), :func:`oxts_leftward_velocity`.
-    A car on a straight does not crab, so a mean far from zero is the record's heading error over those
-    packets (over the shared whole drives: within 0.1 degrees on six of seven, and 0.63 on 2011_09_30_drive_0028,
-    whose median is 0.08: part of that drive has such an error; ``results/kitti/oxts_lateral.md``);
-    None with fewer than ``min_epochs`` straight packets."""
+def velocity_heading_offset(packets: np.ndarray, max_lateral_acceleration: float = 1.0, min_speed: float = 2.0,
+                            min_epochs: int = 20) -> tuple[float, float, int] | None:  # fmt: skip
+    """(beta rad, x m, epochs): how far an OXTS record's velocity points from its own heading, and where
+    its unit sits from the car's point of zero lateral velocity, from the gentle epochs (above
+    ``min_speed``, lateral acceleration |vf wu| below ``max_lateral_acceleration``)::
+
+        v_left / vf = x * wu / vf + beta        (least squares; v_left: :func:`oxts_leftward_velocity`)
+
+    A car does not crab (its rear axle's lateral velocity is ~0 at these accelerations), so beta is the
+    record's heading error over those packets, and x the unit's distance ahead of the rear axle. Over
+    the shared whole drives beta is within 0.08 degrees of zero on six of seven (0.51 on
+    2011_09_30_drive_0028) and x is -0.1 to -0.4 m (``results/kitti/oxts_lateral.md``). None with fewer
+    than ``min_epochs`` gentle epochs."""
     p = np.atleast_2d(packets)
     vf, wu = _field(p, "vf"), _field(p, "wu")
-    keep = (np.abs(wu) < max_yaw_rate) & (vf > min_speed)
+    keep = (vf > min_speed) & (np.abs(vf * wu) < max_lateral_acceleration)
     if keep.sum() < min_epochs:
         return None
-    return float(np.mean(np.arctan2(oxts_leftward_velocity(p)[keep], vf[keep]))), int(keep.sum())
+    A = np.stack([wu[keep] / vf[keep], np.ones(int(keep.sum()))], axis=1)
+    x, beta = np.linalg.lstsq(A, oxts_leftward_velocity(p)[keep] / vf[keep], rcond=None)[0]
+    return float(beta), float(x), int(keep.sum())
 
 
 def oxts_leftward_velocity(packets: np.ndarray) -> np.ndarray:

@@ -11,7 +11,7 @@ from stereovo.datasets import open_dataset
 from stereovo.errors import DatasetError
 from stereovo.reference import (OXTS_FIELDS, OXTS_RATE_DELAY, OXTS_VL_SIGN, Reference, constant_velocity_prefix,
                                 dead_reckoned_T_enu_imu, extrapolated_start_note, first_measured_frame, oxts_consistency,
-                                oxts_to_T_ecef_imu, read_oxts_folder, straight_slip_angle)  # fmt: skip
+                                oxts_to_T_ecef_imu, read_oxts_folder, velocity_heading_offset)  # fmt: skip
 from stereovo.geodesy import T_ecef_enu
 from stereovo.geometry import inv_T
 
@@ -161,19 +161,24 @@ def test_the_rates_are_taken_their_delay_late():
     assert oxts_consistency(late, t)["gap_max_m"] < 0.02
 
 
-def _straight_packets(n: int, v_left: float, vf: float = 10.0, wu: float = 0.0) -> np.ndarray:
-    p = np.zeros((n, len(OXTS_FIELDS)))
-    p[:, OXTS_FIELDS.index("vf")] = vf
+def _packets(vf: np.ndarray, wu: np.ndarray, v_left: np.ndarray) -> np.ndarray:
+    p = np.zeros((len(vf), len(OXTS_FIELDS)))
+    p[:, OXTS_FIELDS.index("vf")], p[:, OXTS_FIELDS.index("wu")] = vf, wu
     p[:, OXTS_FIELDS.index("vl")] = OXTS_VL_SIGN * v_left  # written as KITTI writes it
-    p[:, OXTS_FIELDS.index("wu")] = wu
     return p
 
 
-def test_straight_slip_angle_is_the_velocity_from_the_heading_on_the_straights():
-    p = np.concatenate([_straight_packets(30, 0.1), _straight_packets(10, -2.0, wu=0.3)])  # the turn is left out
-    angle, n = straight_slip_angle(p)
-    assert n == 30 and angle == pytest.approx(np.arctan2(0.1, 10.0), abs=1e-12)
-    assert straight_slip_angle(_straight_packets(19, 0.1)) is None  # too few to say
+def test_velocity_heading_offset_separates_the_heading_error_from_the_lever_arm_in_turns():
+    rng = np.random.default_rng(3)
+    vf, wu = rng.uniform(4.0, 10.0, 60), rng.uniform(-0.08, 0.08, 60)
+    beta, x = 0.012, -0.3  # the velocity 0.7 degrees left of the heading; the unit 0.3 m behind the rear axle
+    p = _packets(vf, wu, vf * beta + x * wu)
+    got_beta, got_x, n = velocity_heading_offset(p)
+    assert n == 60 and got_beta == pytest.approx(beta, abs=1e-9) and got_x == pytest.approx(x, abs=1e-9)
+    # hard turns (lateral acceleration above 1 m/s^2) are left out: there the tyres slip
+    hard = _packets(np.full(10, 10.0), np.full(10, 0.3), np.full(10, 5.0))
+    assert velocity_heading_offset(np.concatenate([p, hard]))[:2] == pytest.approx((beta, x), abs=1e-9)
+    assert velocity_heading_offset(p[:19]) is None  # too few to say
 
 
 def test_turned_reference_turns_each_camera_about_the_vertical_and_keeps_its_position():
@@ -202,7 +207,7 @@ def test_sequence_00_ground_truth_turned_by_its_records_slip_travels_along_the_c
         pytest.skip(f"needs {seq} and {oxts}")
     ds = open_dataset(seq)
     first = first_measured_frame(ds.reference.T_enu_cam0, ds.timestamps)
-    slip, _ = straight_slip_angle(read_oxts_folder(oxts)[first : len(ds)])
+    slip = velocity_heading_offset(read_oxts_folder(oxts)[first : len(ds)])[0]
     t = np.asarray(ds.timestamps, float)
 
     def direction_mrad(ref):  # v_x / v_z of camera 0 on the straights, mrad
