@@ -6,7 +6,8 @@ the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.
 
 Per drive, VO and VO+NHC horizontal RMS / distance with the option off and on, and VO+NHC with
 ``[direction_bias] estimate`` beside them; on the real extracts against both references (the
-recorded poses and the sounder one, ``bench.extracts.sound_reference``) with libviso2 beside them,
+recorded poses and the sounder one, ``bench.extracts.sound_reference``, and that one with its heading
+turned onto the OXTS record's own velocity, ``bench.extracts.turn_onto_velocity``) with libviso2 beside them,
 and VO's error split into its rotation and translation parts (``stereovo.evaluation.error_part``);
 on the raw drives VO's yaw-rate bias against the OXTS gyros taken with the record's delay (mean +-
 its standard error). The long routes are measured by ``stereovo bench --sim`` with ``--config``
@@ -24,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from bench.extracts import argument_parser, extracts_with_libviso2, scenario_drives, sound_reference, write_results
+from bench.extracts import argument_parser, extracts_with_libviso2, scenario_drives, sound_reference, turn_onto_velocity, write_results
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates
@@ -72,7 +73,7 @@ def scores(ds, motions, cfg: Config, first: int, T_lib: np.ndarray | None) -> di
     return out
 
 
-def drive_row(option: str, path: Path, T_lib: np.ndarray | None) -> dict:
+def drive_row(option: str, path: Path, T_lib: np.ndarray | None, name: str = "", kitti_root: Path | None = None) -> dict:
     row = {}
     for on in (False, True):
         ds = open_dataset(path)
@@ -87,6 +88,9 @@ def drive_row(option: str, path: Path, T_lib: np.ndarray | None) -> dict:
                 entry["yaw_rate_bias_mrad_s"] = [1e3 * s["mean"], 1e3 * s["sem"]]
             first = sound_reference(ds)
             entry["sounder reference"] = scores(ds, motions, cfg, first, T_lib)
+            turned = ds.limit(first)  # that reference with its heading turned onto the record's velocity
+            if kitti_root is not None and turn_onto_velocity(name, turned, kitti_root, first) is not None:
+                entry["sounder, heading on the velocity"] = scores(turned, motions[first:], cfg, 0, T_lib[first:])
         row["on" if on else "off"] = entry
     return row
 
@@ -130,7 +134,7 @@ def main(argv: list[str] | None = None, option: str | None = None) -> None:
 
     rows = {}
     for name, (path, lib_path) in extracts_with_libviso2(args.kitti_root).items():
-        rows[name] = drive_row(option, path, read_pose_file(lib_path)[0])
+        rows[name] = drive_row(option, path, read_pose_file(lib_path)[0], name, args.kitti_root)
         print(f"{name}: done", flush=True)
     for scenario, label in TWINS.items():
         for profile in ("clean", "kitti"):
