@@ -223,3 +223,23 @@ def test_a_configurations_runs_are_kept_apart_from_the_defaults(tmp_path, monkey
     (default_dir, reused_default), (config_dir, reused_other) = seen
     assert default_dir != config_dir and config_dir.name.endswith("centre_rotation")
     assert not reused_other  # the default's motions were there, and were not taken
+
+
+def test_scenario_drives_take_the_drive_this_simulator_makes_not_a_stale_one(tmp_path, monkeypatch):
+    """Two hill drives in the cache, one keyed by an older MuJoCo: the benchmarks must read the one the
+    current simulator's key names (``stereovo.simulated.drive_key``), whichever sorts last (the mutant:
+    the last by name, as before)."""
+    pytest.importorskip("mujoco")
+    from bench.extracts import REPO, scenario_drives
+    from stereovo.simulated import drive_key
+
+    monkeypatch.setenv("STEREOVO_CACHE", str(tmp_path))
+    current = f"hill-{drive_key(REPO / 'scenarios' / 'hill.toml')}"
+    for name in (current, "hill-ffffffffffff"):  # the stale one sorts last
+        drive = tmp_path / "drives" / name / "2030_01_01" / "2030_01_01_drive_0001_sync"
+        drive.mkdir(parents=True)
+        (drive / "sim_meta.json").write_text(json.dumps({"complete": True}))
+    found = scenario_drives()
+    assert found["sim hill"].parents[1].name == current
+    assert sorted((tmp_path / "drives").glob("hill-*/*/*_sync"))[-1].parents[1].name != current  # the mutant's pick
+    assert "sim straight_200m" not in found  # not in this cache: left out, not taken from elsewhere
