@@ -64,8 +64,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     filter and the evaluation run again, e.g. with another [nhc] configuration).
     ``initial_speed`` (m/s, forward along camera z; default 0): the start of a drive without a
     reference, whose metrics that need one are then None; a drive with a reference starts from it.
-    ``reference_from``: "poses" (the drive's recorded poses) or "rates" (a raw drive's OXTS rates
-    dead-reckoned, :meth:`StereoDataset.use_reference`).
+    ``reference_from``: "poses" (the drive's recorded poses), "rates" (a raw drive's OXTS rates
+    dead-reckoned) or "rates-on-velocity" (that, its heading turned onto the record's own velocity;
+    :meth:`StereoDataset.use_reference`).
     """
     from stereovo.datasets import open_dataset
     from stereovo.io import load_motions, read_metrics_json, replacing_folder, save_motions

@@ -36,7 +36,8 @@ def _fail(exc: Exception) -> None:
 
 REFERENCE_FROM_HELP = ("poses: the drive's recorded poses (OXTS positions and attitude, or the sequence's poses file); "
                        "rates: a raw drive's OXTS velocities and gyros dead-reckoned, sounder over a short extract "
-                       "whose positions wander (results/kitti/reference_error.md)")
+                       "whose positions wander (results/kitti/reference_error.md); rates-on-velocity: that, its heading "
+                       "turned onto the record's own velocity (the record's heading error taken out)")
 
 
 @app.command("run")

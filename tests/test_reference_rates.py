@@ -218,3 +218,18 @@ def test_sequence_00_ground_truth_turned_by_its_records_slip_travels_along_the_c
     assert np.degrees(slip) == pytest.approx(0.6, abs=0.1)
     assert direction_mrad(ds.reference) < -6.0
     assert abs(direction_mrad(ds.reference.turned(slip))) < 3.0
+
+
+def test_use_reference_rates_on_velocity_turns_the_rates_reference_by_the_records_heading_offset(kitti_raw_drive):
+    rates = open_dataset(kitti_raw_drive).use_reference("rates").reference
+    ds = open_dataset(kitti_raw_drive).use_reference("rates-on-velocity")
+    beta = velocity_heading_offset(ds.oxts)[0]
+    assert abs(np.degrees(beta)) > 0.5  # raw 0005: the record's heading 1 degree off its velocity
+    assert np.allclose(ds.reference.T_enu_cam0[:, :3, 3], rates.T_enu_cam0[:, :3, 3])  # positions kept
+    assert np.allclose(ds.reference.T_enu_cam0, rates.turned(beta).T_enu_cam0)
+    assert "heading turned onto the record's velocity" in ds.reference.source
+    too_few = open_dataset(kitti_raw_drive).limit(0, 15)
+    recorded = too_few.reference.T_enu_cam0.copy()
+    with pytest.raises(DatasetError, match="too few to measure the record's heading"):
+        too_few.use_reference("rates-on-velocity")
+    assert np.array_equal(too_few.reference.T_enu_cam0, recorded)  # left as it was

@@ -11,7 +11,7 @@ import numpy as np
 from stereovo.camera import StereoRig
 from stereovo.datasets.gnss import GNSSFixes
 from stereovo.errors import DatasetError, ImageError
-from stereovo.reference import Reference
+from stereovo.reference import Reference, velocity_heading_offset
 from stereovo.types import StereoFrame
 
 
@@ -101,7 +101,7 @@ def _cut(ref: Reference, first: int, end: int) -> Reference:
 
 
 #: what a drive can be judged by (:meth:`StereoDataset.use_reference`)
-REFERENCE_KINDS = ("poses", "rates")
+REFERENCE_KINDS = ("poses", "rates", "rates-on-velocity")
 
 
 class StereoDataset:
@@ -161,7 +161,10 @@ class StereoDataset:
         """Judge by the drive's recorded poses (``"poses"``, the default: OXTS positions and attitude,
         or an odometry sequence's poses file) or, on a raw drive, by its OXTS record's own velocities
         and gyros dead-reckoned (``"rates"``, :meth:`Reference.from_oxts_rates`): the sounder one over
-        an extract of 10-20 s whose positions wander (``results/kitti/reference_error.md``)."""
+        an extract of 10-20 s whose positions wander (``results/kitti/reference_error.md``); or that,
+        with its heading turned onto the record's own velocity (``"rates-on-velocity"``,
+        :func:`stereovo.reference.velocity_heading_offset`: the record's heading error over the extract,
+        1 degree on raw 0005, taken out)."""
         if kind not in REFERENCE_KINDS:
             raise DatasetError(f"unknown reference {kind!r} (have {', '.join(REFERENCE_KINDS)})")
         if self._recorded_reference is None:
@@ -175,6 +178,14 @@ class StereoDataset:
                                "(a KITTI raw drive); this drive has none")  # fmt: skip
         self.reference = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
                                                    f"{recorded.source} (rates dead-reckoned)", self.oxts_rate_delay)
+        if kind == "rates-on-velocity":
+            fit = velocity_heading_offset(self.oxts)
+            if fit is None:
+                self.reference = recorded
+                raise DatasetError(f"{self.root}: fewer than 20 OXTS packets above 2 m/s with a lateral acceleration "
+                                   "below 1 m/s^2: too few to measure the record's heading against its velocity")  # fmt: skip
+            self.reference = self.reference.turned(fit[0], f"{self.reference.source[:-1]}, heading turned onto the "
+                                                           f"record's velocity by {np.degrees(fit[0]):+.2f} deg)")  # fmt: skip
         return self
 
 
