@@ -229,7 +229,7 @@ def test_scenario_drives_take_the_drive_this_simulator_makes_not_a_stale_one(tmp
     """Two hill drives in the cache, one keyed by an older MuJoCo: the benchmarks must read the one the
     current simulator's key names (``stereovo.simulated.drive_key``), whichever sorts last (the mutant:
     the last by name, as before)."""
-    pytest.importorskip("mujoco")
+    pytest.importorskip("sim.gl", reason="the drive key names the MuJoCo version")  # picks the GL backend first
     from bench.extracts import REPO, scenario_drives
     from stereovo.simulated import drive_key
 
