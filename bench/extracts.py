@@ -95,23 +95,31 @@ def sound_reference(ds) -> int:
 ODOMETRY_RAW = {"odometry 00": "2011_10_03_drive_0027"}
 
 
-def turn_onto_velocity(name: str, ds, kitti_root: Path, first: int = 0) -> float | None:
-    """Turn ``ds``'s reference onto its OXTS record's own velocity (in place) and return the angle (rad):
-    the angle of the record's velocity from its heading over frames ``first`` on
+def turn_onto_velocity(name: str, ds, kitti_root: Path, first: int = 0) -> bool:
+    """Turn ``ds``'s reference onto its OXTS record's own velocity, in place; False where the record
+    cannot say (none, or too few gentle packets). The angle is the record's velocity from its heading
     (``stereovo.reference.velocity_heading_offset``; a car does not crab, so it is the record's heading
-    error there, which the reference's heading carries). The record: a raw drive's
-    own, an odometry extract's raw drive's under ``reference/oxts`` (:data:`ODOMETRY_RAW`). None where
-    there is no record or too few gentle packets."""
+    error, which the reference's heading carries). A raw drive: its own ``"rates-on-velocity"``
+    reference (:meth:`StereoDataset.use_reference`). An odometry extract (``ds`` from frame ``first``
+    of its sequence): its ground truth turned by its raw drive's record under ``reference/oxts``
+    (:data:`ODOMETRY_RAW`) over the same frames."""
+    from stereovo.errors import DatasetError
     from stereovo.reference import read_oxts_folder, velocity_heading_offset
 
-    packets = ds.oxts
-    if packets is None and name in ODOMETRY_RAW and (kitti_root / "reference" / "oxts" / ODOMETRY_RAW[name]).is_dir():
-        packets = read_oxts_folder(kitti_root / "reference" / "oxts" / ODOMETRY_RAW[name])[: first + len(ds)]
-    slip = None if packets is None else velocity_heading_offset(packets[first:] if ds.oxts is None else packets)
-    if slip is None:
-        return None
-    ds.reference = ds.reference.turned(slip[0], source=f"{ds.reference.source}, heading turned onto the velocity")
-    return slip[0]
+    if ds.oxts is not None:
+        try:
+            ds.use_reference("rates-on-velocity")
+        except DatasetError:
+            return False
+        return True
+    folder = kitti_root / "reference" / "oxts" / ODOMETRY_RAW.get(name, "")
+    if name not in ODOMETRY_RAW or not folder.is_dir():
+        return False
+    fit = velocity_heading_offset(read_oxts_folder(folder)[first : first + len(ds)])
+    if fit is None:
+        return False
+    ds.reference = ds.reference.turned(fit[0], source=f"{ds.reference.source}, heading turned onto the velocity")
+    return True
 
 
 def write_results(out: Path, stem: str, payload, text: str) -> None:

@@ -89,7 +89,7 @@ def drive_row(option: str, path: Path, T_lib: np.ndarray | None, name: str = "",
             first = sound_reference(ds)
             entry["sounder reference"] = scores(ds, motions, cfg, first, T_lib)
             turned = ds.limit(first)  # that reference with its heading turned onto the record's velocity
-            if kitti_root is not None and turn_onto_velocity(name, turned, kitti_root, first) is not None:
+            if kitti_root is not None and turn_onto_velocity(name, turned, kitti_root, first):
                 entry["sounder, heading on the velocity"] = scores(turned, motions[first:], cfg, 0, T_lib[first:])
         row["on" if on else "off"] = entry
     return row

@@ -80,7 +80,7 @@ def drive_row(path: Path, kitti: bool, sound: bool = False, turn: tuple[str, Pat
         first = sound_reference(ds)
         if first:
             ds, motions = ds.limit(first), motions[first:]
-        if turn is not None and turn_onto_velocity(turn[0], ds, turn[1], first) is None:
+        if turn is not None and not turn_onto_velocity(turn[0], ds, turn[1], first):
             return None
     ref = ds.reference.T_enu_cam0
     row = {}
@@ -118,7 +118,7 @@ def markdown(rows: dict[str, dict]) -> str:
     out = ["# NHC on real and simulated drives: VO+NHC horizontal RMS over VO's", "",
            "Written by `python -m bench.nhc_real` (module docstring: method). Below 1: NHC helps. A real extract's "
            "second row is judged by the sounder reference (raw: the OXTS rates dead-reckoned; odometry 00: from its "
-           "first measured frame; `results/kitti/reference_error.md`); a third, where the OXTS record has 20 straight "
+           "first measured frame; `results/kitti/reference_error.md`); a third, where the OXTS record has 20 gentle "
            "packets, judges by that reference with its heading turned onto the record's own velocity (the record's "
            "heading error there taken out; `reference_error.md`, `oxts_lateral.md`).", "",
            "| drive | VO RMS / distance (%) | NHC on | " + " | ".join(names) + " | sigma_v at the end (m/s) |",

@@ -176,16 +176,14 @@ class StereoDataset:
         if self.oxts is None or self.T_cam0_imu is None or recorded is None:
             raise DatasetError(f"{self.root}: the rates reference needs an OXTS record and the IMU calibration "
                                "(a KITTI raw drive); this drive has none")  # fmt: skip
-        self.reference = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
-                                                   f"{recorded.source} (rates dead-reckoned)", self.oxts_rate_delay)
-        if kind == "rates-on-velocity":
-            fit = velocity_heading_offset(self.oxts)
-            if fit is None:
-                self.reference = recorded
-                raise DatasetError(f"{self.root}: fewer than 20 OXTS packets above 2 m/s with a lateral acceleration "
-                                   "below 1 m/s^2: too few to measure the record's heading against its velocity")  # fmt: skip
-            self.reference = self.reference.turned(fit[0], f"{self.reference.source[:-1]}, heading turned onto the "
-                                                           f"record's velocity by {np.degrees(fit[0]):+.2f} deg)")  # fmt: skip
+        fit = velocity_heading_offset(self.oxts) if kind == "rates-on-velocity" else None
+        if kind == "rates-on-velocity" and fit is None:
+            raise DatasetError(f"{self.root}: fewer than 20 OXTS packets above 2 m/s with a lateral acceleration "
+                               "below 1 m/s^2: too few to measure the record's heading against its velocity")  # fmt: skip
+        turn = "" if fit is None else f", heading turned onto the record's velocity by {np.degrees(fit[0]):+.2f} deg"
+        rates = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
+                                          f"{recorded.source} (rates dead-reckoned{turn})", self.oxts_rate_delay)
+        self.reference = rates if fit is None else rates.turned(fit[0])
         return self
 
 
