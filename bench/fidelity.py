@@ -23,7 +23,11 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
   (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
   and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
-  odometry 00, and the exact OXTS truth on the twins; and the horizontal RMS / distance of VO.
+  odometry 00, and the exact OXTS truth on the twins; VO's own spread (``*_error_std_own``): on a real
+  drive the three-cornered hat of our VO, libviso2 (its poses under anchors/libviso2) and that
+  reference, which takes the reference's noise out (stereovo.diagnostics.three_cornered_hat, with a
+  moving-block bootstrap interval), on a twin its spread against exact truth; and the horizontal RMS /
+  distance of VO.
 
 Ratio = twin / real; met when 0.67 <= ratio <= 1.5 (the issue's target, on the kitti twin).
 
@@ -43,12 +47,14 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from bench.vo_real import oxts_rates
+from bench.vo_real import EXTRACTS as VO_REAL_EXTRACTS
+from bench.vo_real import HAT_BLOCK, oxts_rates
 from stereovo.bench import portable_path
 from stereovo.io import write_text_atomic
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
-from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.diagnostics import (MOTION_QUANTITIES, hat_intervals, motion_error_statistics, motion_rates, pose_increment_rates,
+                                  three_cornered_hat)
 from stereovo.evaluation import drive_metrics
 from stereovo.motion import predict
 from stereovo.odometry import StereoOdometry
@@ -216,7 +222,12 @@ def track_drive(ds, frames: int | None = None) -> dict:
     return {"motions": motions, "features": feats, "images": images, "frames": n, "depths": dep}
 
 
-def vo_statistics(ds, motions: list[Motion]) -> dict[str, float]:
+def vo_statistics(ds, motions: list[Motion], libviso2_poses: np.ndarray | None = None,
+                  exact_reference: bool = False) -> dict[str, float]:  # fmt: skip
+    """VO's per-epoch errors against the drive's reference; with ``libviso2_poses`` (a real drive)
+    also VO's own spread with the reference's noise taken out (``*_error_std_own``: the
+    three-cornered hat of ours, libviso2 and the reference, stereovo.diagnostics); with
+    ``exact_reference`` (a twin) that is the spread itself."""
     t = np.asarray(ds.timestamps, float)[: len(motions)]
     ours, _ = motion_rates(motions)
     if getattr(ds, "oxts", None) is not None:
@@ -230,6 +241,19 @@ def vo_statistics(ds, motions: list[Motion]) -> dict[str, float]:
     for q, name in (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity")):
         out[f"{name}_error_mean"] = s[q]["mean"]
         out[f"{name}_error_std"] = s[q]["std"]
+    quantities = (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity"))
+    if exact_reference:  # exact truth: the spread is VO's own
+        for q, name in quantities:
+            out[f"{name}_error_std_own"] = s[q]["std"]
+    elif libviso2_poses is not None:
+        lib = pose_increment_rates(np.asarray(libviso2_poses)[: len(motions)], t)
+        hat, iv = three_cornered_hat(ours, lib, ref), hat_intervals(ours, lib, ref, block=HAT_BLOCK)
+        out["own_spread_interval"] = {}
+        for q, name in quantities:
+            i = MOTION_QUANTITIES[q]
+            # a variance below zero: not resolved (None, "n/a" in the table; its interval says how small)
+            out[f"{name}_error_std_own"] = float(np.sqrt(hat["a"][i, i])) if hat["a"][i, i] > 0 else None
+            out["own_spread_interval"][name] = [float(x) for x in iv["a"][i]]
     out["horizontal_rms_per_distance_pct"] = metrics.relative_horizontal_error_pct
     out["distance_m"] = metrics.distance_m
     if getattr(ds, "oxts", None) is not None:  # what the reference cannot resolve: its two halves disagree this much
@@ -260,12 +284,19 @@ def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path, over
     return drive
 
 
-def measure(path: Path) -> dict:
+def measure(path: Path, libviso2_poses: Path | None = None, twin: bool = False) -> dict:
+    """Every statistic of one drive: a real extract (with libviso2's poses on it, where they exist) or
+    a twin (exact truth)."""
     ds = open_dataset(path)
+    lib = None
+    if libviso2_poses is not None and libviso2_poses.is_file():
+        from stereovo.io import read_pose_file
+
+        lib = read_pose_file(libviso2_poses)[0]
     tr = track_drive(ds)
     img, f, p = image_statistics(tr["images"])
     return {"path": portable_path(path), "frames": tr["frames"], "image": img, "features": tr["features"],
-            "vo": vo_statistics(ds, tr["motions"]), "spectrum": {"f": f.tolist(), "power": p.tolist()},
+            "vo": vo_statistics(ds, tr["motions"], lib, exact_reference=twin), "spectrum": {"f": f.tolist(), "power": p.tolist()},
             "depth_hist": np.histogram(np.clip(tr["depths"], 0, 80), bins=40, range=(0, 80))[0].tolist()}  # fmt: skip
 
 
@@ -286,7 +317,7 @@ def rows_of(entry: dict) -> dict[str, float]:
     out = {}
     for group in ("image", "features", "vo"):
         for k, v in entry[group].items():
-            if isinstance(v, (int, float)) and k not in ("epochs", "distance_m"):
+            if (isinstance(v, (int, float)) or (v is None and k.endswith("_own"))) and k not in ("epochs", "distance_m"):
                 out[f"{group}.{k}"] = v
     return out
 
@@ -325,6 +356,13 @@ def markdown(results: dict, profiles: list[str]) -> str:
                       f"{dis['speed']:.3g} m/s, yaw rate {dis['yaw_rate']:.3g} rad/s, lateral velocity {dis['lateral_velocity']:.3g} m/s; "
                       "the real VO rows above include the velocity/gyro reference's own noise (at most this much), the twins' "
                       "reference is exact."]
+        own = real["vo"].get("own_spread_interval")
+        if own:
+            lines += ["", "`*_error_std_own`: the real VO's own spread, the reference's noise taken out by the three-cornered hat "
+                      "of our VO, libviso2 and that reference (`stereovo.diagnostics.three_cornered_hat`; a lower bound where the two "
+                      "VOs err alike); its 95 % interval (moving-block bootstrap, `hat_intervals`): "
+                      + ", ".join(f"{name} {lo:.3g}-{hi:.3g}" for name, (lo, hi) in own.items())
+                      + ". The twins' rows are their spread against exact truth."]
         lines.append("")
     lines += ["## Summary: statistics within the target", "", "| twin | " + " | ".join(results) + " |",
               "| --- | " + " | ".join("---:" for _ in results) + " |"]
@@ -389,9 +427,10 @@ def main(argv: list[str] | None = None) -> None:
             print(f"{label}: {path} not found; skipped")
             continue
         print(f"{label}: measuring the real extract")
-        res = {"label": label, "scenario": f"scenarios/{scenario}.toml", "real": measure(path)}
+        anchor = args.kitti_root / "anchors" / "libviso2" / VO_REAL_EXTRACTS[label][1]
+        res = {"label": label, "scenario": f"scenarios/{scenario}.toml", "real": measure(path, anchor)}
         for p in args.profiles:
-            res[p] = measure(render_twin(scenario, p, args.kitti_root, args.cache))
+            res[p] = measure(render_twin(scenario, p, args.kitti_root, args.cache), twin=True)
         results[key] = res
     if not results:
         raise SystemExit(f"no extract under {args.kitti_root}")

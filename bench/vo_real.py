@@ -32,7 +32,8 @@ import numpy as np
 
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
-from stereovo.diagnostics import MOTION_QUANTITIES, NEES_BAND_6DOF, motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.diagnostics import (MOTION_QUANTITIES, NEES_BAND_6DOF, expected_nees, motion_error_statistics, motion_rates,
+                                  hat_intervals, pose_increment_rates, three_cornered_hat)
 from stereovo.geometry import inv_T
 from stereovo.io import read_pose_file, write_atomic, write_text_atomic
 from stereovo.pipeline import run_vo
@@ -102,7 +103,56 @@ def extract_statistics(ds, motions, libviso2_poses: np.ndarray) -> dict[str, dic
         pairs |= {"ours vs OXTS rates": (ours, rates), "libviso2 vs OXTS rates": (lib, rates), "pose increments vs OXTS rates": (ref, rates)}
     for name, (est, against) in pairs.items():
         out[name]["yaw_fit"] = yaw_rate_fit(est, against)
+    # each one's own spread, the reference's noise taken out (three-cornered hat; the OXTS rates on a
+    # raw drive, not its pose increments, which come from the same unit)
+    third, third_name = (rates, "OXTS rates") if "ours vs OXTS rates" in out else (ref, "pose increments")
+    hat = three_cornered_hat(ours, lib, third)
+    out["hat"] = {"reference": third_name, "n": hat["n"], "ours": hat["a"], "libviso2": hat["b"], "reference_cov": hat["c"],
+                  "claimed": np.nanmean(np.where(np.isfinite(cov), cov, np.nan), axis=0),
+                  "nees_implied": expected_nees(hat["a"], cov),
+                  "psd": bool(np.all(np.linalg.eigvalsh(hat["a"]) >= 0.0)),
+                  "intervals": hat_intervals(ours, lib, third, block=HAT_BLOCK)}  # fmt: skip
     return out
+
+
+#: epochs per block of the hat's bootstrap (1 s at 10 Hz: the references' errors are correlated over a few epochs)
+HAT_BLOCK = 10
+
+
+def hat_table(hat: dict) -> list[str]:
+    """The three-cornered hat's table of one extract (:func:`stereovo.diagnostics.three_cornered_hat`)."""
+    lat, yaw = MOTION_QUANTITIES["lateral_velocity"], MOTION_QUANTITIES["yaw_rate"]
+
+    def sd(S, i, k, who):
+        lo, hi = k * np.asarray(hat["intervals"][who][i])
+        return (f"{k * np.sqrt(S[i, i]):.2f}" if S[i, i] > 0 else "< 0") + f" ({lo:.2f}-{hi:.2f})"
+
+    def corr(S):
+        return f"{S[lat, yaw] / np.sqrt(S[lat, lat] * S[yaw, yaw]):+.2f}" if S[lat, lat] > 0 and S[yaw, yaw] > 0 else "unresolved"
+
+    lines = [f"Each estimate's own spread (standard deviation), by the three-cornered hat of ours, libviso2 and the "
+             f"{hat['reference']} over {hat['n']} epochs (`stereovo.diagnostics.three_cornered_hat`: the reference's own "
+             "noise taken out; where the two VOs err alike on the same images, their spreads are lower bounds and the "
+             "reference's an upper one), beside the sigma R_pnp claims; in brackets the 95 % interval of a moving-block "
+             f"bootstrap over the epochs (blocks of {HAT_BLOCK}; `hat_intervals`). `< 0`: the variance came out negative, "
+             "so the data do not resolve it (a reference far noisier than the VO, over few epochs):", "",
+             f"| quantity | ours | libviso2 | {hat['reference']} | R_pnp's sigma | ours / R_pnp |", "| --- | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+    for q, i in MOTION_QUANTITIES.items():
+        name, unit, k = UNITS[q]
+        own, claim = hat["ours"][i, i], hat["claimed"][i, i]
+        lo, hi = np.asarray(hat["intervals"]["a"][i]) / np.sqrt(claim)
+        ratio = (f"{np.sqrt(own / claim):.1f}" if own > 0 else "< 0") + f" ({lo:.1f}-{hi:.1f})"
+        lines.append(f"| {name} ({unit}) | {sd(hat['ours'], i, k, 'a')} | {sd(hat['libviso2'], i, k, 'b')} "
+                     f"| {sd(hat['reference_cov'], i, k, 'c')} | {k * np.sqrt(claim):.2f} | {ratio} |")  # fmt: skip
+    lines.append(f"| corr(lateral, yaw rate) | {corr(hat['ours'])} | {corr(hat['libviso2'])} | {corr(hat['reference_cov'])} "
+                 f"| {corr(hat['claimed'])} | |")  # fmt: skip
+    if hat["psd"]:
+        lines += ["", f"The NEES mean our errors of that covariance would have under R_pnp (mean over epochs of "
+                  f"tr((A R_pnp A^T)^-1 S_ours); 6 if consistent): **{hat['nees_implied']:.1f}**.", ""]
+    else:
+        lines += ["", "The hat's 6x6 covariance of our errors is not positive semi-definite (a correlation beyond +-1 or a "
+                  "negative variance above): the six-dof NEES it would imply is not resolved on this extract.", ""]
+    return lines
 
 
 def yaw_rate_fit(est: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
@@ -114,6 +164,10 @@ def yaw_rate_fit(est: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
 
 
 def _plain(stats: dict) -> dict:
+    """The JSON-able part of a comparison (the three-cornered hat's matrices as lists)."""
+    if "ours" in stats and "reference" in stats:  # the hat
+        out = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in stats.items() if k != "intervals"}
+        return out | {"intervals_sd": {k: np.asarray(v).tolist() for k, v in stats["intervals"].items()}}
     return {k: v for k, v in stats.items() if not isinstance(v, np.ndarray)}
 
 
@@ -141,6 +195,7 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
         "",
     ]
     for label, comps in results.items():
+        hat = comps.pop("hat", None)
         names = list(comps)
         lines += [f"## {label} ({frames[label]} frames)", "", "| quantity | " + " | ".join(names) + " | ours: R_pnp's sigma |",
                   "| --- | " + " | ".join("---:" for _ in names) + " | ---: |"]  # fmt: skip
@@ -161,6 +216,9 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
         lines.append(f"| fraction of epochs with NEES in [{lo:.2f}, {hi:.2f}] (0.95 if consistent) | "
                      + " | ".join(f"{s['nees_in_band']:.2f}" if "nees_in_band" in s else "n/a" for s in comps.values()) + " | |")  # fmt: skip
         lines.append("")
+        if hat is not None:
+            lines += hat_table(hat)
+            comps["hat"] = hat
     return "\n".join(lines)
 
 

@@ -140,3 +140,68 @@ def motion_error_statistics(rates: np.ndarray, ref_rates: np.ndarray, cov: np.nd
         out["nees_mean"] = float(nees.mean()) if n else float("nan")
         out["nees_in_band"] = float(np.mean((nees >= lo) & (nees <= hi))) if n else float("nan")
     return out
+
+
+def three_cornered_hat(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> dict:
+    """Each of three estimates' own error covariance from their pairwise differences alone.
+
+    With the three estimates' errors independent of one another (Gray & Allan 1974, the
+    "three-cornered hat" of clock comparisons), cov(a - b) = S_a + S_b, and so on, which gives
+
+        S_a = (C_ab + C_ac - C_bc) / 2,  S_b = (C_ab + C_bc - C_ac) / 2,  S_c = (C_ac + C_bc - C_ab) / 2,
+
+    C_xy the sample covariance of x - y over the epochs where all three are finite. It is how a
+    reference that is itself noisy (OXTS's gyros beside two VOs) is kept out of a VO's spread.
+    Where two of them err alike (two VOs on the same images: a shared error E), the pair's difference
+    cancels E, and the formula gives each of the two E less and the third E more: for those two it is
+    a lower bound, for the third an upper one. ``a, b, c`` (N, d); returns ``{"a", "b", "c"}`` (d, d)
+    covariances and ``n``; a diagonal entry below zero says that the data cannot resolve that
+    variance (the errors are not independent, or too few epochs).
+    """
+    a, b, c = (np.asarray(x, float) for x in (a, b, c))
+    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1) & np.all(np.isfinite(c), axis=1)
+    a, b, c = a[ok], b[ok], c[ok]
+    n = len(a)
+    if n < 3:
+        nan = np.full((a.shape[1],) * 2, np.nan)
+        return {"a": nan, "b": nan, "c": nan, "n": n}
+    C_ab, C_ac, C_bc = (np.atleast_2d(np.cov(x - y, rowvar=False)) for x, y in ((a, b), (a, c), (b, c)))
+    return {"a": (C_ab + C_ac - C_bc) / 2, "b": (C_ab + C_bc - C_ac) / 2, "c": (C_ac + C_bc - C_ab) / 2, "n": n}
+
+
+def expected_nees(Sigma: np.ndarray, cov: np.ndarray) -> float:
+    """The NEES mean that errors of covariance ``Sigma`` (d, d; e.g. :func:`three_cornered_hat`'s)
+    would have under the claimed per-epoch covariances ``cov`` (N, d, d): mean_k tr(cov_k^-1 Sigma)
+    (E[e^T C^-1 e] = tr(C^-1 E[e e^T])); d where the claims are right. Epochs whose ``cov`` is not
+    finite are left out."""
+    C = np.asarray(cov, float)
+    C = C[np.all(np.isfinite(C), axis=(1, 2))]
+    if len(C) == 0:
+        return float("nan")
+    return float(np.mean(np.trace(np.linalg.solve(C, np.broadcast_to(Sigma, C.shape)), axis1=1, axis2=2)))
+
+
+def hat_intervals(a: np.ndarray, b: np.ndarray, c: np.ndarray, block: int = 10, draws: int = 1000, seed: int = 0,
+                  level: float = 0.95) -> dict:  # fmt: skip
+    """Percentile intervals of the three standard deviations :func:`three_cornered_hat` gives, per
+    component, by a moving-block bootstrap over the epochs (blocks of ``block`` consecutive epochs,
+    since a reference's and a VO's errors are correlated from one epoch to the next; Kuensch 1989).
+    A variance below zero counts as zero. Returns ``{"a", "b", "c"}`` (d, 2) intervals (lower, upper)
+    of each component's standard deviation. Hand-written: scipy.stats.bootstrap resamples single
+    observations, not blocks."""
+    a, b, c = (np.asarray(x, float) for x in (a, b, c))
+    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1) & np.all(np.isfinite(c), axis=1)
+    a, b, c = a[ok], b[ok], c[ok]
+    n, d = a.shape
+    if n < 2 * block:
+        return {k: np.full((d, 2), np.nan) for k in "abc"}
+    rng = np.random.default_rng(seed)
+    starts = rng.integers(0, n - block + 1, size=(draws, -(-n // block)))
+    idx = (starts[:, :, None] + np.arange(block)).reshape(draws, -1)[:, :n]  # (draws, n)
+    sds = {k: np.empty((draws, d)) for k in "abc"}
+    for j, rows in enumerate(idx):
+        hat = three_cornered_hat(a[rows], b[rows], c[rows])
+        for k in "abc":
+            sds[k][j] = np.sqrt(np.maximum(np.diag(hat[k]), 0.0))
+    q = 100 * np.array([(1 - level) / 2, (1 + level) / 2])
+    return {k: np.percentile(v, q, axis=0).T for k, v in sds.items()}
