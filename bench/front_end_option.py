@@ -1,8 +1,9 @@
 """A front-end option off (the default) and on, on the real KITTI extracts, their rendered twins and
 the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.py),
 ``--option centre_rotation`` (``[motion] rotation_from = "centre"``, stereovo/motion.py),
-``--option tracking_weighting`` (``[motion] weighting = "tracking"``) or ``--option tracking_sandwich``
-(that and ``covariance = "sandwich"``).
+``--option tracking_weighting`` (``[motion] weighting = "tracking"``), ``--option tracking_sandwich``
+(that and ``covariance = "sandwich"``) or ``--option klt_convergence`` (``[tracking] klt_epsilon = 0.001``,
+``klt_iterations = 40``).
 
 Per drive, VO and VO+NHC horizontal RMS / distance with the option off and on, and VO+NHC with
 ``[direction_bias] estimate`` beside them; on the real extracts against both references (the
@@ -44,14 +45,18 @@ OPTIONS = {"regional_noise": ("regional noise weighting", {"regional_noise": Tru
            "centre_rotation": ("rotation from the centre-weighted fit", {"rotation_from": "centre"}),
            "tracking_weighting": ("tracking-chain pixel noise as the fit's weight", {"weighting": "tracking"}),
            "tracking_sandwich": ("tracking-chain weight with the sandwich covariance",
-                                 {"weighting": "tracking", "covariance": "sandwich"})}  # fmt: skip
+                                 {"weighting": "tracking", "covariance": "sandwich"}),
+           # [tracking] keys are written "tracking.KEY"
+           "klt_convergence": ("KLT run to a tenth of the default's stopping step (klt_epsilon 0.001 px, up to 40 iterations)",
+                               {"tracking.klt_epsilon": 0.001, "tracking.klt_iterations": 40})}  # fmt: skip
 
 
 def config(option: str, on: bool) -> Config:
     cfg = Config()
     if on:
         for key, value in OPTIONS[option][1].items():
-            setattr(cfg.motion, key, value)
+            section, _, name = key.rpartition(".")
+            setattr(getattr(cfg, section or "motion"), name, value)
     return cfg
 
 
