@@ -105,6 +105,10 @@ class MotionConfig:
     # eq. 4 at the result (motion.centre_rotation says why not the two-step estimator's own)
     rotation_from: Literal["joint", "centre"] = "joint"
     centre_weight_floor: float = 0.05  # libviso2's
+    # beyond the paper, off by default: a track whose final-fit residuals keep one sign over the epochs
+    # weighs less (stereovo/track_residuals.py): its rows' sigmas sqrt(1 + (mean residual / scale)^2)
+    track_residual_weighting: bool = False
+    track_residual_scale: float = 0.1  # px
     # R_pnp: "eq4" (default) sigma^2 (H^T P H)^-1, every point's pixels equally noisy; "sandwich"
     # the heteroscedasticity-consistent covariance of the same fit (motion.sandwich_covariance)
     covariance: Literal["eq4", "sandwich"] = "eq4"
@@ -300,7 +304,7 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("filter", "p0_position"): (0.0, True), ("filter", "p0_velocity"): (0.0, True),
     ("filter", "p0_attitude"): (0.0, True), ("filter", "p0_angular_rate"): (0.0, True),
     ("filter", "model_error_window"): (1, True), ("filter", "model_error_min_epochs"): (1, True),
-    ("filter", "model_error_scale_cap"): (1.0, True),
+    ("filter", "model_error_scale_cap"): (1.0, True), ("motion", "track_residual_scale"): (0.0, False),
     ("filter", "vo_rate_bias_sigma"): (0.0, False), ("filter", "vo_rate_bias_q"): (0.0, True),
     ("nhc", "yaw_rate_threshold"): (0.0, True), ("nhc", "gate_window"): (1, True),
     ("nhc", "lateral_sigma"): (0.0, False), ("nhc", "vertical_sigma"): (0.0, False),

@@ -13,8 +13,9 @@ from stereovo.camera import StereoRig
 from stereovo.config import Config
 from stereovo.disparity_offset import DisparityOffsetEstimate, epoch_offset, stereo_observations
 from stereovo.geometry import inv_T
-from stereovo.motion import MotionEstimator, motion_from_estimate
+from stereovo.motion import STEREO_ROWS, MotionEstimator, motion_from_estimate, predict
 from stereovo.regional_noise import RegionalNoise
+from stereovo.track_residuals import TrackResiduals
 from stereovo.tracking import StereoTracker, StereoTracks
 from stereovo.types import Motion, MotionStatus, StereoFrame
 
@@ -57,6 +58,8 @@ class StereoOdometry:
                                                         mc.disparity_offset_floor)  # fmt: skip
         self.regional_noise = (RegionalNoise(mc.regional_noise_bands, mc.regional_noise_memory, rig.width or 2.0 * rig.u0,
                                              mc.stereo_rows) if mc.regional_noise else None)  # fmt: skip
+        self.track_residuals = (TrackResiduals(mc.track_residual_scale, len(STEREO_ROWS[mc.stereo_rows]))
+                                if mc.track_residual_weighting else None)  # fmt: skip
         self._replenisher = ThreadPoolExecutor(1, thread_name_prefix="stereovo-replenish") if overlap else None
         self._offset_fit = None  # the last epoch's disparity-offset fit (a Future), not yet in the estimate
 
@@ -122,10 +125,21 @@ class StereoOdometry:
         self._t_prev = t
         X_p, obs, prev_obs, which = self.observations(tracks)
         sigmas = self.regional_noise.row_sigmas(prev_obs[:, 0]) if self.regional_noise is not None else None
+        ids = tracks.ids[which]
+        if self.track_residuals is not None:  # each track's residual history (stereovo/track_residuals.py)
+            own = self.track_residuals.row_sigmas(ids)
+            sigmas = own if sigmas is None else sigmas * own
         est = self.estimator.estimate(X_p, obs, self._last_params, prev_obs, sigmas)
         if self.regional_noise is not None and not isinstance(est, str):  # for the epochs after this one
             inl = est.inliers
             self.regional_noise.add_fit(est.params, X_p[inl], obs[inl], prev_obs[inl, 0], self.rig)
+        if self.track_residuals is not None:
+            if isinstance(est, str):
+                self.track_residuals.reset()
+            else:
+                inl, rows = est.inliers, STEREO_ROWS[self.config.motion.stereo_rows]
+                pred = predict(est.params, X_p[inl], self.rig, jacobian=False, rows=rows)[0]
+                self.track_residuals.update(ids[inl], obs[inl][:, rows] - pred)
         motion = motion_from_estimate(index, t, dt, est, len(tracks))
         motion.disparity_offset = self.disparity_offset.delta
         self._join_offset_fit()
