@@ -11,10 +11,17 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
 from stereovo.motion import MotionEstimator, predict
 from stereovo.track_residuals import TrackResiduals
-from tests.test_regional_noise import RIG, observe
+
+RIG = StereoRig(fx=718.856, fy=718.856, u0=607.19, v0=185.22, baseline=0.5372, width=1241, height=376)
+
+
+def observe(X_p: np.ndarray, p: np.ndarray) -> np.ndarray:
+    """Exact current (uL, vL, uR, vR) of X_p after the motion p (eq. 1-2)."""
+    return predict(p, X_p, RIG, jacobian=False)[0]
 
 
 def test_the_history_holds_each_tracks_mean_and_forgets_a_track_that_left():
