@@ -222,6 +222,10 @@ def track_drive(ds, frames: int | None = None) -> dict:
     return {"motions": motions, "features": feats, "images": images, "frames": n, "depths": dep}
 
 
+#: the VO statistics' quantities (stereovo.diagnostics.MOTION_QUANTITIES) and their names in the table
+VO_QUANTITIES = (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity"))
+
+
 def vo_statistics(ds, motions: list[Motion], libviso2_poses: np.ndarray | None = None,
                   exact_reference: bool = False) -> dict[str, float]:  # fmt: skip
     """VO's per-epoch errors against the drive's reference; with ``libviso2_poses`` (a real drive)
@@ -238,18 +242,17 @@ def vo_statistics(ds, motions: list[Motion], libviso2_poses: np.ndarray | None =
     res = run_pipeline(ds.limit(0, len(motions)) if len(motions) < len(ds) else ds, Config(), progress=False, motions=motions)
     metrics = drive_metrics(res.T_enu_vo, ds.reference.T_enu_cam0[: len(motions)])
     out = {"against": against, "epochs": int(s["n"])}
-    for q, name in (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity")):
+    for q, name in VO_QUANTITIES:
         out[f"{name}_error_mean"] = s[q]["mean"]
         out[f"{name}_error_std"] = s[q]["std"]
-    quantities = (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity"))
     if exact_reference:  # exact truth: the spread is VO's own
-        for q, name in quantities:
+        for q, name in VO_QUANTITIES:
             out[f"{name}_error_std_own"] = s[q]["std"]
     elif libviso2_poses is not None:
         lib = pose_increment_rates(np.asarray(libviso2_poses)[: len(motions)], t)
         hat, iv = three_cornered_hat(ours, lib, ref), hat_intervals(ours, lib, ref, block=HAT_BLOCK)
         out["own_spread_interval"] = {}
-        for q, name in quantities:
+        for q, name in VO_QUANTITIES:
             i = MOTION_QUANTITIES[q]
             # a variance below zero: not resolved (None, "n/a" in the table; its interval says how small)
             out[f"{name}_error_std_own"] = float(np.sqrt(hat["a"][i, i])) if hat["a"][i, i] > 0 else None
@@ -258,8 +261,7 @@ def vo_statistics(ds, motions: list[Motion], libviso2_poses: np.ndarray | None =
     out["distance_m"] = metrics.distance_m
     if getattr(ds, "oxts", None) is not None:  # what the reference cannot resolve: its two halves disagree this much
         both = motion_error_statistics(pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], t), ref)
-        out["reference_disagreement_std"] = {name: both[q]["std"] for q, name in
-                                             (("forward_speed", "speed"), ("yaw_rate", "yaw_rate"), ("lateral_velocity", "lateral_velocity"))}  # fmt: skip
+        out["reference_disagreement_std"] = {name: both[q]["std"] for q, name in VO_QUANTITIES}
     return out
 
 

@@ -163,9 +163,9 @@ def yaw_rate_fit(est: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     return float(slope), float(intercept)
 
 
-def _plain(stats: dict) -> dict:
-    """The JSON-able part of a comparison (the three-cornered hat's matrices as lists)."""
-    if "ours" in stats and "reference" in stats:  # the hat
+def _plain(name: str, stats: dict) -> dict:
+    """The JSON-able part of a comparison; of the three-cornered hat (``name`` "hat") its matrices as lists."""
+    if name == "hat":
         out = {k: (v.tolist() if isinstance(v, np.ndarray) else v) for k, v in stats.items() if k != "intervals"}
         return out | {"intervals_sd": {k: np.asarray(v).tolist() for k, v in stats["intervals"].items()}}
     return {k: v for k, v in stats.items() if not isinstance(v, np.ndarray)}
@@ -194,8 +194,9 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
         "included, by these sigmas.",
         "",
     ]
-    for label, comps in results.items():
-        hat = comps.pop("hat", None)
+    for label, all_comps in results.items():
+        hat = all_comps.get("hat")
+        comps = {name: stats for name, stats in all_comps.items() if name != "hat"}
         names = list(comps)
         lines += [f"## {label} ({frames[label]} frames)", "", "| quantity | " + " | ".join(names) + " | ours: R_pnp's sigma |",
                   "| --- | " + " | ".join("---:" for _ in names) + " | ---: |"]  # fmt: skip
@@ -218,7 +219,6 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
         lines.append("")
         if hat is not None:
             lines += hat_table(hat)
-            comps["hat"] = hat
     return "\n".join(lines)
 
 
@@ -275,7 +275,7 @@ def main() -> None:
     text = markdown(results, frames) + f"\n![per-epoch errors]({png.name})\n"
     payload = {"written_by": "python -m bench.vo_real", "units": "SI: m/s and rad/s", "quantities": {q: UNITS[q][:2] for q in MOTION_QUANTITIES},
                "nees_band_6dof": NEES_BAND_6DOF, "frames": frames,
-               "extracts": {label: {name: _plain(s) for name, s in comps.items()} for label, comps in results.items()}}  # fmt: skip
+               "extracts": {label: {name: _plain(name, s) for name, s in comps.items()} for label, comps in results.items()}}  # fmt: skip
     write_text_atomic(md, text)
     write_text_atomic(js, json.dumps(payload, indent=2, allow_nan=False) + "\n")
     figure(png, results)

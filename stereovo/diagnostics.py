@@ -142,6 +142,13 @@ def motion_error_statistics(rates: np.ndarray, ref_rates: np.ndarray, cov: np.nd
     return out
 
 
+def _rows_finite_in_all(*arrays: np.ndarray) -> list[np.ndarray]:
+    """The rows (epochs) where every one of the (N, d) arrays is finite, of each."""
+    arrays = [np.asarray(x, float) for x in arrays]
+    ok = np.logical_and.reduce([np.all(np.isfinite(x), axis=1) for x in arrays])
+    return [x[ok] for x in arrays]
+
+
 def three_cornered_hat(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> dict:
     """Each of three estimates' own error covariance from their pairwise differences alone.
 
@@ -158,9 +165,7 @@ def three_cornered_hat(a: np.ndarray, b: np.ndarray, c: np.ndarray) -> dict:
     covariances and ``n``; a diagonal entry below zero says that the data cannot resolve that
     variance (the errors are not independent, or too few epochs).
     """
-    a, b, c = (np.asarray(x, float) for x in (a, b, c))
-    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1) & np.all(np.isfinite(c), axis=1)
-    a, b, c = a[ok], b[ok], c[ok]
+    a, b, c = _rows_finite_in_all(a, b, c)
     n = len(a)
     if n < 3:
         nan = np.full((a.shape[1],) * 2, np.nan)
@@ -189,9 +194,7 @@ def hat_intervals(a: np.ndarray, b: np.ndarray, c: np.ndarray, block: int = 10, 
     A variance below zero counts as zero. Returns ``{"a", "b", "c"}`` (d, 2) intervals (lower, upper)
     of each component's standard deviation. Hand-written: scipy.stats.bootstrap resamples single
     observations, not blocks."""
-    a, b, c = (np.asarray(x, float) for x in (a, b, c))
-    ok = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1) & np.all(np.isfinite(c), axis=1)
-    a, b, c = a[ok], b[ok], c[ok]
+    a, b, c = _rows_finite_in_all(a, b, c)
     n, d = a.shape
     if n < 2 * block:
         return {k: np.full((d, 2), np.nan) for k in "abc"}

@@ -125,8 +125,8 @@ class StereoOdometry:
         self._t_prev = t
         X_p, obs, prev_obs, which = self.observations(tracks)
         sigmas = self.regional_noise.row_sigmas(prev_obs[:, 0]) if self.regional_noise is not None else None
-        ids = tracks.ids[which]
         if self.track_residuals is not None:  # each track's residual history (stereovo/track_residuals.py)
+            ids = tracks.ids[which]
             own = self.track_residuals.row_sigmas(ids)
             sigmas = own if sigmas is None else sigmas * own
         est = self.estimator.estimate(X_p, obs, self._last_params, prev_obs, sigmas)

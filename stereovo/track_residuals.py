@@ -30,16 +30,20 @@ class TrackResiduals:
         self.count = np.empty(0)
         self.total = np.empty((0, self.rows))
 
+    def _lookup(self, ids: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """For tracks ``ids``: which have a history (mask) and where it is (indices, for those)."""
+        if len(self.ids) == 0:
+            return np.zeros(len(ids), bool), np.empty(0, int)
+        pos = np.minimum(np.searchsorted(self.ids, ids), len(self.ids) - 1)
+        seen = self.ids[pos] == ids
+        return seen, pos[seen]
+
     def row_sigmas(self, ids: np.ndarray) -> np.ndarray:
         """(n, rows) relative sigmas of the points of tracks ``ids`` (1 without a history)."""
         ids = np.asarray(ids, np.int64)
         out = np.ones((len(ids), self.rows))
-        if len(self.ids) == 0 or len(ids) == 0:
-            return out
-        pos = np.minimum(np.searchsorted(self.ids, ids), len(self.ids) - 1)
-        seen = self.ids[pos] == ids
-        mean = self.total[pos[seen]] / self.count[pos[seen], None]
-        out[seen] = np.sqrt(1.0 + (mean / self.scale_px) ** 2)
+        seen, at = self._lookup(ids)
+        out[seen] = np.sqrt(1.0 + (self.total[at] / self.count[at, None] / self.scale_px) ** 2)
         return out
 
     def update(self, ids: np.ndarray, residuals: np.ndarray) -> None:
@@ -48,11 +52,9 @@ class TrackResiduals:
         ids = np.asarray(ids, np.int64)
         residuals = np.asarray(residuals, float).reshape(len(ids), self.rows)
         count, total = np.ones(len(ids)), residuals.copy()
-        if len(self.ids) and len(ids):
-            pos = np.minimum(np.searchsorted(self.ids, ids), len(self.ids) - 1)
-            seen = self.ids[pos] == ids
-            count[seen] += self.count[pos[seen]]
-            total[seen] += self.total[pos[seen]]
+        seen, at = self._lookup(ids)
+        count[seen] += self.count[at]
+        total[seen] += self.total[at]
         order = np.argsort(ids)
         self.ids, self.count, self.total = ids[order], count[order], total[order]
 

@@ -101,8 +101,7 @@ def test_every_shipped_configuration_file_loads():
 
     from stereovo.config import Config
 
-    files = sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.toml"))
-    assert any(f.name == "track_residuals.toml" for f in files)
-    for f in files:
+    configs = Path(__file__).resolve().parents[1] / "configs"
+    for f in sorted(configs.glob("*.toml")):
         Config.from_toml(f).check(str(f))
-    assert Config.from_toml(files[[f.name for f in files].index("track_residuals.toml")]).motion.track_residual_weighting
+    assert Config.from_toml(configs / "track_residuals.toml").motion.track_residual_weighting
