@@ -19,7 +19,9 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   vertical disparity of the tracker's stereo matches (right row - left row: mean, slope along u),
   and the borders against the centre: the inliers' horizontal residual (uL, uR) RMS in the outer
   tenth of the columns on either side over that in the central fifth, and the outer tenth's mean
-  residual outward from the centre;
+  residual outward from the centre; and how far nearby inliers share their pixel errors: the
+  correlation of two inliers' uL residuals within 50 and within 200 px in the same epoch
+  (stereovo.diagnostics.neighbour_correlation);
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
   (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
   and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
@@ -54,7 +56,7 @@ from stereovo.io import write_text_atomic
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import (MOTION_QUANTITIES, hat_intervals, motion_error_statistics, motion_rates, pose_increment_rates,
-                                  three_cornered_hat)
+                                  neighbour_correlation, three_cornered_hat)
 from stereovo.evaluation import drive_metrics
 from stereovo.motion import predict
 from stereovo.odometry import StereoOdometry
@@ -167,6 +169,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     life: dict[int, int] = {}
     images, dv, du = [], [], []
     border_x, border_r = [], []  # the inliers' (uL - u0) / u0 and horizontal residuals (uL, uR rows)
+    field = []  # the inliers' (uL, vL) and uL residual per epoch
     for i in range(n):
         fr = ds[i]
         k0 = len(kept)
@@ -191,6 +194,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
             pred = predict(r.params, X_p[r.inliers], ds.rig, jacobian=False, rows=[0, 2])[0]
             border_x.append((obs[r.inliers, 0] - ds.rig.u0) / ds.rig.u0)
             border_r.append(obs[r.inliers][:, [0, 2]] - pred)
+            field.append((obs[r.inliers, :2], border_r[-1][:, 0]))
     life_v = np.array(list(life.values()))
     dep = np.concatenate(depths) if depths else np.empty(0)
     dv, du = (np.concatenate(dv), np.concatenate(du)) if dv else (np.zeros(2), np.arange(2.0))
@@ -218,6 +222,10 @@ def track_drive(ds, frames: int | None = None) -> dict:
         # fifth's, and the outer tenth's mean residual outward from the centre (px)
         "border_residual_rms_ratio": rms(outer) / rms(centre) if outer.any() and centre.any() else float("nan"),
         "border_residual_outward_px": float(np.mean(np.sign(bx[outer])[:, None] * br[outer])) if outer.any() else float("nan"),
+        # how far the pixel errors are shared by nearby points (stereovo/error_field.py): the correlation
+        # of two inliers' uL residuals within 50 and within 200 px of each other in the same epoch
+        "residual_neighbour_corr_50px": neighbour_correlation(field, 50.0),
+        "residual_neighbour_corr_200px": neighbour_correlation(field, 200.0),
     }
     return {"motions": motions, "features": feats, "images": images, "frames": n, "depths": dep}
 

@@ -109,6 +109,11 @@ class MotionConfig:
     # weighs less (stereovo/track_residuals.py): its rows' sigmas sqrt(1 + (mean residual / scale)^2)
     track_residual_weighting: bool = False
     track_residual_scale: float = 0.1  # px
+    # beyond the paper, off by default (0): the share of a pixel row's error that a smooth field over
+    # the image carries (stereovo/error_field.py): eq. 3's weight then counts a cluster of nearby
+    # points as the correlated measurements they are. Nodes of the field's grid: (columns, rows)
+    error_field_share: float = 0.0
+    error_field_nodes: tuple[int, int] = (9, 3)
     # R_pnp: "eq4" (default) sigma^2 (H^T P H)^-1, every point's pixels equally noisy; "sandwich"
     # the heteroscedasticity-consistent covariance of the same fit (motion.sandwich_covariance)
     covariance: Literal["eq4", "sandwich"] = "eq4"
@@ -315,7 +320,10 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("gnss", "receiver_error_sigma"): (0.0, False), ("gnss", "receiver_error_tau"): (0.0, False),
     ("gnss", "gate_reset_s"): (0.0, False), ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
     ("gnss", "reference_seed"): (0, True),
+    ("motion", "error_field_share"): (0.0, True),
 }  # fmt: skip
+#: Largest allowed value of a numeric key (excluded), checked as LIMITS are.
+UPPER_LIMITS: dict[tuple[str, str], float] = {("motion", "error_field_share"): 1.0}
 #: Keys that moved to their own section, for a clear error on an older configuration file.
 MOVED: dict[tuple[str, str], tuple[str, str]] = {
     ("nhc", "zupt"): ("zupt", "enabled"), ("nhc", "zupt_speed"): ("zupt", "speed"),
@@ -347,6 +355,8 @@ def _check_value(source: str, section: str, key: str, value: Any, allowed: tuple
         lo, inclusive = LIMITS[(section, key)]
         if value < lo or (value == lo and not inclusive):
             raise StereoVOError(f"{where} must be {'at least' if inclusive else 'greater than'} {lo}, got {value}")
+    if (section, key) in UPPER_LIMITS and value >= UPPER_LIMITS[(section, key)]:
+        raise StereoVOError(f"{where} must be less than {UPPER_LIMITS[(section, key)]}, got {value}")
     if allowed is not None and value not in allowed:
         have = " or ".join(repr(c) for c in allowed)
         raise StereoVOError(f"{where} must be {have}, got {value!r}")

@@ -208,3 +208,27 @@ def hat_intervals(a: np.ndarray, b: np.ndarray, c: np.ndarray, block: int = 10, 
             sds[k][j] = np.sqrt(np.maximum(np.diag(hat[k]), 0.0))
     q = 100 * np.array([(1 - level) / 2, (1 + level) / 2])
     return {k: np.percentile(v, q, axis=0).T for k, v in sds.items()}
+
+
+def neighbour_correlation(epochs: list[tuple[np.ndarray, np.ndarray]], radius: float) -> float:
+    """Correlation of the residuals of two points less than ``radius`` px apart in the same epoch.
+
+    ``epochs``: per epoch the points' pixel positions (n, 2) and one residual row of theirs (n,),
+    each epoch's residuals taken about their own mean; pooled over the epochs as
+    sum(r_a r_b) / sum((r_a^2 + r_b^2) / 2) over the pairs. 0 for independent errors; the share of
+    the variance that a field smoother than ``radius`` carries (stereovo/error_field.py) otherwise.
+    NaN where no pair is that close.
+    """
+    from scipy.spatial import cKDTree
+
+    num = den = 0.0
+    for xy, r in epochs:
+        if len(r) < 2:
+            continue
+        r = np.asarray(r, float) - np.mean(r)
+        pairs = cKDTree(np.asarray(xy, float)).query_pairs(radius, output_type="ndarray")
+        if len(pairs):
+            a, b = r[pairs[:, 0]], r[pairs[:, 1]]
+            num += float(a @ b)
+            den += float(0.5 * (a @ a + b @ b))
+    return num / den if den > 0 else float("nan")

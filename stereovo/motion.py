@@ -25,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from stereovo import error_field
 from stereovo.camera import StereoRig
 from stereovo.config import MotionConfig
 from stereovo.geometry import euler_rotation
@@ -64,15 +65,22 @@ def predict(params: np.ndarray, X_p: np.ndarray, rig: StereoRig, jacobian: bool 
 
 
 def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarray | None = None,
-                 rows: list[int] | None = None, free: slice = slice(None)):
+                 rows: list[int] | None = None, free: slice = slice(None),
+                 field: tuple[np.ndarray, float] | None = None):  # fmt: skip
     """Eq. 3 iterated: dX = (H^T P H)^-1 H^T P L, batched over leading dims.
 
     P = I, or P = W^T W per point for whitening matrices W (n, r, r), r observation rows; ``free``
-    the parameters solved for (all six by default; the others held). Returns the parameters, the
-    whitened design matrix H (..., n*r, 6) and whitened residuals L (..., n*r), so that
-    H^T H = H^T P H and L^T L = L^T P L.
+    the parameters solved for (all six by default; the others held). ``field = (B, share)``
+    (unbatched fits only): the rows' errors share a smooth field over the image, basis B (n, r, K)
+    (stereovo/error_field.py), and P = W^T M W. Returns the parameters, the whitened design matrix H
+    (..., n*r, 6) and whitened residuals L (..., n*r), so that H^T H = H^T P H and L^T L = L^T P L.
     """
     params = params.copy()
+    Q = None
+    if field is not None:
+        B, share = field
+        Bw = B if W is None else W @ B
+        Q = error_field.field_projector(Bw.reshape(-1, Bw.shape[-1]), share)
 
     def whitened(params):
         pred, H = predict(params, X_p, rig, rows=rows)
@@ -80,7 +88,10 @@ def gauss_newton(params, X_p, obs, rig: StereoRig, iterations: int, W: np.ndarra
         if W is not None:
             L = (W @ L[..., None])[..., 0]
             H = W @ H
-        return H.reshape(*H.shape[:-3], -1, 6), L.reshape(*L.shape[:-2], -1)
+        H, L = H.reshape(*H.shape[:-3], -1, 6), L.reshape(*L.shape[:-2], -1)
+        if Q is not None:
+            H, L = error_field.project(*Q, H), error_field.project(*Q, L)
+        return H, L
 
     for _ in range(iterations):
         H, L = whitened(params)
@@ -225,6 +236,8 @@ class MotionEstimator:
         self.rig = rig
         self.cfg = config or MotionConfig()
         self.rng = np.random.default_rng(self.cfg.seed)
+        if self.cfg.error_field_share > 0.0 and min(self.cfg.error_field_nodes) < 2:
+            raise ValueError(f"motion.error_field_nodes must be at least 2 x 2 (got {list(self.cfg.error_field_nodes)})")
 
     def _inlier_mask(self, pred: np.ndarray, obs: np.ndarray, threshold: float | None = None) -> np.ndarray:
         """Reprojection error within the threshold in the left (uL, v) and the right (uR, v) image."""
@@ -294,7 +307,13 @@ class MotionEstimator:
         if row_sigmas is not None:  # W D^-1: (W D^-1)^T (W D^-1) = (D Sigma D)^-1
             D_inv = 1.0 / np.asarray(row_sigmas, float)[inl]
             W = D_inv[:, None, :] * (np.eye(len(rows)) if W is None else W)
-        params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows)
+        field = None
+        if c.error_field_share > 0.0:  # spatially correlated pixel errors (stereovo/error_field.py)
+            size = (self.rig.width or 2.0 * self.rig.u0, self.rig.height or 2.0 * self.rig.v0)
+            nodes = (int(c.error_field_nodes[0]), int(c.error_field_nodes[1]))
+            B = error_field.field_basis(obs[inl, :2], len(rows), *size, nodes)
+            field = (B, c.error_field_share)
+        params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows, field=field)
         if c.rotation_from == "centre":
             s_rel = centre_sigmas(obs[inl, 0], self.rig.u0, c.centre_weight_floor)
             params, H, L = centre_rotation(params, X_p[inl], obs[inl], W, self.rig, rows, s_rel, c.gn_iterations)

@@ -6,7 +6,7 @@ import numpy as np
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from stereovo.diagnostics import expected_nees, three_cornered_hat
+from stereovo.diagnostics import expected_nees, neighbour_correlation, three_cornered_hat
 
 N = 20000
 
@@ -126,3 +126,24 @@ def test_vo_real_table_says_unresolved_where_the_hat_gives_a_negative_variance()
     text = "\n".join(hat_table(entry))
     assert text.count("< 0") >= int(negative.sum())
     assert "not resolved" in text and "NEES mean our errors" not in text
+
+
+@settings(max_examples=15, deadline=None)
+@given(share=st.floats(0.1, 0.8), seed=st.integers(0, 2**31 - 1))
+def test_neighbour_correlation_recovers_the_share_of_a_smooth_field(share, seed):
+    """Residuals = a field with a 400 px wavelength plus independent noise: close pairs correlate
+    by the field's share of the variance; the same residuals shuffled among the points (the mutant:
+    the pairing lost) by nothing."""
+    rng = np.random.default_rng(seed)
+    epochs, shuffled = [], []
+    for _ in range(30):
+        xy = rng.uniform(0, 1200, (300, 2))
+        k = rng.normal(size=2)
+        k /= 400.0 * np.linalg.norm(k)
+        field = np.sqrt(2 * share) * np.cos(xy @ k * 2 * np.pi + rng.uniform(0, 2 * np.pi))  # variance share
+        r = field + rng.normal(0.0, np.sqrt(1 - share), 300)
+        epochs.append((xy, r))
+        shuffled.append((xy, rng.permutation(r)))
+    assert abs(neighbour_correlation(epochs, 20.0) - share) < 0.1
+    assert abs(neighbour_correlation(shuffled, 20.0)) < 0.08
+    assert np.isnan(neighbour_correlation([(np.zeros((1, 2)), np.zeros(1))], 20.0))
