@@ -180,11 +180,12 @@ def centre_sigmas(uL: np.ndarray, u0: float, floor: float) -> np.ndarray:
     return np.abs(np.asarray(uL, float) - u0) / u0 + floor
 
 
-def centre_rotation(params, X_p, obs, W, rig: StereoRig, rows: list[int], s_rel: np.ndarray, iterations: int):
+def centre_rotation(params, X_p, obs, W, rig: StereoRig, rows: list[int], s_rel: np.ndarray, iterations: int,
+                    field: tuple[np.ndarray, float] | None = None):  # fmt: skip
     """Rotation from the centre-weighted fit, translation from the default-weighted one with that
     rotation held (``MotionConfig.rotation_from = "centre"``): the weights W (P = W^T W) times
-    diag(s_rel)^-1 for the first, W alone for the second. Returns the parameters and the whitened H
-    and L (default weights) at them.
+    diag(s_rel)^-1 for the first, W alone for the second (each with the error ``field``, if given,
+    as gauss_newton takes it). Returns the parameters and the whitened H and L (default weights) at them.
 
     R_pnp stays eq. 4 of these H and L: the two-step estimator's own covariance under the isotropic
     pixel noise of eq. 4 (sigma^2 M M^T, M its linear map from the errors) calls its rotation 1.8x
@@ -194,10 +195,10 @@ def centre_rotation(params, X_p, obs, W, rig: StereoRig, rows: list[int], s_rel:
     """
     D_inv = 1.0 / np.asarray(s_rel, float)
     W_c = D_inv[:, None, None] * (np.eye(len(rows)) if W is None else W)
-    p_c, _, _ = gauss_newton(params, X_p, obs, rig, iterations, W_c, rows)
+    p_c, _, _ = gauss_newton(params, X_p, obs, rig, iterations, W_c, rows, field=field)
     held = params.copy()
     held[:3] = p_c[:3]
-    return gauss_newton(held, X_p, obs, rig, iterations, W, rows, free=slice(3, 6))
+    return gauss_newton(held, X_p, obs, rig, iterations, W, rows, free=slice(3, 6), field=field)
 
 
 def pnp_covariance(H: np.ndarray, sigma2: float) -> np.ndarray:
@@ -316,7 +317,7 @@ class MotionEstimator:
         params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows, field=field)
         if c.rotation_from == "centre":
             s_rel = centre_sigmas(obs[inl, 0], self.rig.u0, c.centre_weight_floor)
-            params, H, L = centre_rotation(params, X_p[inl], obs[inl], W, self.rig, rows, s_rel, c.gn_iterations)
+            params, H, L = centre_rotation(params, X_p[inl], obs[inl], W, self.rig, rows, s_rel, c.gn_iterations, field)
         elif c.rotation_from != "joint":
             raise ValueError(f"unknown motion.rotation_from {c.rotation_from!r} (joint or centre)")
         dof = max(L.size - 6, 1)
