@@ -137,11 +137,11 @@ def test_neighbour_correlation_recovers_the_share_of_a_smooth_field(share, seed)
     rng = np.random.default_rng(seed)
     epochs, shuffled = [], []
     for _ in range(30):
-        xy = rng.uniform(0, 1200, (300, 2))
+        xy = rng.uniform(0, 1200, (600, 2))
         k = rng.normal(size=2)
         k /= 400.0 * np.linalg.norm(k)
         field = np.sqrt(2 * share) * np.cos(xy @ k * 2 * np.pi + rng.uniform(0, 2 * np.pi))  # variance share
-        r = field + rng.normal(0.0, np.sqrt(1 - share), 300)
+        r = field + rng.normal(0.0, np.sqrt(1 - share), 600)
         epochs.append((xy, r))
         shuffled.append((xy, rng.permutation(r)))
     assert abs(neighbour_correlation(epochs, 20.0) - share) < 0.1
