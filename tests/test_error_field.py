@@ -92,3 +92,24 @@ def test_a_share_outside_zero_to_one_or_a_grid_too_small_is_refused_when_read():
         Config.from_dict({"motion": {"error_field_nodes": [9]}})
     cfg = Config.from_dict({"motion": {"error_field_share": 0.3, "error_field_nodes": [9, 3]}})
     assert cfg.motion.error_field_share == 0.3 and cfg.motion.error_field_nodes == (9.0, 3.0)
+
+
+def test_the_centre_rotation_fits_take_the_field_too():
+    """With both options the two fits of rotation_from = "centre" run under the field's weight: a
+    motion under the field's own errors is recovered, and differs from the same fit without it."""
+    rng = np.random.default_rng(5)
+    p_true = np.array([0.001, -0.02, 0.0, 0.02, 0.0, 0.8])
+    X = np.column_stack([rng.uniform(-10, 10, 400), rng.uniform(-3, 1.5, 400), rng.uniform(5, 40, 400)])
+    obs = predict(p_true, X, RIG, jacobian=False)[0]
+    inside = (obs[:, 0] > 0) & (obs[:, 0] < 1241) & (obs[:, 1] > 0) & (obs[:, 1] < 376) & (obs[:, 2] > 0)
+    X, obs = X[inside], obs[inside]
+    B = error_field.field_basis(obs[:, :2], 3, 1241, 376, NODES)
+    noisy = obs.copy()
+    noisy[:, :3] += rng.normal(0.0, 0.2, (len(obs), 3)) + B @ rng.normal(0.0, 0.13, B.shape[-1])
+    noisy[:, 3] = noisy[:, 1]
+    fits = {s: MotionEstimator(RIG, MotionConfig(error_field_share=s, rotation_from="centre", inlier_threshold=3.0)).estimate(X, noisy)
+            for s in (0.0, 0.3)}  # fmt: skip
+    for e in fits.values():
+        assert not isinstance(e, str)
+        assert np.all(np.abs(e.params[:3] - p_true[:3]) < 2e-3) and np.all(np.abs(e.params[3:] - p_true[3:]) < 0.05)
+    assert not np.allclose(fits[0.0].params, fits[0.3].params)
