@@ -5,7 +5,7 @@ the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.
 (that and ``covariance = "sandwich"``) or ``--option klt_convergence`` (``[tracking] klt_epsilon = 0.001``,
 ``klt_iterations = 40``) or ``--option track_residuals`` (``[motion] track_residual_weighting``,
 stereovo/track_residuals.py) or ``--option error_field`` (``[motion] error_field_share = 0.3``,
-stereovo/error_field.py).
+stereovo/error_field.py) or ``--option error_field_sandwich`` (that and ``covariance = "sandwich"``).
 
 Per drive, VO and VO+NHC horizontal RMS / distance with the option off and on, and VO+NHC with
 ``[direction_bias] estimate`` beside them; on the real extracts against both references (the
@@ -51,6 +51,8 @@ OPTIONS = {"regional_noise": ("regional noise weighting", {"regional_noise": Tru
            "track_residuals": ("tracks whose residuals keep one sign weighted down", {"track_residual_weighting": True}),
            "error_field": ("a smooth error field shared by nearby points in the fit's weight (share 0.3)",
                            {"error_field_share": 0.3}),
+           "error_field_sandwich": ("error field in the fit's weight with the sandwich covariance",
+                                    {"error_field_share": 0.3, "covariance": "sandwich"}),
            # [tracking] keys are written "tracking.KEY"
            "klt_convergence": ("KLT run to a tenth of the default's stopping step (klt_epsilon 0.001 px, up to 40 iterations)",
                                {"tracking.klt_epsilon": 0.001, "tracking.klt_iterations": 40})}  # fmt: skip
