@@ -1,9 +1,9 @@
 """Spatially correlated pixel errors: a smooth error field over the image in eq. 3's weight.
 
 Eq. 4 takes every point's pixel errors as independent. On the real KITTI extracts they are not: the
-final fit's residuals of two inliers less than 20 px apart correlate by +0.19 to +0.38 (uL; 0.08 to
-0.27 for vL and uR), within 100 px by +0.05 to +0.23, and beyond 400 px by 0.0
-(``python -m bench.error_field``). A patch of texture, a blurred or resampled stretch of the
+final fit's uL residuals of two inliers less than 50 px apart correlate by +0.09 to +0.32, within
+200 px by +0.02 to +0.13, where on the rendered twins they are +0.02 to +0.05 and 0.00
+(``python -m bench.fidelity``, its ``residual_neighbour_corr_*`` rows). A patch of texture, a blurred or resampled stretch of the
 rectified image, a region's calibration residual move its points' pixels together. Then a dense
 cluster of corners (a near facade) counts as many independent measurements where it is closer to
 one, and a smooth residual pattern (the real borders' outward shift) turns into motion.
@@ -29,12 +29,18 @@ from __future__ import annotations
 import numpy as np
 
 
+def grid_nodes(nodes) -> tuple[int, int]:
+    """``MotionConfig.error_field_nodes`` as whole (columns, rows), refused below 2 x 2."""
+    nc, nr = int(nodes[0]), int(nodes[1])
+    if nc < 2 or nr < 2:
+        raise ValueError(f"motion.error_field_nodes must be at least 2 x 2 (got {nc} x {nr})")
+    return nc, nr
+
+
 def hat_basis(u: np.ndarray, v: np.ndarray, width: float, height: float, nodes: tuple[int, int]) -> np.ndarray:
     """(n, k) bilinear hat functions of pixel positions (u, v) on a grid of ``nodes`` = (columns,
     rows) of nodes spanning [0, width] x [0, height]; k = columns * rows, each row sums to 1."""
-    nc, nr = nodes
-    if nc < 2 or nr < 2:
-        raise ValueError(f"motion.error_field_nodes must be at least 2 x 2 (got {nc} x {nr})")
+    nc, nr = grid_nodes(nodes)
     x = np.clip(np.asarray(u, float) / width, 0.0, 1.0) * (nc - 1)
     y = np.clip(np.asarray(v, float) / height, 0.0, 1.0) * (nr - 1)
     i0 = np.minimum(np.floor(x).astype(int), nc - 2)

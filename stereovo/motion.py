@@ -237,8 +237,11 @@ class MotionEstimator:
         self.rig = rig
         self.cfg = config or MotionConfig()
         self.rng = np.random.default_rng(self.cfg.seed)
-        if self.cfg.error_field_share > 0.0 and min(self.cfg.error_field_nodes) < 2:
-            raise ValueError(f"motion.error_field_nodes must be at least 2 x 2 (got {list(self.cfg.error_field_nodes)})")
+        # the error field's grid over the image (stereovo/error_field.py), checked before the first frame
+        self._field_grid = None
+        if self.cfg.error_field_share > 0.0:
+            size = (rig.width or 2.0 * rig.u0, rig.height or 2.0 * rig.v0)
+            self._field_grid = (*size, error_field.grid_nodes(self.cfg.error_field_nodes))
 
     def _inlier_mask(self, pred: np.ndarray, obs: np.ndarray, threshold: float | None = None) -> np.ndarray:
         """Reprojection error within the threshold in the left (uL, v) and the right (uR, v) image."""
@@ -309,11 +312,8 @@ class MotionEstimator:
             D_inv = 1.0 / np.asarray(row_sigmas, float)[inl]
             W = D_inv[:, None, :] * (np.eye(len(rows)) if W is None else W)
         field = None
-        if c.error_field_share > 0.0:  # spatially correlated pixel errors (stereovo/error_field.py)
-            size = (self.rig.width or 2.0 * self.rig.u0, self.rig.height or 2.0 * self.rig.v0)
-            nodes = (int(c.error_field_nodes[0]), int(c.error_field_nodes[1]))
-            B = error_field.field_basis(obs[inl, :2], len(rows), *size, nodes)
-            field = (B, c.error_field_share)
+        if self._field_grid is not None:  # spatially correlated pixel errors (stereovo/error_field.py)
+            field = (error_field.field_basis(obs[inl, :2], len(rows), *self._field_grid), c.error_field_share)
         params, H, L = gauss_newton(params, X_p[inl], obs[inl], self.rig, c.gn_iterations, W, rows, field=field)
         if c.rotation_from == "centre":
             s_rel = centre_sigmas(obs[inl, 0], self.rig.u0, c.centre_weight_floor)
