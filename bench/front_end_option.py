@@ -1,8 +1,9 @@
 """A front-end option off (the default) and on, on the real KITTI extracts, their rendered twins and
 the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.py),
 ``--option centre_rotation`` (``[motion] rotation_from = "centre"``, stereovo/motion.py),
-``--option tracking_weighting`` (``[motion] weighting = "tracking"``), ``--option tracking_sandwich``
-(that and ``covariance = "sandwich"``) or ``--option klt_convergence`` (``[tracking] klt_epsilon = 0.001``,
+``--option triangulation_weighting`` (``[motion] weighting = "triangulation"``, the default until
+2026-12-22; ``results/kitti/tracking_weighting.md`` holds the same comparison from when "tracking"
+was the option), ``--option tracking_sandwich`` (``covariance = "sandwich"`` with the default weighting) or ``--option klt_convergence`` (``[tracking] klt_epsilon = 0.001``,
 ``klt_iterations = 40``) or ``--option track_residuals`` (``[motion] track_residual_weighting``,
 stereovo/track_residuals.py) or ``--option error_field`` (``[motion] error_field_share = 0.3``,
 stereovo/error_field.py) or ``--option error_field_sandwich`` (that and ``covariance = "sandwich"``).
@@ -45,7 +46,8 @@ TWINS = {"twin_2011_09_26_drive_0039": "twin of raw 0039", "twin_2011_09_26_driv
 #: option name -> (its title in the table, the [motion] keys and their values when on)
 OPTIONS = {"regional_noise": ("regional noise weighting", {"regional_noise": True}),
            "centre_rotation": ("rotation from the centre-weighted fit", {"rotation_from": "centre"}),
-           "tracking_weighting": ("tracking-chain pixel noise as the fit's weight", {"weighting": "tracking"}),
+           "triangulation_weighting": ("independent pixels (the earlier default) as the fit's weight instead of the tracking chain",
+                                       {"weighting": "triangulation"}),
            "tracking_sandwich": ("tracking-chain weight with the sandwich covariance",
                                  {"weighting": "tracking", "covariance": "sandwich"}),
            "track_residuals": ("tracks whose residuals keep one sign weighted down", {"track_residual_weighting": True}),

@@ -61,16 +61,17 @@ class MotionConfig:
     gn_iterations: int = 10  # Gauss-Newton iterations on the final inlier set
     gn_sample_iterations: int = 5  # Gauss-Newton iterations per RANSAC hypothesis
     min_inliers: int = 12
-    # weight matrix P of eq. 3-4: "identity" (the paper's P = I), or "triangulation" (default): each
-    # point's current pixels weighted by the inverse of their covariance including the previous
-    # stereo triangulation error propagated through the motion (motion.triangulation_whitening).
-    # It makes R_pnp consistent with the real error (tests/test_motion.py) and, on the eight short
-    # simulated scenarios, cut VO's relative horizontal error by 13 % (geometric mean). "tracking"
-    # (beyond the paper, off): the same with the pixel-error covariance the tracker's passes make
-    # (motion.tracking_chain: the current right pixel shares the temporal pass's error); VO+NHC
-    # 0.75-0.79 of this default's on the KITTI-like long routes, 0.39-0.77 on the clean ones, 0.97-1.00
-    # on the real extracts (README, "Tracking weighting")
-    weighting: Literal["triangulation", "identity", "tracking"] = "triangulation"
+    # weight matrix P of eq. 3-4: "identity" (the paper's P = I), "triangulation" (each point's
+    # current pixels weighted by the inverse of their covariance including the previous stereo
+    # triangulation error propagated through the motion, every pixel independent;
+    # motion.triangulation_whitening; the default until 2026-12-22), or "tracking" (default, beyond
+    # the paper): the same with the pixel-error covariance the tracker's passes make
+    # (motion.tracking_chain: the current right pixel shares the temporal pass's error, which the
+    # real extracts' residuals show, results/kitti/pixel_noise.md). No parameter fitted; chosen on the
+    # KITTI-like long routes and raw 0039 (VO+NHC 0.75-0.79 of "triangulation"'s there, NHC / VO
+    # 0.57-0.68), reported on the rest: clean 1384x1032 long routes 0.35-0.55 of it, clean 1242x375
+    # 0.39-0.77, raw 0005 / sequence 00 1.00 / 0.97-0.98 (README, "Tracking weighting")
+    weighting: Literal["triangulation", "identity", "tracking"] = "tracking"
     # observation rows per point (motion.py's docstring): "left" (default) (uL, vL, uR), immune to a
     # rectification's residual vertical disparity; "separate" the paper's (uL, vL, uR, vR), which
     # turns that residual into rotation-rate biases (-1.9 to -2.3 mrad/s of pitch on the KITTI raw

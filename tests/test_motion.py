@@ -227,9 +227,12 @@ def _tracks_with_vertical_disparity(rng, p, offset, slope=0.0):
 @pytest.mark.parametrize("offset, slope", [(-0.35, 0.0), (-0.15, -0.0005)])
 def test_left_rows_are_immune_to_residual_vertical_disparity(offset, slope):
     """KITTI's rectified pairs keep a vertical disparity (-0.35 px on raw 0039, a slope along the
-    rows on sequence 00). With the paper's four rows every current vR residual carries it and the
-    fit turns half of it into pitch (offset) or roll (slope) each epoch: the mutant beside the
-    default ("separate") must show that bias, while the default rows (uL, vL, uR) recover the motion."""
+    rows on sequence 00). With the paper's four rows, each pixel weighted as independent
+    ("triangulation"), every current vR residual carries it and the fit turns half of it into pitch
+    (offset) or roll (slope) each epoch: that mutant must show the bias, while the default rows
+    (uL, vL, uR) recover the motion. So do the four rows under the default tracking-chain weight,
+    which takes vR as vL plus the stereo match's own error: a row offset between the images is then
+    a match error, which no rotation (moving vL and vR alike) explains."""
     from stereovo.config import Config
     from stereovo.odometry import StereoOdometry
 
@@ -237,18 +240,19 @@ def test_left_rows_are_immune_to_residual_vertical_disparity(offset, slope):
     p = random_motion(rng)
     tracks = _tracks_with_vertical_disparity(rng, p, offset, slope)
     errors = {}
-    for rows in ("left", "separate"):
+    for rows, weighting in (("left", "tracking"), ("separate", "triangulation"), ("separate", "tracking")):
         cfg = Config()
-        cfg.motion.stereo_rows = rows
+        cfg.motion.stereo_rows, cfg.motion.weighting = rows, weighting
         vo = StereoOdometry(RIG, cfg)
         X_p, obs, prev, _ = vo.observations(tracks)
         est = vo.estimator.estimate(X_p, obs, None, prev)
         assert not isinstance(est, str), est
-        errors[rows] = est.params[:3] - p[:3]
+        errors[rows, weighting] = est.params[:3] - p[:3]
     # half the offset (or half the slope, as a roll) per epoch, within a factor of 2
     axis, expected = (0, abs(offset) / (2 * RIG.fy)) if slope == 0 else (2, abs(slope) / 2)
-    assert 0.5 * expected < abs(errors["separate"][axis]) < 2 * expected, (errors, expected)
-    np.testing.assert_allclose(errors["left"], 0.0, atol=1e-6)  # pixels are float32, as the tracker's
+    assert 0.5 * expected < abs(errors["separate", "triangulation"][axis]) < 2 * expected, (errors, expected)
+    np.testing.assert_allclose(errors["left", "tracking"], 0.0, atol=1e-6)  # pixels are float32, as the tracker's
+    np.testing.assert_allclose(errors["separate", "tracking"], 0.0, atol=1e-6)
 
 
 def test_projection_jacobian_matches_finite_differences_of_eq_2():
