@@ -4,8 +4,9 @@ the clean scenario drives: ``--option regional_noise`` (stereovo/regional_noise.
 ``--option triangulation_weighting`` (``[motion] weighting = "triangulation"``, the default until
 2026-12-22; ``results/kitti/tracking_weighting.md`` holds the same comparison from when "tracking"
 was the option), ``--option tracking_sandwich`` (``covariance = "sandwich"`` with the default
-weighting) or ``--option klt_convergence`` (``[tracking] klt_epsilon = 0.001``, ``klt_iterations =
-40``) or ``--option track_residuals`` (``[motion] track_residual_weighting``, stereovo/track_residuals.py) or ``--option error_field`` (``[motion] error_field_share = 0.3``,
+weighting), ``--option klt_convergence`` (``[tracking] klt_epsilon = 0.001``,
+``klt_iterations = 40``), ``--option track_residuals`` (``[motion] track_residual_weighting``,
+stereovo/track_residuals.py), ``--option error_field`` (``[motion] error_field_share = 0.3``,
 stereovo/error_field.py) or ``--option error_field_sandwich`` (that and ``covariance = "sandwich"``).
 
 Per drive, VO and VO+NHC horizontal RMS / distance with the option off and on, and VO+NHC with
