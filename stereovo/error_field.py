@@ -3,10 +3,11 @@
 Eq. 4 takes every point's pixel errors as independent. On the real KITTI extracts they are not: the
 final fit's uL residuals of two inliers less than 50 px apart correlate by +0.09 to +0.32, within
 200 px by +0.02 to +0.13, where on the rendered twins they are +0.02 to +0.05 and 0.00
-(``python -m bench.fidelity``, its ``residual_neighbour_corr_*`` rows). A patch of texture, a blurred or resampled stretch of the
-rectified image, a region's calibration residual move its points' pixels together. Then a dense
-cluster of corners (a near facade) counts as many independent measurements where it is closer to
-one, and a smooth residual pattern (the real borders' outward shift) turns into motion.
+(``python -m bench.fidelity``, its ``residual_neighbour_corr_*`` rows). A patch of texture, a
+blurred or resampled stretch of the rectified image, a region's calibration residual move its
+points' pixels together. Then a dense cluster of corners (a near facade) counts as many
+independent measurements where it is closer to one, and a smooth residual pattern (the real
+borders' outward shift) turns into motion.
 
 The model (a random-effects field, as in geostatistical regression): each observation row j of
 point i (uL, vL, uR) errs by its own part plus ``f_j(u_i, v_i) = sum_k phi_k(u_i, v_i) b_jk``, the
