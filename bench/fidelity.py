@@ -21,7 +21,9 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   tenth of the columns on either side over that in the central fifth, and the outer tenth's mean
   residual outward from the centre; and how far nearby inliers share their pixel errors: the
   correlation of two inliers' uL residuals within 50 and within 200 px in the same epoch
-  (stereovo.diagnostics.neighbour_correlation);
+  (stereovo.diagnostics.neighbour_correlation); and where the street's walls stand: the median lateral
+  distance of the inliers more than 1 m above the camera and 4-30 m ahead, left and right (the twins'
+  road width and lane offset are set from the real drive's, so these rows are marked set);
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
   (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
   and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
@@ -74,6 +76,10 @@ MET = (0.67, 1.5)
 IMAGE_EVERY = 5
 #: |uL - u0| / u0 beyond which a point is at the border, and below which it is in the centre
 BORDER, CENTRE = 0.8, 0.2
+#: m above the camera (camera y points down) above which an inlier counts as the street's walls (cars are lower)
+STREET_ABOVE_M = 1.0
+#: row groups whose twin values were set from the real drive's (shown, not counted as met or not)
+SET_GROUPS = ("street",)
 
 
 # ---- image statistics -----------------------------------------------------------------------
@@ -170,6 +176,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     images, dv, du = [], [], []
     border_x, border_r = [], []  # the inliers' (uL - u0) / u0 and horizontal residuals (uL, uR rows)
     field = []  # the inliers' (uL, vL) and uL residual per epoch
+    points = []  # the inliers' triangulated points (camera 0 of the previous pair)
     for i in range(n):
         fr = ds[i]
         k0 = len(kept)
@@ -191,6 +198,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
             inlier_ratio.append(float(np.mean(r.inliers)))
             resid.append(float(r.residual_rms))
             depths.append(X_p[r.inliers, 2])
+            points.append(X_p[r.inliers])
             pred = predict(r.params, X_p[r.inliers], ds.rig, jacobian=False, rows=[0, 2])[0]
             border_x.append((obs[r.inliers, 0] - ds.rig.u0) / ds.rig.u0)
             border_r.append(obs[r.inliers][:, [0, 2]] - pred)
@@ -227,7 +235,19 @@ def track_drive(ds, frames: int | None = None) -> dict:
         "residual_neighbour_corr_50px": neighbour_correlation(field, 50.0),
         "residual_neighbour_corr_200px": neighbour_correlation(field, 200.0),
     }
-    return {"motions": motions, "features": feats, "images": images, "frames": n, "depths": dep}
+    return {"motions": motions, "features": feats, "street": street_cross_section(points), "images": images, "frames": n, "depths": dep}
+
+
+def street_cross_section(points: list[np.ndarray]) -> dict[str, float]:
+    """Where the street's walls stand: the median lateral distance (m, camera x) of the RANSAC inliers
+    that lie more than ``STREET_ABOVE_M`` above the camera (facades, trees, poles; not cars or the road)
+    and 4-30 m ahead, on the left and on the right. The twins' road width and lane offset are set from
+    the real drive's (scenarios/twin_*.toml), so these rows are set, not checked."""
+    P = np.concatenate(points) if points else np.zeros((0, 3))
+    up = (P[:, 1] < -STREET_ABOVE_M) & (P[:, 2] > 4.0) & (P[:, 2] < 30.0)
+    left, right = -P[up & (P[:, 0] < 0), 0], P[up & (P[:, 0] > 0), 0]
+    med = lambda x: float(np.median(x)) if len(x) else float("nan")  # noqa: E731
+    return {"wall_left_m": med(left), "wall_right_m": med(right)}
 
 
 #: the VO statistics' quantities (stereovo.diagnostics.MOTION_QUANTITIES) and their names in the table
@@ -305,7 +325,7 @@ def measure(path: Path, libviso2_poses: Path | None = None, twin: bool = False) 
         lib = read_pose_file(libviso2_poses)[0]
     tr = track_drive(ds)
     img, f, p = image_statistics(tr["images"])
-    return {"path": portable_path(path), "frames": tr["frames"], "image": img, "features": tr["features"],
+    return {"path": portable_path(path), "frames": tr["frames"], "image": img, "features": tr["features"], "street": tr["street"],
             "vo": vo_statistics(ds, tr["motions"], lib, exact_reference=twin), "spectrum": {"f": f.tolist(), "power": p.tolist()},
             "depth_hist": np.histogram(np.clip(tr["depths"], 0, 80), bins=40, range=(0, 80))[0].tolist()}  # fmt: skip
 
@@ -325,8 +345,8 @@ def verdict(r: float | None) -> str:
 
 def rows_of(entry: dict) -> dict[str, float]:
     out = {}
-    for group in ("image", "features", "vo"):
-        for k, v in entry[group].items():
+    for group in ("image", "features", "vo", *SET_GROUPS):
+        for k, v in entry.get(group, {}).items():
             if (isinstance(v, (int, float)) or (v is None and k.endswith("_own"))) and k not in ("epochs", "distance_m"):
                 out[f"{group}.{k}"] = v
     return out
@@ -336,7 +356,8 @@ def markdown(results: dict, profiles: list[str]) -> str:
     lines = ["# Fidelity: real KITTI extracts against their digital twins", "",
              "Written by `python -m bench.fidelity` (module docstring: method). Ratio = twin / real; **met** when "
              f"{MET[0]} <= ratio <= {MET[1]} (issue 13's target, for the kitti twin). The twins replay the real motion in the "
-             "real rectified geometry; their world is the generated residential one, not the real street.", ""]
+             "real rectified geometry; their world is the generated residential one, not the real street, with the street's "
+             "cross-section (road width, lane offset) set from the real drive's `street.*` rows (marked set: not counted).", ""]
     summary = []
     for key, res in results.items():
         real = res["real"]
@@ -356,8 +377,9 @@ def markdown(results: dict, profiles: list[str]) -> str:
                 s = rows_of(res[p]).get(name)
                 r = ratio(s, v)
                 cells.append(f"{_fmt(s)} | {_fmt(r, ratio=True)}")
-                verdicts.append(verdict(r))
-                summary.append((key, p, name, verdict(r)))
+                v_r = "set" if name.split(".")[0] in SET_GROUPS else verdict(r)
+                verdicts.append(v_r)
+                summary.append((key, p, name, v_r))
             lines.append(f"| {name} | {_fmt(v)} | " + " | ".join(cells) + " | " + " | ".join(verdicts) + " |")
         dis = real["vo"].get("reference_disagreement_std")
         if dis:
@@ -379,7 +401,7 @@ def markdown(results: dict, profiles: list[str]) -> str:
     for p in profiles:
         cells = []
         for key in results:
-            v = [s[3] for s in summary if s[0] == key and s[1] == p and s[3] != "n/a"]
+            v = [s[3] for s in summary if s[0] == key and s[1] == p and s[3] not in ("n/a", "set")]
             cells.append(f"{sum(x == 'met' for x in v)} / {len(v)}" if v else "n/a")
         lines.append(f"| {p} | " + " | ".join(cells) + " |")
     lines.append("")

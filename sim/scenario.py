@@ -277,8 +277,14 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
         sc.kitti_root = resolve_kitti_root(kitti_root, path)
     else:
         raise _err(path, f"[route] type must be 'scripted' or 'replay', got {kind!r}")
-    w = _table(data, "world", path, {"houses", "parked_cars", "trees", "fences", "lamp_spacing", "markings"})
+    w = _table(data, "world", path, {"houses", "parked_cars", "trees", "fences", "lamp_spacing", "markings", "front_yard"})
     w0 = WorldStyle()
+    yard = w.get("front_yard", list(w0.front_yard))
+    if not (isinstance(yard, list) and len(yard) == 2):
+        raise _err(path, f"world.front_yard must be [least, most] in metres, got {yard!r}")
+    yard = tuple(_num(path, "world.front_yard", y, 0.0, 20.0) for y in yard)
+    if yard[0] > yard[1]:
+        raise _err(path, f"world.front_yard = {list(yard)}: its least is above its most")
     sc.world = WorldStyle(
         houses=_num(path, "world.houses", w.get("houses", w0.houses), 0, 1),
         parked_cars=_num(path, "world.parked_cars", w.get("parked_cars", w0.parked_cars), 0, 1),
@@ -286,6 +292,7 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
         fences=_num(path, "world.fences", w.get("fences", w0.fences), 0, 1),
         lamp_spacing=_num(path, "world.lamp_spacing", w.get("lamp_spacing", w0.lamp_spacing), 5, 500),
         markings=bool(w.get("markings", w0.markings)),
+        front_yard=yard,
     )
     c = _table(data, "camera", path, {"mount_rpy_deg", "noise_sigma", "exposure_variation", "fx", "baseline", "lever_arm",
                                       "principal_point", "calib"})  # fmt: skip

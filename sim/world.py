@@ -32,6 +32,8 @@ from sim.scene import TILE_M, tile_key
 
 RES = 0.5  # raster cell (metres)
 FREE, NEAR_ROAD, TAKEN, PARKED = 0, 1, 2, 3
+HOUSE_CLEARANCE = 1.0  # m kept free around a house
+FENCE_DEPTH = 0.9  # m behind the pavement that a front fence or hedge takes
 
 
 @dataclass(frozen=True)
@@ -327,8 +329,13 @@ class World:
         mid = sig + lot / 2
         p_mid, nrm, head = self._point(ol, mid, 0.0)
         ex = np.array([math.cos(head), math.sin(head)])
+        # houses at the pavement (yards nearer than the clearance kept around a house): the yard is drawn
+        # first, and a yard too shallow for a fence and that clearance has none; other styles draw in the
+        # order they always did (their worlds stay as they were)
+        at_pavement = st.front_yard[0] < HOUSE_CLEARANCE + 0.2
+        yard = float(rng.uniform(*st.front_yard)) if at_pavement else None
         # front boundary: fence or hedge behind the sidewalk, with a gate gap in the middle
-        if rng.random() < st.fences:
+        if (yard is None or yard >= FENCE_DEPTH + HOUSE_CLEARANCE) and rng.random() < st.fences:
             kind = "hedge" if rng.random() < 0.45 else "fence"
             for a, b in ((sig + 0.4, mid - 0.9), (mid + 0.9, sig + lot - 0.4)):
                 q = np.arange(a, b, 2.0 if kind == "fence" else 2.5)
@@ -353,12 +360,15 @@ class World:
         if rng.random() < st.houses:
             w = min(rng.uniform(8.0, 12.5), lot - 2.5)
             d = rng.uniform(8.0, 11.0)
-            yard = rng.uniform(*st.front_yard)
+            if yard is None:
+                yard = rng.uniform(*st.front_yard)
+            # a house at the pavement may keep its clearance in the pavement's strip
+            allow = NEAR_ROAD if at_pavement else FREE
             for shrink in (0.0, 2.0):
                 ww, dd = w - shrink, d - shrink
                 center = p_mid + (st.sidewalk + yard + dd / 2) * nrm
                 yaw = head
-                if ww > 5.5 and self._claim_if_free(rect(center, yaw, (ww / 2, dd / 2), margin=1.0)):
+                if ww > 5.5 and self._claim_if_free(rect(center, yaw, (ww / 2, dd / 2), margin=HOUSE_CLEARANCE), allow=allow):
                     z = float(self.height(rect(center, yaw, (ww / 2, dd / 2))).min())
                     self._add(center, props.house, np.r_[center, z], yaw, ww, dd, int(rng.integers(1 << 30)), kind="house")
                     side = ex * (ww / 2 + 2.4) * (1 if rng.random() < 0.5 else -1)

@@ -5,6 +5,7 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from sim.scenario import ScenarioError, load_scenario
@@ -92,3 +93,42 @@ def test_long_routes_have_the_papers_lengths_and_frame_counts(name, length, fram
     assert abs(route.length - length) / length < 0.01
     # the car reaches the end of the route within 1 % of the drive's duration
     assert abs(timing.time_at(route.length) * sc.rate_hz - frames) / frames < 0.01
+
+
+def _house_distances(sc) -> np.ndarray:
+    """Each house's centre's distance from the driven path (m) in the scenario's world."""
+    from scipy.spatial import cKDTree
+
+    from sim import props
+    from sim.world import World
+
+    route = sc.build()[0]
+    world = World(route, sc.world, sc.seed)
+    centres = [args[0][:2] for items in world.items.values() for fn, args in items if fn is props.house]
+    return cKDTree(route.xy).query(np.array(centres))[0] if centres else np.zeros(0)
+
+
+def test_front_yards_bring_the_houses_to_the_pavement(tmp_path):
+    """[world] front_yard = [least, most] sets how far behind the pavement the houses stand: at [0, 2]
+    (the twins' streets, with their trees and fences) the houses stand nearer the road than with the
+    default style's 2.5-6.5 m (2.8 m by the median here), and most lots keep a house (39 of 51 here;
+    where a tree or lamp stands in front there is none): a house nearer than the clearance kept around
+    it keeps that clearance in the pavement's strip, and such a lot has no front fence. Without either,
+    7 houses were left of 51."""
+    route = "[route]\nsegments = [ { straight = 400 } ]\n[world]\ntrees = 0.3\nfences = 0.3\n"
+    default = load_scenario(_write(tmp_path, route))
+    near = load_scenario(_write(tmp_path, route + "front_yard = [0.0, 2.0]\n"))
+    assert near.world.front_yard == (0.0, 2.0) and near.fingerprint() != default.fingerprint()
+    d_default, d_near = _house_distances(default), _house_distances(near)
+    assert len(d_default) >= 20
+    assert len(d_near) >= 0.6 * len(d_default)
+    assert np.median(d_default) - np.median(d_near) > 2.0
+
+
+@pytest.mark.parametrize("value,message", [("1.0", "must be [least, most]"), ("[1.0]", "must be [least, most]"),
+                                           ("[3.0, 1.0]", "least is above its most"), ("[0.0, 30.0]", "outside")])
+def test_bad_front_yards_are_named(tmp_path, value, message):
+    p = _write(tmp_path, f"[route]\nsegments = [ {{ straight = 50 }} ]\n[world]\nfront_yard = {value}\n")
+    with pytest.raises(ScenarioError) as exc:
+        load_scenario(p)
+    assert "front_yard" in str(exc.value) and message in str(exc.value)
