@@ -21,7 +21,8 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   tenth of the columns on either side over that in the central fifth, and the outer tenth's mean
   residual outward from the centre; and how far nearby inliers share their pixel errors: the
   correlation of two inliers' uL residuals within 50 and within 200 px in the same epoch
-  (stereovo.diagnostics.neighbour_correlation); and where the street's walls stand: the median lateral
+  (stereovo.diagnostics.neighbour_correlation); the horizontal residual RMS of the inliers whose left
+  image moved less than 3 px between the pairs and of those that moved more than 8 px; and where the street's walls stand: the median lateral
   distance of the inliers more than 1 m above the camera and 4-30 m ahead, left and right (the twins'
   road width and lane offset are set from the real drive's, so these rows are marked set);
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
@@ -76,6 +77,8 @@ MET = (0.67, 1.5)
 IMAGE_EVERY = 5
 #: |uL - u0| / u0 beyond which a point is at the border, and below which it is in the centre
 BORDER, CENTRE = 0.8, 0.2
+#: px of image motion between the pairs below which an inlier is slow, above which it is fast
+SLOW_FLOW_PX, FAST_FLOW_PX = 3.0, 8.0
 #: m above the camera (camera y points down) above which an inlier counts as the street's walls (cars are lower)
 STREET_ABOVE_M = 1.0
 #: row groups whose twin values were set from the real drive's (shown, not counted as met or not)
@@ -177,6 +180,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     border_x, border_r = [], []  # the inliers' (uL - u0) / u0 and horizontal residuals (uL, uR rows)
     field = []  # the inliers' (uL, vL) and uL residual per epoch
     points = []  # the inliers' triangulated points (camera 0 of the previous pair)
+    flows = []  # the inliers' image motion in the left camera (px)
     for i in range(n):
         fr = ds[i]
         k0 = len(kept)
@@ -203,6 +207,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
             border_x.append((obs[r.inliers, 0] - ds.rig.u0) / ds.rig.u0)
             border_r.append(obs[r.inliers][:, [0, 2]] - pred)
             field.append((obs[r.inliers, :2], border_r[-1][:, 0]))
+            flows.append(np.linalg.norm(obs[r.inliers, :2] - ds.rig.project(X_p[r.inliers]), axis=1))
     life_v = np.array(list(life.values()))
     dep = np.concatenate(depths) if depths else np.empty(0)
     dv, du = (np.concatenate(dv), np.concatenate(du)) if dv else (np.zeros(2), np.arange(2.0))
@@ -211,6 +216,8 @@ def track_drive(ds, frames: int | None = None) -> dict:
     br = np.concatenate(border_r) if border_r else np.zeros((0, 2))
     outer, centre = np.abs(bx) > BORDER, np.abs(bx) < CENTRE
     rms = lambda m: float(np.sqrt(np.mean(br[m] ** 2))) if m.any() else float("nan")  # noqa: E731
+    fl = np.concatenate(flows) if flows else np.zeros(0)
+    slow, fast = fl < SLOW_FLOW_PX, fl > FAST_FLOW_PX
     feats = {
         "vertical_disparity_mean_px": float(dv.mean()),
         "vertical_disparity_slope_per_px": slope,
@@ -234,6 +241,10 @@ def track_drive(ds, frames: int | None = None) -> dict:
         # of two inliers' uL residuals within 50 and within 200 px of each other in the same epoch
         "residual_neighbour_corr_50px": neighbour_correlation(field, 50.0),
         "residual_neighbour_corr_200px": neighbour_correlation(field, 200.0),
+        # how the pixel errors grow with the image motion: the horizontal residual RMS of the inliers
+        # that moved less than SLOW_FLOW_PX between the pairs and of those that moved more than FAST_FLOW_PX
+        "residual_rms_slow_px": rms(slow),
+        "residual_rms_fast_px": rms(fast),
     }
     return {"motions": motions, "features": feats, "street": street_cross_section(points), "images": images, "frames": n, "depths": dep}
 
