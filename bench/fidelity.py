@@ -32,7 +32,9 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   drive the three-cornered hat of our VO, libviso2 (its poses under anchors/libviso2) and that
   reference, which takes the reference's noise out (stereovo.diagnostics.three_cornered_hat, with a
   moving-block bootstrap interval), on a twin its spread against exact truth; and the horizontal RMS /
-  distance of VO.
+  distance of VO, against the recorded reference and (``*_turned``) against the soundest one: a real
+  extract's sounder reference with its heading turned onto its OXTS record's velocity (bench.extracts),
+  a twin's exact truth over the same frames.
 
 Ratio = twin / real; met when 0.67 <= ratio <= 1.5 (the issue's target, on the kitti twin).
 
@@ -73,6 +75,8 @@ DRIVES = {
     "raw0039": ("raw 2011_09_26_drive_0039", "raw/2011_09_26/2011_09_26_drive_0039_sync", "twin_2011_09_26_drive_0039"),
     "odo00": ("odometry 00 (frames 0-99)", "odometry/sequences/00", "twin_odometry_00"),
 }
+#: key -> the extract's name in bench.extracts (whose turn_onto_velocity reads it)
+EXTRACT_NAMES = {"raw0005": "raw 0005", "raw0039": "raw 0039", "odo00": "odometry 00"}
 MET = (0.67, 1.5)
 IMAGE_EVERY = 5
 #: |uL - u0| / u0 beyond which a point is at the border, and below which it is in the centre
@@ -325,9 +329,30 @@ def render_twin(scenario: str, profile: str, kitti_root: Path, cache: Path, over
     return drive
 
 
-def measure(path: Path, libviso2_poses: Path | None = None, twin: bool = False) -> dict:
+def turned_rms(path: Path, motions: list[Motion], name: str | None, kitti_root: Path, first: int | None = None) -> tuple[float, int]:
+    """VO's horizontal RMS / distance (%) against the soundest reference, and the frame it starts at: a
+    real extract's sounder reference with its heading turned onto its OXTS record's velocity
+    (bench.extracts: the recorded poses' own errors are half of 0005's and 00's VO error there), from
+    its first measured frame; a twin's exact truth from ``first`` (the real drive's)."""
+    from bench.extracts import sound_reference, turn_onto_velocity
+
+    ds = open_dataset(path)
+    if first is None:
+        first = sound_reference(ds)
+        part = ds.limit(first)
+        if name is None or not turn_onto_velocity(name, part, kitti_root, first):
+            return float("nan"), first
+    else:
+        part = ds.limit(first)
+    res = run_pipeline(part, Config(), progress=False, motions=motions[first:])
+    return drive_metrics(res.T_enu_vo, part.reference.T_enu_cam0).relative_horizontal_error_pct, first
+
+
+def measure(path: Path, libviso2_poses: Path | None = None, twin: bool = False, name: str | None = None,
+            kitti_root: Path | None = None, first: int | None = None) -> dict:
     """Every statistic of one drive: a real extract (with libviso2's poses on it, where they exist) or
-    a twin (exact truth)."""
+    a twin (exact truth); with ``kitti_root``, VO's RMS against the soundest reference too
+    (:func:`turned_rms`: ``name`` the real extract's, ``first`` the frame a twin is scored from)."""
     ds = open_dataset(path)
     lib = None
     if libviso2_poses is not None and libviso2_poses.is_file():
@@ -336,8 +361,11 @@ def measure(path: Path, libviso2_poses: Path | None = None, twin: bool = False) 
         lib = read_pose_file(libviso2_poses)[0]
     tr = track_drive(ds)
     img, f, p = image_statistics(tr["images"])
+    vo = vo_statistics(ds, tr["motions"], lib, exact_reference=twin)
+    if kitti_root is not None:
+        vo["horizontal_rms_per_distance_pct_turned"], vo["turned_first"] = turned_rms(path, tr["motions"], name, kitti_root, first)
     return {"path": portable_path(path), "frames": tr["frames"], "image": img, "features": tr["features"], "street": tr["street"],
-            "vo": vo_statistics(ds, tr["motions"], lib, exact_reference=twin), "spectrum": {"f": f.tolist(), "power": p.tolist()},
+            "vo": vo, "spectrum": {"f": f.tolist(), "power": p.tolist()},
             "depth_hist": np.histogram(np.clip(tr["depths"], 0, 80), bins=40, range=(0, 80))[0].tolist()}  # fmt: skip
 
 
@@ -358,7 +386,7 @@ def rows_of(entry: dict) -> dict[str, float]:
     out = {}
     for group in ("image", "features", "vo", *SET_GROUPS):
         for k, v in entry.get(group, {}).items():
-            if (isinstance(v, (int, float)) or (v is None and k.endswith("_own"))) and k not in ("epochs", "distance_m"):
+            if (isinstance(v, (int, float)) or (v is None and k.endswith("_own"))) and k not in ("epochs", "distance_m", "turned_first"):
                 out[f"{group}.{k}"] = v
     return out
 
@@ -471,9 +499,11 @@ def main(argv: list[str] | None = None) -> None:
             continue
         print(f"{label}: measuring the real extract")
         anchor = args.kitti_root / "anchors" / "libviso2" / VO_REAL_EXTRACTS[label][1]
-        res = {"label": label, "scenario": f"scenarios/{scenario}.toml", "real": measure(path, anchor)}
+        real = measure(path, anchor, name=EXTRACT_NAMES[key], kitti_root=args.kitti_root)
+        res = {"label": label, "scenario": f"scenarios/{scenario}.toml", "real": real}
         for p in args.profiles:
-            res[p] = measure(render_twin(scenario, p, args.kitti_root, args.cache), twin=True)
+            res[p] = measure(render_twin(scenario, p, args.kitti_root, args.cache), twin=True, kitti_root=args.kitti_root,
+                             first=real["vo"]["turned_first"])  # fmt: skip
         results[key] = res
     if not results:
         raise SystemExit(f"no extract under {args.kitti_root}")
