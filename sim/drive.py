@@ -159,12 +159,14 @@ def simulate(
     kitti_root: Path | str | None = None,
     on_frame: Callable[[FrameInfo], None] | None = None,
     realism: str | None = None,
+    world_style: str | None = None,
 ) -> Path:
     """Simulate ``scenario`` into ``out`` (KITTI raw layout) and return the drive folder.
 
     ``frames`` limits the number of frames (default: the scenario's, or the whole route); ``size``
     (width, height) overrides the image size; ``seed`` the scenario's seed; ``realism`` the scenario's
-    realism profile by name (``clean``, ``kitti``; its [realism] overrides still apply). Frames already
+    realism profile by name (``clean``, ``kitti``; its [realism] overrides still apply); ``world_style``
+    the scenario's [world] table by a named style (sim.world.STYLES, the whole table). Frames already
     on disk from an earlier run of the same scenario, seed, size and realism are kept and not rendered again.
     """
     from dataclasses import replace
@@ -172,6 +174,10 @@ def simulate(
     from sim.sensor import SensorPipeline, describe, integrate_pixels, realism_from, render_rig, render_size_rig, scene_options
 
     sc = scenario if isinstance(scenario, Scenario) else load_scenario(scenario, kitti_root)
+    if world_style is not None:
+        from sim.scenario import world_style as named_style
+
+        sc = replace(sc, world=named_style(world_style, "--world-style"))
     if realism is not None:
         try:
             sc = replace(sc, realism={**sc.realism, "profile": realism})

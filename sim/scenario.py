@@ -23,7 +23,7 @@ from sim.profile import SpeedLimits, TimingProfile, scripted_timing
 from sim.rig import KITTI_BASELINE, KITTI_FX, MAX_IMAGE_SIDE, MIN_IMAGE_SIDE, RigSpec
 from sim.route import Route, RouteBuilder
 from sim.vehicle import VehicleSpec
-from sim.world import WorldStyle
+from sim.world import STYLES, WorldStyle
 
 #: A residential area near Karlsruhe (north-west of the KITTI campus), WGS84 degrees and metres.
 DEFAULT_GEOREF = (49.0069, 8.4037, 115.0)
@@ -117,6 +117,13 @@ class Scenario:
 # ---- parsing ---------------------------------------------------------------------------------
 def _err(path: Path, msg: str) -> ScenarioError:
     return ScenarioError(f"scenario {path}: {msg}")
+
+
+def world_style(name: Any, where: str) -> WorldStyle:
+    """The named world style (sim.world.STYLES), or a ScenarioError naming ``where`` and the known ones."""
+    if not isinstance(name, str) or name not in STYLES:
+        raise ScenarioError(f"{where} = {name!r} is not a world style (known: {', '.join(sorted(STYLES))})")
+    return STYLES[name]
 
 
 def _table(data: dict[str, Any], key: str, path: Path, allowed: set[str]) -> dict[str, Any]:
@@ -277,8 +284,8 @@ def load_scenario(path: Path | str, kitti_root: Path | str | None = None) -> Sce
         sc.kitti_root = resolve_kitti_root(kitti_root, path)
     else:
         raise _err(path, f"[route] type must be 'scripted' or 'replay', got {kind!r}")
-    w = _table(data, "world", path, {"houses", "parked_cars", "trees", "fences", "lamp_spacing", "markings", "front_yard"})
-    w0 = WorldStyle()
+    w = _table(data, "world", path, {"style", "houses", "parked_cars", "trees", "fences", "lamp_spacing", "markings", "front_yard"})
+    w0 = world_style(w.get("style", "suburban"), f"{path}: world.style")
     yard = w.get("front_yard", list(w0.front_yard))
     if not (isinstance(yard, list) and len(yard) == 2):
         raise _err(path, f"world.front_yard must be [least, most] in metres, got {yard!r}")

@@ -51,6 +51,17 @@ class WorldStyle:
     markings: bool = True
 
 
+#: named styles: ``[world] style = NAME`` in a scenario (its keys then override the style's), or
+#: ``--world-style NAME`` for every route of a run (``simulate``, ``bench --sim``)
+STYLES: dict[str, WorldStyle] = {
+    "suburban": WorldStyle(),
+    # the real KITTI streets (bench.fidelity's street rows on the three shared extracts: walls 5-10 m from the
+    # camera, where the suburban style's stand 9-14 m off): houses at or near the pavement, lined with parked
+    # cars, fewer street trees; the road's width and the lane's offset are the route's ([route] road_width, lane_offset)
+    "kitti": WorldStyle(parked_cars=0.85, trees=0.3, fences=0.3, front_yard=(0.0, 2.0)),
+}
+
+
 class Raster:
     """A dense uint8 grid over a rectangle of the world (rows along +y, columns along +x)."""
 

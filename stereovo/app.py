@@ -31,7 +31,7 @@ def load_config(path: Optional[Path]):
 
 def simulate_drive(scenario: Path, out: Path, frames: Optional[int] = None, size: Optional[tuple[int, int]] = None,
                    seed: Optional[int] = None, progress: bool = True, kitti_root: Optional[Path] = None,
-                   realism: Optional[str] = None, what: str = "the simulator") -> tuple[Path, int]:
+                   realism: Optional[str] = None, what: str = "the simulator", world_style: Optional[str] = None) -> tuple[Path, int]:
     """Simulate a scenario with the MuJoCo testbench (resumable); the drive folder and its frame count.
     Every failure, MuJoCo's GL backend refusing to start included, is one StereoVOError."""
     import os
@@ -44,7 +44,8 @@ def simulate_drive(scenario: Path, out: Path, frames: Optional[int] = None, size
         gl = os.environ.get("MUJOCO_GL")
         raise StereoVOError(f"MuJoCo cannot start with MUJOCO_GL={gl!r} ({exc}); use egl or osmesa, or unset MUJOCO_GL") from exc
     try:
-        drive = simulate(scenario, out, frames=frames, size=size, seed=seed, progress=progress, kitti_root=kitti_root, realism=realism)
+        drive = simulate(scenario, out, frames=frames, size=size, seed=seed, progress=progress, kitti_root=kitti_root, realism=realism,
+                         world_style=world_style)  # fmt: skip
     except (SimulationError, ValueError, FileNotFoundError) as exc:
         raise StereoVOError(str(exc)) from exc
     return Path(drive), len(list((Path(drive) / "image_00" / "data").glob("*.png")))

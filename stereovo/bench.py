@@ -189,11 +189,12 @@ def sim_scenarios(scenario_dir: Path = REPO / "scenarios") -> list[Path]:
 def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_root: Path | None = None,
               console: Console | None = None, scratch: Path = Path("runs") / "bench-sim",
               scenarios: list[Path] | None = None, reuse_motions: bool = False, realism: str | None = None,
-              size: tuple[int, int] | None = None) -> dict[str, Path]:
+              size: tuple[int, int] | None = None, world_style: str | None = None) -> dict[str, Path]:
     """Simulate (cached, resumable) and run the long routes and the replays; write the paper-style tables.
 
-    ``realism`` (a profile name) and ``size`` (W, H) render every route that way instead of as its
-    scenario says; such drives and runs are kept apart (``<name>-<profile>-<W>x<H>``). A ``config``'s run
+    ``realism`` (a profile name), ``size`` (W, H) and ``world_style`` (sim.world.STYLES) render every
+    route that way instead of as its scenario says; such drives and runs are kept apart
+    (``<name>-<profile>-<W>x<H>-<style>-streets``). A ``config``'s run
     folders carry its file's stem too, so that ``reuse_motions`` never takes another configuration's
     front-end motions (the drives are shared: a configuration does not change the render)."""
     from stereovo.app import run_drive
@@ -203,7 +204,8 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     console = console or Console()
     runs, keys, missing, diagnostics = {}, {}, [], {}
     size_tag = f"{size[0]}x{size[1]}" if size else None
-    variant = "".join(f"-{t}" for t in (realism, size_tag) if t)
+    style_tag = f"{world_style}-streets" if world_style else None
+    variant = "".join(f"-{t}" for t in (realism, size_tag, style_tag) if t)
     for scenario in scenarios or sim_scenarios():
         name = scenario.stem
         key = name + variant  # the drive's folder
@@ -214,7 +216,8 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
             if reuse_motions and done is not None and (run_dir / "motions.npz").exists():
                 drive = done  # the filter alone runs again: no need to re-check the drive
             else:
-                drive = simulated_drive(scenario, drives_dir / key, kitti_root, progress=True, realism=realism, size=size)
+                drive = simulated_drive(scenario, drives_dir / key, kitti_root, progress=True, realism=realism, size=size,
+                                        world_style=world_style)  # fmt: skip
         except (FileNotFoundError, StereoVOError, ValueError) as exc:
             console.print(f"[yellow]skipped {name}:[/] {escape(str(exc))}")
             missing.append(f"{name} ({exc})")
@@ -226,7 +229,8 @@ def bench_sim(out: Path, drives_dir: Path, config: Path | None = None, kitti_roo
     if not runs:
         raise StereoVOError("no simulated route could be run")
     title = "Simulated drives: VO and VO+NHC against exact ground truth"
-    described = [t for t in (f"{realism} realism profile" if realism else None, size_tag) if t]
+    described = [t for t in (f"{realism} realism profile" if realism else None, size_tag,
+                             f"{world_style} streets (sim.world.STYLES)" if world_style else None) if t]  # fmt: skip
     if described:
         title += f" ({', '.join(described)})"
     if config is not None:

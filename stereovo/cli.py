@@ -83,6 +83,16 @@ def eval_cmd(
     console.print(f"files in {out}")
 
 
+def _check_world_style(name: str) -> None:
+    """``--world-style NAME`` is one of sim.world.STYLES (checked before any route is simulated)."""
+    from sim.scenario import ScenarioError, world_style
+
+    try:
+        world_style(name, "--world-style")
+    except ScenarioError as exc:
+        _fail(StereoVOError(str(exc)))
+
+
 def _parse_size(size: str) -> tuple[int, int]:
     """``--size WxH``, each side within the simulator's limits (checked before MuJoCo is even imported)."""
     from sim.rig import MAX_IMAGE_SIDE, MIN_IMAGE_SIDE  # no MuJoCo in sim.rig
@@ -106,12 +116,15 @@ def simulate(
     kitti_root: Optional[Path] = typer.Option(None, envvar="STEREOVO_KITTI", help="KITTI root for replay scenarios"),
     progress: bool = typer.Option(True, help="show a progress bar"),
     realism: Optional[str] = typer.Option(None, help="sensor realism profile: clean or kitti (default: the scenario's [realism], else clean)"),
+    world_style: Optional[str] = typer.Option(None, help="world style instead of the scenario's [world]: suburban or kitti (the real streets' walls and parking)"),
 ) -> None:
     """Simulate a drive with the MuJoCo testbench, written in KITTI raw layout (resumable)."""
     wh = None if size is None else _parse_size(size)
+    if world_style is not None:
+        _check_world_style(world_style)
     try:
         drive, n_written = simulate_drive(scenario, out, frames=frames, size=wh, seed=seed, progress=progress,
-                                          kitti_root=kitti_root, realism=realism)  # fmt: skip
+                                          kitti_root=kitti_root, realism=realism, world_style=world_style)  # fmt: skip
     except StereoVOError as exc:
         _fail(exc)
     console.print(f"drive written to {escape(str(drive))}")
@@ -147,6 +160,7 @@ def bench(
     realism: Optional[str] = typer.Option(None, help="with --sim: render the routes with this realism profile (clean, kitti; default: each scenario's)"),
     size: Optional[str] = typer.Option(None, metavar="WxH", help="with --sim: image size instead of the scenarios' (e.g. 1242x375, KITTI's)"),
     only: Optional[list[str]] = typer.Option(None, help="with --sim: only these routes (scenario names, repeatable, e.g. --only residential_1)"),
+    world_style: Optional[str] = typer.Option(None, help="with --sim: build every route's world in this style (suburban, kitti: the real streets' walls and parking) instead of the scenarios'"),
 ) -> None:
     """The paper's tables on its three KITTI drives (--kitti-root), on the simulated routes (--sim), or the
     KITTI odometry benchmark's sequences (--kitti-odometry)."""
@@ -154,9 +168,11 @@ def bench(
 
     if kitti_odometry is not None and (kitti_root is not None or sim):
         _fail(StereoVOError("--kitti-odometry runs alone: give it without --kitti-root and --sim"))
-    if not sim and (realism is not None or size is not None or only):
-        _fail(StereoVOError("--realism, --size and --only choose the simulated routes: give them with --sim"))
+    if not sim and (realism is not None or size is not None or only or world_style is not None):
+        _fail(StereoVOError("--realism, --size, --world-style and --only choose the simulated routes: give them with --sim"))
     wh = None if size is None else _parse_size(size)
+    if world_style is not None:
+        _check_world_style(world_style)
     if realism is not None:
         from sim.sensor import PROFILES  # no MuJoCo here: the name is checked before any route is simulated
 
@@ -179,7 +195,8 @@ def bench(
         elif sim:
             root = kitti_root or (Path(os.environ["STEREOVO_KITTI"]) if os.environ.get("STEREOVO_KITTI") else None)
             paths = bench_sim(out or REPO / "results" / "sim", drives_dir, config, kitti_root=root, console=console,
-                              scenarios=scenarios, reuse_motions=reuse_motions, realism=realism, size=wh)  # fmt: skip
+                              scenarios=scenarios, reuse_motions=reuse_motions, realism=realism, size=wh,
+                              world_style=world_style)  # fmt: skip
         else:
             paths = bench_kitti(kitti_root, out or REPO / "results" / "kitti", config, console=console, reuse_motions=reuse_motions)
     except StereoVOError as exc:

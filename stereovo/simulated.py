@@ -69,18 +69,18 @@ def complete_drive(root: Path) -> Path | None:
 
 
 def simulated_drive(scenario: Path, root: Path | None = None, kitti_root: Path | None = None, progress: bool = False,
-                    realism: str | None = None, size: tuple[int, int] | None = None) -> Path:
+                    realism: str | None = None, size: tuple[int, int] | None = None, world_style: str | None = None) -> Path:
     """The scenario's drive under ``root`` (default: the cache, keyed by :func:`drive_key`), simulated
     on first use (resumable; a finished one is returned as it is). ``kitti_root``: where replay
-    scenarios find their OXTS records; ``realism`` and ``size`` override the scenario's (give a
-    ``root`` of their own: the default cache key knows neither)."""
+    scenarios find their OXTS records; ``realism``, ``size`` and ``world_style`` override the
+    scenario's (give a ``root`` of their own: the default cache key knows none of them)."""
     from sim import simulate
 
-    if root is None and (realism is not None or size is not None):
-        raise ValueError("simulated_drive: a realism profile or size of its own needs a root of its own")
+    if root is None and (realism is not None or size is not None or world_style is not None):
+        raise ValueError("simulated_drive: a realism profile, size or world style of its own needs a root of its own")
     out = cache_root() / "drives" / f"{scenario.stem}-{drive_key(scenario)}" if root is None else Path(root)
     with drive_lock(out):
-        return simulate(scenario, out, progress=progress, kitti_root=kitti_root, realism=realism, size=size)
+        return simulate(scenario, out, progress=progress, kitti_root=kitti_root, realism=realism, size=size, world_style=world_style)
 
 
 @contextlib.contextmanager

@@ -326,7 +326,9 @@ def test_help_states_the_size_limits_and_that_out_is_replaced():
     (["--sim", "--realism", "foggy"], "--realism 'foggy': not a realism profile (known: clean, kitti)"),
     (["--sim", "--only", "residential_9"], "--only residential_9: not a simulated route"),
     (["--sim", "--size", "12x4"], "--size 12x4: each side must be 16 to 8192 pixels"),
-    (["--kitti-root", "somewhere", "--realism", "kitti"], "--realism, --size and --only choose the simulated routes"),
+    (["--kitti-root", "somewhere", "--realism", "kitti"], "--realism, --size, --world-style and --only choose the simulated routes"),
+    (["--kitti-root", "somewhere", "--world-style", "kitti"], "--realism, --size, --world-style and --only choose the simulated routes"),
+    (["--sim", "--world-style", "alpine"], "--world-style = 'alpine' is not a world style (known: kitti, suburban)"),
 ])  # fmt: skip
 def test_bench_sim_options_are_checked_before_any_route_is_simulated(args, message, tmp_path):
     r = invoke("bench", *args, "--drives-dir", tmp_path / "drives", "--out", tmp_path / "out")
@@ -804,18 +806,21 @@ def test_a_cached_drive_is_simulated_under_a_lock_others_wait_on(tmp_path, monke
     assert try_lock(), "the lock outlived the simulation"
 
 
-def test_bench_sim_renders_each_route_with_the_profile_and_size_asked_for(tmp_path, monkeypatch):
-    """--realism / --size reach the simulator, and such drives go to folders of their own."""
+@pytest.mark.parametrize("style", [None, "kitti"])
+def test_bench_sim_renders_each_route_with_the_profile_and_size_asked_for(tmp_path, monkeypatch, style):
+    """--realism / --size / --world-style reach the simulator, and such drives go to folders of their own."""
     import stereovo.simulated
 
     seen = []
 
-    def fake(scenario, root, kitti_root=None, progress=False, realism=None, size=None):
-        seen.append((scenario.stem, Path(root).name, realism, size))
+    def fake(scenario, root, kitti_root=None, progress=False, realism=None, size=None, world_style=None):
+        seen.append((scenario.stem, Path(root).name, realism, size, world_style))
         raise FileNotFoundError("not simulated in this test")
 
     monkeypatch.setattr(stereovo.simulated, "simulated_drive", fake)
-    r = invoke("bench", "--sim", "--realism", "kitti", "--size", "1242x375", "--only", "residential_2",
+    extra = ["--world-style", style] if style else []
+    r = invoke("bench", "--sim", "--realism", "kitti", "--size", "1242x375", "--only", "residential_2", *extra,
                "--drives-dir", tmp_path / "drives", "--out", tmp_path / "out")  # fmt: skip
     assert r.exit_code == 2 and "no simulated route could be run" in r.output, r.output
-    assert seen == [("residential_2", "residential_2-kitti-1242x375", "kitti", (1242, 375))]
+    folder = "residential_2-kitti-1242x375" + ("-kitti-streets" if style else "")
+    assert seen == [("residential_2", folder, "kitti", (1242, 375), style)]

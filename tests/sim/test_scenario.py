@@ -132,3 +132,22 @@ def test_bad_front_yards_are_named(tmp_path, value, message):
     with pytest.raises(ScenarioError) as exc:
         load_scenario(p)
     assert "front_yard" in str(exc.value) and message in str(exc.value)
+
+
+def test_named_world_styles(tmp_path):
+    """[world] style = "kitti" is the real streets' style (sim.world.STYLES) and its keys still
+    override it; an unknown style names the key and the known ones, in the scenario and in simulate."""
+    from sim.drive import simulate
+    from sim.world import STYLES
+
+    route = "[route]\nsegments = [ { straight = 50 } ]\n[world]\n"
+    assert load_scenario(_write(tmp_path, route + 'style = "kitti"\n')).world == STYLES["kitti"]
+    assert load_scenario(_write(tmp_path, route)).world == STYLES["suburban"]
+    over = load_scenario(_write(tmp_path, route + 'style = "kitti"\ntrees = 0.9\n')).world
+    assert over.trees == 0.9 and over.front_yard == STYLES["kitti"].front_yard
+    p = _write(tmp_path, route + 'style = "alpine"\n')
+    with pytest.raises(ScenarioError, match=r"world.style = 'alpine' is not a world style \(known: kitti, suburban\)"):
+        load_scenario(p)
+    with pytest.raises(ScenarioError, match="--world-style = 'alpine'"):
+        simulate(_write(tmp_path, route), tmp_path / "out", world_style="alpine", progress=False)
+    assert not (tmp_path / "out").exists()
