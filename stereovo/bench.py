@@ -38,16 +38,29 @@ def portable_path(path: Path | str) -> str:
     return p.name
 
 
+def portable_drive_path(path: Path | str) -> str:
+    """:func:`portable_path`, except that a path outside the repository and the KITTI data beside it
+    (a drives folder anywhere) keeps its last four parts: <drive key>/<date>/<drive>_sync/<folder>."""
+    p = Path(path).resolve()
+    if any(p.is_relative_to(base) for base in (REPO, REPO.parent)):
+        return portable_path(p)
+    return "/".join(p.parts[-4:])
+
+
 def _keep_small(run_dir: Path, dest: Path) -> None:
     dest.mkdir(parents=True, exist_ok=True)
     for name in KEEP:
         if (run_dir / name).exists():
             shutil.copy2(run_dir / name, dest / name)
     metrics = dest / "metrics.json"
-    if metrics.exists():  # the run folder names its drive by absolute path; the kept copy does not
+    if metrics.exists():  # the run folder names its drive (and its reference's folder) by path; the kept copy does not
         data = json.loads(metrics.read_text())
-        if isinstance(data.get("meta"), dict) and data["meta"].get("drive"):
-            data["meta"]["drive"] = portable_path(data["meta"]["drive"])
+        meta = data.get("meta")
+        if isinstance(meta, dict):
+            if meta.get("drive"):
+                meta["drive"] = portable_path(meta["drive"])
+            if isinstance(meta.get("reference_source"), str) and Path(meta["reference_source"]).is_absolute():
+                meta["reference_source"] = portable_drive_path(meta["reference_source"])
             write_text_atomic(metrics, json_text(data))
 
 

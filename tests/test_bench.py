@@ -243,3 +243,19 @@ def test_scenario_drives_take_the_drive_this_simulator_makes_not_a_stale_one(tmp
     assert found["sim hill"].parents[1].name == current
     assert sorted((tmp_path / "drives").glob("hill-*/*/*_sync"))[-1].parents[1].name != current  # the mutant's pick
     assert "sim straight_200m" not in found  # not in this cache: left out, not taken from elsewhere
+
+
+def test_kept_metrics_name_no_folder_of_this_machine(tmp_path):
+    """The results folder's copy of a run's metrics names its drive and its reference's folder without
+    the machine's layout (they were kept as absolute paths under the drives folder)."""
+    from stereovo.bench import _keep_small
+
+    drive = tmp_path / "drives" / "residential_1-kitti-1242x375" / "2030_01_01" / "2030_01_01_drive_0031_sync"
+    run = tmp_path / "run"
+    run.mkdir()
+    (run / "metrics.json").write_text(json.dumps({"meta": {"drive": str(drive), "reference_source": str(drive / "oxts")}}))
+    _keep_small(run, tmp_path / "kept")
+    text = (tmp_path / "kept" / "metrics.json").read_text()
+    assert str(tmp_path) not in text
+    meta = json.loads(text)["meta"]
+    assert meta["reference_source"] == "residential_1-kitti-1242x375/2030_01_01/2030_01_01_drive_0031_sync/oxts"
