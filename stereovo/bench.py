@@ -42,7 +42,9 @@ def portable_drive_path(path: Path | str) -> str:
     """:func:`portable_path`, except that a path outside the repository and the KITTI data beside it
     (a drives folder anywhere) keeps its last four parts: <drive key>/<date>/<drive>_sync/<folder>."""
     p = Path(path).resolve()
-    if any(p.is_relative_to(base) for base in (REPO, REPO.parent)):
+    # only the repository and the shared KITTI folder beside it: a drives folder that merely shares the
+    # repository's parent (a clone and a scratch folder both under /tmp) is still "anywhere"
+    if any(p.is_relative_to(base) for base in (REPO, REPO.parent / "shared")):
         return portable_path(p)
     return "/".join(p.parts[-4:])
 
