@@ -26,15 +26,19 @@ REPO = Path(__file__).resolve().parents[1]
 KEEP = ("metrics.json", "trajectories.png", "errors.png")
 
 
+#: the folders a recorded path is written relative to, and the prefix it then carries: the repository
+#: and the shared KITTI folder beside it (not the repository's whole parent: a clone and a scratch
+#: folder may both sit under /tmp)
+PORTABLE_BASES = ((REPO, ""), (REPO.parent / "shared", "../shared/"))
+
+
 def portable_path(path: Path | str) -> str:
     """A path as the results in the repository record it: relative to the repository where it can
     be (the KITTI extracts beside it as ../shared/...), else its name: never this machine's layout."""
     p = Path(path).resolve()
-    for base, prefix in ((REPO, ""), (REPO.parent, "../")):
-        try:
+    for base, prefix in PORTABLE_BASES:
+        if p.is_relative_to(base):
             return prefix + str(p.relative_to(base))
-        except ValueError:
-            continue
     return p.name
 
 
@@ -42,9 +46,7 @@ def portable_drive_path(path: Path | str) -> str:
     """:func:`portable_path`, except that a path outside the repository and the KITTI data beside it
     (a drives folder anywhere) keeps its last four parts: <drive key>/<date>/<drive>_sync/<folder>."""
     p = Path(path).resolve()
-    # only the repository and the shared KITTI folder beside it: a drives folder that merely shares the
-    # repository's parent (a clone and a scratch folder both under /tmp) is still "anywhere"
-    if any(p.is_relative_to(base) for base in (REPO, REPO.parent / "shared")):
+    if any(p.is_relative_to(base) for base, _ in PORTABLE_BASES):
         return portable_path(p)
     return "/".join(p.parts[-4:])
 
