@@ -103,6 +103,7 @@ def extract_statistics(ds, motions, libviso2_poses: np.ndarray) -> dict[str, dic
         pairs |= {"ours vs OXTS rates": (ours, rates), "libviso2 vs OXTS rates": (lib, rates), "pose increments vs OXTS rates": (ref, rates)}
     for name, (est, against) in pairs.items():
         out[name]["yaw_fit"] = yaw_rate_fit(est, against)
+        out[name]["yaw_by_turn"] = yaw_error_by_turn(est, against)
     # each one's own spread, the reference's noise taken out (three-cornered hat; the OXTS rates on a
     # raw drive, not its pose increments, which come from the same unit)
     third, third_name = (rates, "OXTS rates") if "ours vs OXTS rates" in out else (ref, "pose increments")
@@ -163,6 +164,26 @@ def yaw_rate_fit(est: np.ndarray, ref: np.ndarray) -> tuple[float, float]:
     return float(slope), float(intercept)
 
 
+#: rad/s: an epoch whose reference yaw rate is beyond this is in a turn (0.05: a 90-degree corner in 30 s or less)
+TURN_GATE = 0.05
+
+
+def yaw_error_by_turn(est: np.ndarray, ref: np.ndarray, gate: float = TURN_GATE) -> dict[str, tuple[float | None, float | None, int]]:
+    """The estimator's yaw-rate error (rad/s) in left turns (the reference's omega_y below -gate: the
+    camera turns about its down axis towards its left), on straights (within +-gate) and in right
+    turns: (mean, standard error, epochs) of each, None where fewer than two epochs. A constant offset shows alike in all three; a
+    rotation scale error with opposite signs in the two turns; an error of one turn direction only
+    (the scene differs between them) in that one. Where the epochs are mostly turns, the intercept of
+    :func:`yaw_rate_fit` is what the two turn directions' errors leave between them."""
+    ok = np.isfinite(est[:, 4]) & np.isfinite(ref[:, 4])
+    e, w = est[ok, 4] - ref[ok, 4], ref[ok, 4]
+    out = {}
+    for name, m in (("left", w < -gate), ("straight", np.abs(w) <= gate), ("right", w > gate)):
+        n = int(m.sum())
+        out[name] = (float(e[m].mean()), float(e[m].std(ddof=1) / np.sqrt(n)), n) if n > 1 else (None, None, n)
+    return out
+
+
 def _plain(name: str, stats: dict) -> dict:
     """The JSON-able part of a comparison; of the three-cornered hat (``name`` "hat") its matrices as lists."""
     if name == "hat":
@@ -208,6 +229,11 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
         lines.append("| epochs | " + " | ".join(str(s["n"]) for s in comps.values()) + " | |")
         lines.append("| yaw rate regressed on the reference's: slope, intercept (mrad/s) | "
                      + " | ".join(f"{s['yaw_fit'][0]:.4f}, {1e3 * s['yaw_fit'][1]:+.2f}" for s in comps.values()) + " | |")  # fmt: skip
+        for turn in ("left", "straight", "right"):
+            lines.append(f"| yaw-rate error (mrad/s) in {'left turns' if turn == 'left' else 'right turns' if turn == 'right' else 'straights'} "
+                         f"(the compared-to rate {'below -' if turn == 'left' else 'above ' if turn == 'right' else 'within +-'}{TURN_GATE} rad/s): "
+                         "mean +- standard error (epochs) | "
+                         + " | ".join(_turn_cell(s["yaw_by_turn"][turn]) for s in comps.values()) + " | |")  # fmt: skip
         lines.append("| corr(lateral error, yaw-rate error), measured | "
                      + " | ".join(f"{s['corr_lateral_yaw']:+.2f}" for s in comps.values()) + " | |")  # fmt: skip
         lines.append("| the same as R_pnp claims it (mean over epochs, A R_pnp A^T) | "
@@ -220,6 +246,11 @@ def markdown(results: dict[str, dict], frames: dict[str, int]) -> str:
         if hat is not None:
             lines += hat_table(hat)
     return "\n".join(lines)
+
+
+def _turn_cell(cell: tuple[float | None, float | None, int]) -> str:
+    mean, sem, n = cell
+    return f"{1e3 * mean:+.2f} +- {1e3 * sem:.2f} ({n})" if mean is not None else f"n/a ({n})"
 
 
 def figure(path: Path, results: dict[str, dict]) -> None:

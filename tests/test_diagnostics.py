@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
@@ -147,3 +148,25 @@ def test_neighbour_correlation_recovers_the_share_of_a_smooth_field(share, seed)
     assert abs(neighbour_correlation(epochs, 20.0) - share) < 0.1
     assert abs(neighbour_correlation(shuffled, 20.0)) < 0.08
     assert np.isnan(neighbour_correlation([(np.zeros((1, 2)), np.zeros(1))], 20.0))
+
+
+def test_yaw_error_by_turn_tells_an_offset_from_a_scale_error():
+    """An offset shows alike in both turn directions, a rotation scale error with opposite signs (with
+    the turns swapped, or split by the estimate's own rate, the scale case fails)."""
+    from bench.vo_real import yaw_error_by_turn
+
+    rng = np.random.default_rng(3)
+    ref = np.zeros((400, 6))
+    ref[:, 4] = np.concatenate([rng.uniform(-0.2, -0.08, 150), rng.uniform(-0.02, 0.02, 100), rng.uniform(0.08, 0.2, 150)])
+    offset, scaled = ref.copy(), ref.copy()
+    offset[:, 4] += 1e-3
+    scaled[:, 4] *= 1.01
+    off, sc = yaw_error_by_turn(offset, ref), yaw_error_by_turn(scaled, ref)
+    assert [off[k][2] for k in ("left", "straight", "right")] == [150, 100, 150]
+    for k in ("left", "straight", "right"):
+        assert off[k][0] == pytest.approx(1e-3, abs=1e-12)
+    assert sc["left"][0] < -8e-4 and sc["right"][0] > 8e-4 and abs(sc["straight"][0]) < 2e-4
+    ref[:5, 4] = np.nan  # epochs without a reference are left out
+    assert yaw_error_by_turn(offset, ref)["left"][2] == 145
+    none = yaw_error_by_turn(offset[:1], ref[:1])
+    assert none["left"] == (None, None, 0)
