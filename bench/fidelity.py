@@ -16,7 +16,9 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   lifetimes (frames a feature id lives), RANSAC inlier ratio, reprojection residual RMS and the
   inliers' depth (median, share < 10 m and > 40 m), from stereovo's own StereoOdometry (its motion
   estimator's result of each epoch is kept as it passes, nothing is re-implemented), the residual
-  vertical disparity of the tracker's stereo matches (right row - left row: mean, slope along u),
+  vertical disparity of the tracker's stereo matches (right row - left row: mean, slope along u, and
+  the coefficient of x y in a + b x + c y + e x y over the normalised coordinates, the field that
+  grows towards the corners),
   and the borders against the centre: the inliers' horizontal residual (uL, uR) RMS in the outer
   tenth of the columns on either side over that in the central fifth, and the outer tenth's mean
   residual outward from the centre; and how far nearby inliers share their pixel errors: the
@@ -163,6 +165,15 @@ def corner_statistics(img: np.ndarray, cfg, v0: float) -> tuple[int, float, floa
     return len(c), len(cells) / 48.0, float((c[:, 1] > v0).mean())
 
 
+def vertical_disparity_xy(x: np.ndarray, y: np.ndarray, dv: np.ndarray) -> float:
+    """e of the stereo matches' right - left rows fitted as a + b x + c y + e x y over the normalised
+    image coordinates (x, y) of the left point: the rectification's residual field that grows
+    towards the image's corners with opposite signs in its two diagonals (sim.sensor's
+    ``vertical_disparity_xy_px``)."""
+    A = np.column_stack([np.ones_like(x), x, y, x * y])
+    return float(np.linalg.lstsq(A, dv, rcond=None)[0][3])
+
+
 def track_drive(ds, frames: int | None = None) -> dict:
     """One pass of stereovo's VO; the motion estimator's result of each epoch is kept as it passes."""
     cfg = Config()
@@ -180,7 +191,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     motions: list[Motion] = []
     corners, coverage, below, tracks, inlier_ratio, resid, depths = [], [], [], [], [], [], []
     life: dict[int, int] = {}
-    images, dv, du = [], [], []
+    images, dv, du, dy = [], [], [], []
     border_x, border_r = [], []  # the inliers' (uL - u0) / u0 and horizontal residuals (uL, uR rows)
     field = []  # the inliers' (uL, vL) and uL residual per epoch
     points = []  # the inliers' triangulated points (camera 0 of the previous pair)
@@ -201,6 +212,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
         tracks.append(len(vo.last_tracks))
         t = vo.last_tracks  # the tracker's own stereo matches: right row - left row
         dv.append(t.cur_right[:, 1] - t.cur_left[:, 1]), du.append(t.cur_left[:, 0] - ds.rig.u0)
+        dy.append(t.cur_left[:, 1] - ds.rig.v0)
         if len(kept) > k0 and not isinstance(kept[-1][1], str):
             X_p, r, obs = kept[-1]
             inlier_ratio.append(float(np.mean(r.inliers)))
@@ -214,8 +226,9 @@ def track_drive(ds, frames: int | None = None) -> dict:
             flows.append(np.linalg.norm(obs[r.inliers, :2] - ds.rig.project(X_p[r.inliers]), axis=1))
     life_v = np.array(list(life.values()))
     dep = np.concatenate(depths) if depths else np.empty(0)
-    dv, du = (np.concatenate(dv), np.concatenate(du)) if dv else (np.zeros(2), np.arange(2.0))
+    dv, du, dy = (np.concatenate(dv), np.concatenate(du), np.concatenate(dy)) if dv else (np.zeros(4), np.arange(4.0), np.arange(4.0) ** 2)
     slope = float(np.polyfit(du, dv, 1)[0])
+    saddle = vertical_disparity_xy(du / ds.rig.fx, dy / ds.rig.fy, dv)
     bx = np.concatenate(border_x) if border_x else np.zeros(0)
     br = np.concatenate(border_r) if border_r else np.zeros((0, 2))
     outer, centre = np.abs(bx) > BORDER, np.abs(bx) < CENTRE
@@ -225,6 +238,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
     feats = {
         "vertical_disparity_mean_px": float(dv.mean()),
         "vertical_disparity_slope_per_px": slope,
+        "vertical_disparity_xy_px": saddle,
         "corners_per_frame": float(np.median(corners)),
         "grid_coverage_8x6": float(np.median(coverage)),
         "fraction_below_horizon": float(np.median(below)),

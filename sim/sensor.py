@@ -5,7 +5,8 @@ what a KITTI-like camera records, in the physical order of the effects (each a f
 switched off by its strength 0, and named in ``EFFECTS``):
 
 1. calibration the estimator does not know (right image only): a small rotation of the right camera,
-   a focal-length error and a residual vertical disparity, as one homography;
+   a focal-length error and a residual vertical disparity, as one homography, and the rectification's
+   residual vertical disparity that grows towards the image's corners (``vertical_disparity_xy_px``);
 2. exposure-time motion blur from the camera's rotation rate during the exposure;
 3. optics: defocus / lens softness (a Gaussian PSF) and vignetting (cos^4-like fall-off);
 4. exposure: auto-exposure following the scene's brightness with a lag, a left/right gain mismatch;
@@ -55,6 +56,9 @@ class Realism:
     right_rotation_mrad: tuple[float, float, float] = (0.0, 0.0, 0.0)  # about camera x, y, z
     focal_error: float = 0.0  # relative focal error of the right camera
     vertical_disparity_px: float = 0.0  # right row - left row of the same point
+    # right row - left row that grows as x y (x, y: normalised image coordinates, (u - u0) / fx, (v - v0) / fy):
+    # the real rectified pairs' field, opposite signs in the two diagonals of the image
+    vertical_disparity_xy_px: float = 0.0
     baseline_error: float = 0.0  # relative: true baseline = written baseline * (1 + error)
     # exposure-time motion blur
     exposure_s: float = 0.0
@@ -107,6 +111,12 @@ PROFILES: dict[str, Realism] = {
         # camera by rz makes the slope rz; the mean is the vertical shift.
         right_rotation_mrad=(0.0, 0.0, -0.16),
         vertical_disparity_px=-0.35,
+        # the stereo matches' right - left rows fitted as a + b x + c y + e x y (bench.fidelity's row): e = +5.7 px
+        # on 0039 (0005: +6.1; odometry 00, another day's calibration: +6.2), alike for near and far points and for
+        # SIFT keypoints matched in each image on their own (results/kitti/independent_front_end.md): the
+        # rectification's, about 1 px at the corners; its horizontal counterpart is not measured (the depths' own
+        # errors hide it), so none is set
+        vertical_disparity_xy_px=5.7,
         focal_error=0.0,  # no figure to set it from: the real focal error is not observable in these statistics
         baseline_error=0.0,  # likewise (it would scale VO's speed; the real speed bias has no consistent sign)
         exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur stays under a pixel
@@ -173,7 +183,7 @@ def _check_ranges(r: Realism) -> None:
               "exposure_s": (0, 0.05), "timestamp_jitter_s": (0, 0.01), "defocus_sigma_px": (0, 5), "vignetting": (0, 0.9), "auto_exposure_target": (0, 250),
               "auto_exposure_lag_frames": (0, 100), "auto_exposure_max_gain": (1, 16), "gain_mismatch": (-0.5, 0.5),
               "prnu": (0, 0.2), "dsnu": (0, 20), "shot_noise": (0, 5), "read_noise": (0, 30), "gamma": (0.3, 3),
-              "contrast": (0.2, 3), "black_level": (-50, 50), "focal_error": (-0.05, 0.05), "vertical_disparity_px": (-5, 5),
+              "contrast": (0.2, 3), "black_level": (-50, 50), "focal_error": (-0.05, 0.05), "vertical_disparity_px": (-5, 5), "vertical_disparity_xy_px": (-20, 20),
               "baseline_error": (-0.2, 0.2), "supersample": (1, 4)}  # fmt: skip
     for key, (lo, hi) in limits.items():
         v = getattr(r, key)
@@ -249,7 +259,21 @@ def calibration_homography(rig: RigSpec, r: Realism) -> np.ndarray | None:
     return T @ Kp @ R @ np.linalg.inv(K)
 
 
-def warp_right(img: np.ndarray, H: np.ndarray | None) -> np.ndarray:
+def saddle_maps(rig: RigSpec, H: np.ndarray | None, e_xy: float) -> tuple[np.ndarray, np.ndarray]:
+    """cv2.remap's maps of the right image: the homography H's image (``calibration_homography``,
+    or none), whose rows then move down by e_xy x y (x, y the normalised coordinates of the output
+    pixel): out(q) = perfect(H^-1 (q - (0, e_xy x y)))."""
+    u, v = np.meshgrid(np.arange(rig.width, dtype=np.float64), np.arange(rig.height, dtype=np.float64))
+    x, y = (u - rig.u0) / rig.fx, (v - rig.v0) / rig.fy
+    q = np.stack([u, v - e_xy * x * y, np.ones_like(u)], axis=-1)
+    p = q @ np.linalg.inv(H).T if H is not None else q
+    return (p[..., 0] / p[..., 2]).astype(np.float32), (p[..., 1] / p[..., 2]).astype(np.float32)
+
+
+def warp_right(img: np.ndarray, H: np.ndarray | None, maps: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+    """The right image through ``maps`` (:func:`saddle_maps`) where given, else the homography H alone."""
+    if maps is not None:
+        return cv2.remap(img, *maps, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
     if H is None:
         return img
     return cv2.warpPerspective(img, H, (img.shape[1], img.shape[0]), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -339,6 +363,7 @@ class SensorPipeline:
         self.r, self.rig, self.seed = r, rig, int(seed)
         self.state_dir = state_dir
         self.H = calibration_homography(rig, r)
+        self.maps = saddle_maps(rig, self.H, r.vertical_disparity_xy_px) if r.vertical_disparity_xy_px != 0.0 else None
         vig = vignetting_map(rig, r.vignetting) if r.vignetting > 0 else None
         self.gain_map, self.offset = [], []
         for cam in (0, 1):
@@ -395,7 +420,7 @@ class SensorPipeline:
         self._restore(k)
         noisy = r.shot_noise > 0.0 or r.read_noise > 0.0
         normal = unit_normal((2 * self.rig.height, self.rig.width), np.random.default_rng([self.seed, k, 5]).integers(2**31)) if noisy else None
-        right = warp_right(right, self.H)
+        right = warp_right(right, self.H, self.maps)
         out, scene = [], 0.0
         for cam, img in enumerate((left, right)):
             x = img.astype(np.float32)
@@ -423,11 +448,12 @@ PIPELINE_VERSION = 3
 def describe(r: Realism) -> dict[str, Any]:
     """The profile as sim_meta.json records it (with the pipeline's version)."""
     out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}
-    if r.supersample == 1.0:  # off, as before it existed: drives rendered then keep their fingerprint
-        del out["supersample"]
+    for key, off in (("supersample", 1.0), ("vertical_disparity_xy_px", 0.0)):
+        if out[key] == off:  # off, as before it existed: drives rendered then keep their fingerprint
+            del out[key]
     return {"pipeline_version": PIPELINE_VERSION, **out}
 
 
 #: the effects in pipeline order, for documentation and the benchmark
-EFFECTS = ("calibration_homography", "motion_blur", "defocus", "vignetting_map", "auto_exposure", "gain_mismatch",
+EFFECTS = ("calibration_homography", "saddle_maps", "motion_blur", "defocus", "vignetting_map", "auto_exposure", "gain_mismatch",
            "fixed_pattern", "sensor_noise", "tone_and_quantise", "time_stamp_error", "scene_options")  # fmt: skip

@@ -34,3 +34,15 @@ def test_set_rows_are_shown_but_not_counted():
     text = markdown({"d": {"label": "drive", "real": real, "kitti": twin}}, ["kitti"])
     assert "| street.wall_right_m | 5 | 50 | 10.00 | set |" in text
     assert "| kitti | 1 / 1 |" in text  # grey_mean alone is counted
+
+
+def test_vertical_disparity_xy_is_the_corner_field_alone():
+    """Rows shifted by 0.3 + 0.2 x - 0.1 y + 6 x y: the fit returns 6; a constant shift or a roll (a
+    slope along x) alone returns 0 (a mutant fitting dv on x y without the other terms would not)."""
+    from bench.fidelity import vertical_disparity_xy
+
+    rng = np.random.default_rng(2)
+    x, y = rng.uniform(-0.85, 0.85, 3000), rng.uniform(-0.1, 0.3, 3000)  # more rows below the centre, as on KITTI
+    noise = 0.2 * rng.standard_normal(3000)
+    assert abs(vertical_disparity_xy(x, y, 0.3 + 0.2 * x - 0.1 * y + 6.0 * x * y + noise) - 6.0) < 0.2
+    assert abs(vertical_disparity_xy(x, y, -0.35 + 0.5 * x + noise)) < 0.2

@@ -83,6 +83,36 @@ def test_vertical_disparity_moves_the_right_rows_by_the_configured_amount(dv):
     assert abs(_row_shift(wrong, left) - dv) > 0.3
 
 
+def _row_shifts(right: np.ndarray, left: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Each matched corner's x y (normalised coordinates of RIG) and its row shift right - left (px)."""
+    pts = cv2.goodFeaturesToTrack(left, 600, 0.01, 5)
+    pts = pts[(pts[:, 0, 1] > 10) & (pts[:, 0, 1] < left.shape[0] - 10) & (pts[:, 0, 0] > 10) & (pts[:, 0, 0] < left.shape[1] - 10)]
+    p_r, st, _ = cv2.calcOpticalFlowPyrLK(left, right, pts, None, winSize=(15, 15), maxLevel=2)
+    ok = st[:, 0] == 1
+    assert ok.sum() > 50
+    x, y = (pts[ok, 0, 0] - RIG.u0) / RIG.fx, (pts[ok, 0, 1] - RIG.v0) / RIG.fy
+    return x * y, p_r[ok, 0, 1] - pts[ok, 0, 1]
+
+
+@pytest.mark.parametrize("e", [-6.0, 12.0])
+def test_vertical_disparity_field_grows_as_x_y(e):
+    """The rectification's residual field: right rows move by e x y. The fitted slope of the row
+    shifts on x y is e, and a mutant with the field's sign flipped (or with x y taken in pixels
+    instead of normalised coordinates) is told apart."""
+    img = _texture(5)
+    left, right = SensorPipeline(_only(vertical_disparity_xy_px=e), RIG, seed=0).process(0, img, img)
+    assert np.array_equal(left, img)
+    xy, dv = _row_shifts(right, left)
+    slope, intercept = np.polyfit(xy, dv, 1)
+    assert abs(slope - e) < 0.1 * abs(e) and abs(intercept) < 0.05
+    _, wrong = SensorPipeline(_only(vertical_disparity_xy_px=-e), RIG, seed=0).process(0, img, img)
+    assert abs(np.polyfit(*_row_shifts(wrong, left), 1)[0] - e) > abs(e)
+    # with the homography too: the field moves rows on top of the constant residual
+    _, both = SensorPipeline(_only(vertical_disparity_xy_px=e, vertical_disparity_px=0.5), RIG, seed=0).process(0, img, img)
+    slope_b, intercept_b = np.polyfit(*_row_shifts(both, left), 1)
+    assert abs(slope_b - e) < 0.1 * abs(e) and abs(intercept_b - 0.5) < 0.05
+
+
 def test_gain_mismatch_and_vignetting():
     img = np.full((RIG.height, RIG.width), 100, np.uint8)
     left, right = SensorPipeline(_only(gain_mismatch=0.05), RIG, seed=0).process(0, img, img)
@@ -172,6 +202,8 @@ def test_supersample_off_keeps_the_drives_fingerprint():
     from sim.sensor import describe
 
     assert "supersample" not in describe(PROFILES["kitti"])
+    assert "vertical_disparity_xy_px" not in describe(PROFILES["clean"])  # nor the field, where it is off
+    assert describe(PROFILES["kitti"])["vertical_disparity_xy_px"] == 5.7
     assert describe(replace(PROFILES["kitti"], supersample=2.0))["supersample"] == 2.0
 
 
