@@ -38,9 +38,10 @@ def current_rss_mib() -> float:
     return float("nan")
 
 
-def one_pass(ds: StereoDataset, prefetch: int, cfg: Config | None, overlap: bool) -> tuple[float, int]:
+def one_pass(ds: StereoDataset, prefetch: int, cfg: Config | None, overlap: bool,
+             opencv_threads: int | None = None) -> tuple[float, int]:  # fmt: skip
     """Seconds per frame of one pass over the dataset (a fresh odometry), and its failed epochs."""
-    vo = StereoOdometry(ds.rig, cfg or Config(), overlap=overlap)
+    vo = StereoOdometry(ds.rig, cfg or Config(), overlap=overlap, opencv_threads=opencv_threads)
     failed = 0
     t0 = time.perf_counter()
     for item in stream(ds, prefetch=prefetch):
@@ -52,16 +53,16 @@ def one_pass(ds: StereoDataset, prefetch: int, cfg: Config | None, overlap: bool
     return (time.perf_counter() - t0) / len(ds), failed
 
 
-def run_modes(ds: StereoDataset, laps: int, modes: list[tuple[int, Config | None, bool]]) -> list[dict]:
-    """Frames/s of each mode (prefetch, configuration, overlap) over ``laps`` passes, the modes taken
+def run_modes(ds: StereoDataset, laps: int, modes: list[tuple[int, Config | None, bool, int | None]]) -> list[dict]:
+    """Frames/s of each mode (prefetch, configuration, overlap, OpenCV's pool while overlapping) over ``laps`` passes, the modes taken
     in turn within each lap so that a shared machine's drifting speed weighs on all alike; RSS after
     each pass."""
     times: list[list[float]] = [[] for _ in modes]
     rss: list[list[float]] = [[] for _ in modes]
     failed = [0] * len(modes)
     for _ in range(laps):
-        for i, (prefetch, cfg, overlap) in enumerate(modes):
-            t, f = one_pass(ds, prefetch, cfg, overlap)
+        for i, (prefetch, cfg, overlap, cv_threads) in enumerate(modes):
+            t, f = one_pass(ds, prefetch, cfg, overlap, cv_threads)
             times[i].append(t)
             rss[i].append(current_rss_mib())
             failed[i] += f
@@ -158,11 +159,13 @@ def main() -> None:
         stages = []
         for name, ds in datasets:
             size = f"{ds.rig.width}x{ds.rig.height}"
-            modes = [(0, None, False, "decode inline, one thread"), (4, None, False, "decode on a prefetch thread"),
-                     (4, None, True, "prefetch; new corners found during the motion estimate (default)"),
-                     (4, whole, True, "default; corners searched over the whole image"),
-                     (4, centre, True, 'default with [motion] rotation_from = "centre"')]  # fmt: skip
-            for (_, _, _, mode), r in zip(modes, run_modes(ds, args.laps, [m[:3] for m in modes])):
+            pool = f"OpenCV's pool left at its {cv2.getNumThreads()} threads"
+            modes = [(0, None, False, None, "decode inline, one thread"), (4, None, False, None, "decode on a prefetch thread"),
+                     (4, None, True, None, f"prefetch; new corners found during the motion estimate; {pool} (default)"),
+                     (4, None, True, 1, "the same with OpenCV's pool one thread while a step overlaps (opencv_threads = 1)"),
+                     (4, whole, True, None, "default; corners searched over the whole image"),
+                     (4, centre, True, None, 'default with [motion] rotation_from = "centre"')]  # fmt: skip
+            for (*_, mode), r in zip(modes, run_modes(ds, args.laps, [m[:4] for m in modes])):
                 rows.append((name, size, mode, r))
                 print(f"{name:38s} {size:>10s} {mode:36s} {r['ms_per_frame']:7.1f} ms/frame {r['fps']:6.1f} frames/s "
                       f"RSS per lap {', '.join(f'{x:.0f}' for x in r['rss_mib'])} MiB  failed epochs {r['failed']}")

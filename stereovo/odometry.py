@@ -5,8 +5,11 @@ The VO-only trajectory is the accumulation of the motions: ``T_w_c(k) = T_w_c(k-
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from concurrent.futures import Future, ThreadPoolExecutor
+from contextlib import contextmanager, nullcontext
 
+import cv2
 import numpy as np
 
 from stereovo.camera import StereoRig
@@ -18,6 +21,18 @@ from stereovo.regional_noise import RegionalNoise
 from stereovo.track_residuals import TrackResiduals
 from stereovo.tracking import StereoTracker, StereoTracks
 from stereovo.types import Motion, MotionStatus, StereoFrame
+
+
+@contextmanager
+def opencv_pool(threads: int) -> Iterator[None]:
+    """OpenCV's own thread pool set to ``threads`` for the block, and set back after it. The pool is
+    the process's (OpenCV has no per-call setting)."""
+    before = cv2.getNumThreads()
+    cv2.setNumThreads(threads)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(before)
 
 
 def next_pose(T_w_p: np.ndarray, motion: Motion) -> np.ndarray:
@@ -42,11 +57,20 @@ class StereoOdometry:
     (OpenCV and numpy's larger operations release the GIL). That fit joins the running estimate
     after the next epoch's motion, with or without the overlap: epoch k is estimated with the offset
     of the epochs before k - 1 (a running mean over the drive, which one epoch moves by a fraction
-    of its standard error), so the motions are the same either way.
+    of its standard error), so the motions are the same either way. ``opencv_threads``: OpenCV's
+    own pool while a step overlaps (:func:`opencv_pool`; None, the default, leaves it as it is), as the
+    odometry's own threads (this one, the second one, a dataset's prefetch) already fill the cores.
+    One thread there was measured at KITTI size on 2 cores, the two taken in turn (``python -m
+    bench.bench_vo``, two runs of 5 passes): on odometry 00 20.5 / 22.6 against 22.1 / 22.8 ms a frame,
+    on raw 0005 23.4 / 23.3 against 22.8 / 23.9, at 1384x1032 38.7 / 39.7 against 38.0 / 38.0: within
+    the machine's spread, not the default. The motions are the same either way, as OpenCV's parallel loops split
+    the points or rows, not the sums.
     """
 
-    def __init__(self, rig: StereoRig, config: Config | None = None, overlap: bool = True):
+    def __init__(self, rig: StereoRig, config: Config | None = None, overlap: bool = True,
+                 opencv_threads: int | None = None):  # fmt: skip
         self.rig = rig
+        self.opencv_threads = opencv_threads
         self.config = config or Config()
         self.tracker = StereoTracker(self.config.tracking)
         self.estimator = MotionEstimator(rig, self.config.motion)
@@ -104,16 +128,18 @@ class StereoOdometry:
         reason = self.blank_reason(frame)
         if reason is not None:
             return self.skip(frame.index, frame.t, reason)
-        tracks, survivors = self.tracker.track(frame.left, frame.right, self._predict_left())
-        self.last_tracks = tracks
-        if self._replenisher is None:
-            self.tracker.replenish(frame.left, frame.right, survivors)
-            return self.motion_from_tracks(tracks, frame.index, frame.t)
-        replenished = self._replenisher.submit(self.tracker.replenish, frame.left, frame.right, survivors)
-        try:
-            return self.motion_from_tracks(tracks, frame.index, frame.t)
-        finally:
-            replenished.result()  # the next pair is tracked from these features; raises what replenishing raised
+        pool = self._replenisher is not None and self.opencv_threads is not None
+        with opencv_pool(self.opencv_threads) if pool else nullcontext():
+            tracks, survivors = self.tracker.track(frame.left, frame.right, self._predict_left())
+            self.last_tracks = tracks
+            if self._replenisher is None:
+                self.tracker.replenish(frame.left, frame.right, survivors)
+                return self.motion_from_tracks(tracks, frame.index, frame.t)
+            replenished = self._replenisher.submit(self.tracker.replenish, frame.left, frame.right, survivors)
+            try:
+                return self.motion_from_tracks(tracks, frame.index, frame.t)
+            finally:
+                replenished.result()  # the next pair is tracked from these features; raises what replenishing raised
 
     def motion_from_tracks(self, tracks: StereoTracks, index: int, t: float) -> Motion:
         """Eq. 1-4 on one epoch's stereo tracks (the first call only starts the clock), then the

@@ -141,12 +141,23 @@ def test_replenishing_on_a_second_thread_changes_no_motion():
               for i in range(8)]  # fmt: skip
     cfg = Config()
     cfg.motion.disparity_offset_floor = 0.0
-    runs, final = {}, {}
+    runs, final, pools = {}, {}, {}
+    before = cv2.getNumThreads()
     for overlap in (False, True):
-        vo = StereoOdometry(rig, cfg, overlap=overlap)
+        vo = StereoOdometry(rig, cfg, overlap=overlap, opencv_threads=1)
+        track, pools[overlap] = vo.tracker.track, set()
+
+        def seen(*a, _track=track, _pools=pools[overlap], **k):  # OpenCV's pool while the pair is tracked
+            _pools.add(cv2.getNumThreads())
+            return _track(*a, **k)
+
+        vo.tracker.track = seen
         runs[overlap] = [vo.step(f) for f in frames]
         vo.finish()
         final[overlap] = (vo.disparity_offset.estimate, vo.disparity_offset.epochs)
+        assert cv2.getNumThreads() == before  # the process's pool set back after every step
+    # overlapping, OpenCV's pool is the one thread asked for; alone, as it was
+    assert pools[True] == {1} and pools[False] == {before}
     sequential, overlapped = runs[False], runs[True]
     assert all(m.ok for m in sequential[1:])
     assert len({m.disparity_offset for m in sequential[2:]}) > 1  # the offset applied moves
