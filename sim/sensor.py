@@ -106,11 +106,14 @@ PROFILES: dict[str, Realism] = {
         # Calibrated on raw 2011_09_26_drive_0039 (the residential drive the paper is about), checked on
         # raw 0005 and odometry 00; the figures are bench.fidelity's and bench.vo_bias's on the real frames.
         profile="kitti",
-        # right - left rows of the real stereo matches: mean -0.35 px, slope along u -1.6e-4 px/px on 0039
-        # (0005: -0.30, +0.5e-4; odometry 00: -0.15, -4.6e-4; results/kitti/vo_bias.md). A roll of the right
-        # camera by rz makes the slope rz; the mean is the vertical shift.
-        right_rotation_mrad=(0.0, 0.0, -0.16),
-        vertical_disparity_px=-0.35,
+        # right - left rows of the real stereo matches fitted as a + b x + c y + e x y (x, y normalised image
+        # coordinates; results/kitti/independent_front_end.md): on 0039 a = -0.38 px, b = -0.02 px (0005: -0.30,
+        # +0.06; odometry 00: -0.18, -0.18). A roll of the right camera by rz makes b = fx rz; a is the vertical
+        # shift. (Set from the mean and the slope along u alone, before the e x y field below was measured, they
+        # were -0.35 px and -0.16 mrad: the field's x y, over more points below the centre than above, had
+        # passed for a roll.)
+        right_rotation_mrad=(0.0, 0.0, -0.03),
+        vertical_disparity_px=-0.38,
         # the stereo matches' right - left rows fitted as a + b x + c y + e x y (bench.fidelity's row): e = +5.7 px
         # on 0039 (0005: +6.1; odometry 00, another day's calibration: +6.2), alike for near and far points and for
         # SIFT keypoints matched in each image on their own (results/kitti/independent_front_end.md): the
