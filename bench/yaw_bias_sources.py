@@ -51,7 +51,9 @@ INTEGRATED = "%s, pixels integrated (2x2)"
 VARIANTS: dict[str, list[str]] = {
     "clean": ['profile = "clean"'],
     "kitti": ['profile = "kitti"'],
-    "kitti, no calibration error": ['profile = "kitti"', "right_rotation_mrad = [0.0, 0.0, 0.0]", "vertical_disparity_px = 0.0"],
+    "kitti, no calibration error": ['profile = "kitti"', "right_rotation_mrad = [0.0, 0.0, 0.0]", "vertical_disparity_px = 0.0",
+                                    "vertical_disparity_xy_px = 0.0"],
+    "kitti, no rectification field": ['profile = "kitti"', "vertical_disparity_xy_px = 0.0"],
     "kitti, no shadows": ['profile = "kitti"', "shadows = false"],
     "kitti, no defocus": ['profile = "kitti"', "defocus_sigma_px = 0.0"],
     "kitti, no sensor noise": ['profile = "kitti"', "shot_noise = 0.0", "read_noise = 0.0", "prnu = 0.0", "dsnu = 0.0"],
