@@ -40,7 +40,9 @@ from stereovo.camera import StereoRig
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
+from stereovo.disparity_offset import stereo_observations
 from stereovo.io import read_pose_file
+from stereovo.motion import STEREO_ROWS, predict
 from stereovo.odometry import StereoOdometry
 from stereovo.tracking import StereoTracks
 
@@ -147,6 +149,34 @@ def vertical_disparity_field(tracks: list, rig: StereoRig) -> dict[str, float]:
             "residual_sd": float(np.std(dv - A @ c)), "n": int(len(dv))}  # fmt: skip
 
 
+FAR_M = (15.0, 80.0)  # m: the far points whose residuals the borders' row reports
+BORDER_X = 0.5  # normalised column beyond which a point is at a border
+
+
+def border_residuals(motions: list, tracks: list, rig: StereoRig) -> dict[str, float]:
+    """The far points' (FAR_M) mean uL residual (px) at each epoch's fitted motion, among the points
+    within 1 px of it, in the left border (x < -BORDER_X), the centre and the right border: positive
+    to the right. A disparity too small at a border makes that border's far points move outward of
+    the fit (their predicted expansion falls short); a rotation error moves both borders alike."""
+    rows = STEREO_ROWS["left"]
+    parts: dict[str, list] = {"left": [], "centre": [], "right": []}
+    for m, tr in zip(motions, tracks):
+        if not m.ok or tr is None or len(tr) == 0:
+            continue
+        X, obs, _ = stereo_observations(tr.prev_left, tr.prev_right[:, 0], tr.cur_left, tr.cur_right, rig, m.disparity_offset)
+        r = obs[:, rows] - predict(np.r_[m.angles, m.T], X, rig, jacobian=False, rows=rows)[0]
+        far = (np.hypot(r[:, 0], r[:, 1]) < 1.0) & (np.abs(r[:, 2]) < 1.0) & (X[:, 2] > FAR_M[0]) & (X[:, 2] < FAR_M[1])
+        x = (obs[:, 0] - rig.u0) / rig.fx
+        for name, sel in (("left", x < -BORDER_X), ("centre", np.abs(x) <= BORDER_X), ("right", x > BORDER_X)):
+            parts[name].append(r[far & sel, 0])
+    out = {}
+    for name, chunks in parts.items():
+        v = np.concatenate(chunks) if chunks else np.empty(0)
+        out[name] = float(v.mean()) if len(v) else float("nan")
+        out[f"{name}_n"] = int(len(v))
+    return out
+
+
 def reference_rates(name: str, ds) -> tuple[np.ndarray, str]:
     if getattr(ds, "oxts", None) is not None:
         return oxts_rates(ds), "OXTS gyros (with the record's delay)"
@@ -164,7 +194,7 @@ def measure(name: str, path, libviso2_path) -> dict:
     ds = open_dataset(path)
     ref, ref_name = reference_rates(name, ds)
     lib = pose_increment_rates(read_pose_file(libviso2_path)[0], np.asarray(ds.timestamps, float))
-    out = {"reference": ref_name, "frames": len(ds), "libviso2": _yaw_summary(lib, ref), "runs": {}, "field": {}}
+    out = {"reference": ref_name, "frames": len(ds), "libviso2": _yaw_summary(lib, ref), "runs": {}, "field": {}, "borders": {}}
     cache: dict[str, list] = {}
     rates = {}
     for option, keys in FIT_OPTIONS.items():
@@ -177,6 +207,8 @@ def measure(name: str, path, libviso2_path) -> dict:
             est, cov = motion_rates(motions)
             rates[(option, fe)] = est
             ok = [m for m in motions[1:] if m.ok]
+            if option == "default":
+                out["borders"][fe] = border_residuals(motions, tracks, ds.rig)
             out["runs"][f"{fe}, {option}"] = _yaw_summary(est, ref, cov) | {
                 "tracks": float(np.mean([m.tracks for m in motions[1:]])), "inliers": float(np.mean([m.inliers for m in ok])) if ok else 0.0,
                 "failed": len(motions) - 1 - len(ok), "seconds": seconds}  # fmt: skip
@@ -215,6 +247,11 @@ def markdown(results: dict) -> str:
                   "| front end | a | b | c | e (x y) | residual sd | matches |", "| --- | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
         for fe, f in r["field"].items():
             lines.append(f"| {fe} | {f['a']:+.2f} | {f['b_x']:+.2f} | {f['c_y']:+.2f} | {f['e_xy']:+.2f} | {f['residual_sd']:.2f} | {f['n']} |")
+        lines += ["", f"The far inliers' ({FAR_M[0]:.0f}-{FAR_M[1]:.0f} m) mean uL residual at each epoch's fitted motion (px, + to the right; "
+                  f"borders beyond x = +-{BORDER_X}; default motion fit), points in brackets:", "",
+                  "| front end | left border | centre | right border |", "| --- | ---: | ---: | ---: |"]  # fmt: skip
+        for fe, b in r["borders"].items():
+            lines.append(f"| {fe} | {b['left']:+.3f} ({b['left_n']}) | {b['centre']:+.3f} ({b['centre_n']}) | {b['right']:+.3f} ({b['right_n']}) |")
         lines.append("")
     return "\n".join(lines)
 
