@@ -165,13 +165,18 @@ def corner_statistics(img: np.ndarray, cfg, v0: float) -> tuple[int, float, floa
     return len(c), len(cells) / 48.0, float((c[:, 1] > v0).mean())
 
 
-def vertical_disparity_xy(x: np.ndarray, y: np.ndarray, dv: np.ndarray) -> float:
-    """e of the stereo matches' right - left rows fitted as a + b x + c y + e x y over the normalised
-    image coordinates (x, y) of the left point: the rectification's residual field that grows
-    towards the image's corners with opposite signs in its two diagonals (sim.sensor's
-    ``vertical_disparity_xy_px``)."""
+def vertical_disparity_terms(x: np.ndarray, y: np.ndarray, dv: np.ndarray) -> np.ndarray:
+    """(a, b, c, e) of the stereo matches' right - left rows dv fitted as a + b x + c y + e x y over
+    the normalised image coordinates (x, y) of the left point: a vertical shift, a roll of the right
+    camera (b = fx rz), and the rectification's residual field that grows towards the image's
+    corners with opposite signs in its two diagonals (sim.sensor's ``vertical_disparity_xy_px``)."""
     A = np.column_stack([np.ones_like(x), x, y, x * y])
-    return float(np.linalg.lstsq(A, dv, rcond=None)[0][3])
+    return np.linalg.lstsq(A, dv, rcond=None)[0]
+
+
+def vertical_disparity_xy(x: np.ndarray, y: np.ndarray, dv: np.ndarray) -> float:
+    """e of :func:`vertical_disparity_terms`."""
+    return float(vertical_disparity_terms(x, y, dv)[3])
 
 
 def track_drive(ds, frames: int | None = None) -> dict:

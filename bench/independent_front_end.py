@@ -35,6 +35,7 @@ import cv2
 import numpy as np
 
 from bench.extracts import argument_parser, extracts_with_libviso2, write_results
+from bench.fidelity import vertical_disparity_terms
 from bench.vo_real import oxts_rates, yaw_error_by_turn
 from stereovo.camera import StereoRig
 from stereovo.config import Config
@@ -64,7 +65,8 @@ def _gated_matches(desc_a, desc_b, gate: np.ndarray) -> tuple[np.ndarray, np.nda
     def best(q, t, m):
         out = np.full(len(q), -1)
         for knn in matcher.knnMatch(q, t, k=2, mask=m):
-            if len(knn) == 2 and knn[0].distance < RATIO * knn[1].distance or len(knn) == 1:
+            # the ratio test where there is a second gated candidate; a lone candidate is kept
+            if len(knn) == 1 or (len(knn) == 2 and knn[0].distance < RATIO * knn[1].distance):
                 out[knn[0].queryIdx] = knn[0].trainIdx
         return out
 
@@ -143,10 +145,9 @@ def vertical_disparity_field(tracks: list, rig: StereoRig) -> dict[str, float]:
     the normalised image coordinates of the left point; with the fit's residual spread and count."""
     P = np.concatenate([np.column_stack([t.cur_left, t.cur_right]) for t in tracks if t is not None and len(t)])
     x, y, dv = (P[:, 0] - rig.u0) / rig.fx, (P[:, 1] - rig.v0) / rig.fy, P[:, 3] - P[:, 1]
-    A = np.column_stack([np.ones_like(x), x, y, x * y])
-    c, *_ = np.linalg.lstsq(A, dv, rcond=None)
-    return {"a": float(c[0]), "b_x": float(c[1]), "c_y": float(c[2]), "e_xy": float(c[3]),
-            "residual_sd": float(np.std(dv - A @ c)), "n": int(len(dv))}  # fmt: skip
+    a, b, c, e = vertical_disparity_terms(x, y, dv)
+    return {"a": float(a), "b_x": float(b), "c_y": float(c), "e_xy": float(e),
+            "residual_sd": float(np.std(dv - (a + b * x + c * y + e * x * y))), "n": int(len(dv))}  # fmt: skip
 
 
 FAR_M = (15.0, 80.0)  # m: the far points whose residuals the borders' row reports
@@ -177,7 +178,9 @@ def border_residuals(motions: list, tracks: list, rig: StereoRig) -> dict[str, f
     return out
 
 
-def reference_rates(name: str, ds) -> tuple[np.ndarray, str]:
+def reference_rates(ds) -> tuple[np.ndarray, str]:
+    """Per-epoch rates of the drive's reference: the delayed OXTS rates on a raw drive, the ground
+    truth's pose increments on an odometry sequence; and its name."""
     if getattr(ds, "oxts", None) is not None:
         return oxts_rates(ds), "OXTS gyros (with the record's delay)"
     return pose_increment_rates(ds.reference.T_enu_cam0, np.asarray(ds.timestamps, float)), "ground truth's pose increments"
@@ -192,7 +195,7 @@ def _yaw_summary(est: np.ndarray, ref: np.ndarray, cov=None) -> dict:
 
 def measure(name: str, path, libviso2_path) -> dict:
     ds = open_dataset(path)
-    ref, ref_name = reference_rates(name, ds)
+    ref, ref_name = reference_rates(ds)
     lib = pose_increment_rates(read_pose_file(libviso2_path)[0], np.asarray(ds.timestamps, float))
     out = {"reference": ref_name, "frames": len(ds), "libviso2": _yaw_summary(lib, ref), "runs": {}, "field": {}, "borders": {}}
     cache: dict[str, list] = {}
