@@ -8,6 +8,11 @@ switched off by its strength 0, and named in ``EFFECTS``):
    a focal-length error and a residual vertical disparity, as one homography, and the rectification's
    residual vertical disparity that grows towards the image's corners (``vertical_disparity_xy_px``);
 2. exposure-time motion blur from the camera's rotation rate during the exposure;
+   then, with a lens (``lens_focal_ratio`` not 0; sim/lens.py), the raw image the distorting lens makes on
+   its larger sensor: the effects 3-6 act on that raw image, and the 8-bit result is rectified back
+   bilinearly, as KITTI's rectified images were made (so they are softer at the borders than at the
+   centre and their noise is interpolated); ``lens_k1_error`` makes the rectification's k1 differ from
+   the lens's, a residual distortion of the calibration;
 3. optics: defocus / lens softness (a Gaussian PSF) and vignetting (cos^4-like fall-off);
 4. exposure: auto-exposure following the scene's brightness with a lag, a left/right gain mismatch;
 5. sensor: fixed-pattern noise (per-pixel gain and offset), shot and read noise;
@@ -44,6 +49,7 @@ from typing import Any
 import cv2
 import numpy as np
 
+from sim.lens import Lens, LensRig
 from sim.rig import RigSpec
 
 
@@ -90,6 +96,21 @@ class Realism:
     ambient: float = 0.0  # 0: the scene's default (0.38)
     # pixel integration: render at this whole multiple of the image size, average each block (1: off)
     supersample: float = 1.0
+    # lens and rectification (sim/lens.py; focal ratio 0: off): each camera records a distorted raw image on a
+    # sensor of focal length lens_focal_ratio x fx through its lens (OpenCV's k1, k2, p1, p2, k3) turned by its
+    # rectifying rotation (R_rect as a rotation vector), and the rectified image is resampled from it bilinearly;
+    # the sensor's effects (defocus, vignetting, fixed pattern, noise, tone) then act on the raw image
+    lens_focal_ratio: tuple[float, float] = (0.0, 0.0)  # left, right
+    lens_distortion_left: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    lens_distortion_right: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 0.0, 0.0)
+    lens_rotation_left_mrad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    lens_rotation_right_mrad: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    # the rectification's k1 minus the lens's (left, right): a calibration error that leaves a residual distortion
+    lens_k1_error: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def has_lens(self) -> bool:
+        return any(self.lens_focal_ratio)
 
     @property
     def is_clean(self) -> bool:
@@ -196,6 +217,17 @@ def _check_ranges(r: Realism) -> None:
         raise ValueError(f"[realism] supersample = {r.supersample} must be a whole number (1 to 4)")
     if any(abs(x) > 20 for x in r.right_rotation_mrad):
         raise ValueError(f"[realism] right_rotation_mrad = {r.right_rotation_mrad}: each within 20 mrad")
+    if r.has_lens:
+        if not all(0.5 <= f <= 3.0 for f in r.lens_focal_ratio):
+            raise ValueError(f"[realism] lens_focal_ratio = {list(r.lens_focal_ratio)}: each within [0.5, 3] (or both 0: no lens)")
+        for key in ("lens_distortion_left", "lens_distortion_right"):
+            if any(abs(x) > 2.0 for x in getattr(r, key)):
+                raise ValueError(f"[realism] {key} = {list(getattr(r, key))}: each coefficient within [-2, 2]")
+        if any(abs(x) > 0.1 for x in r.lens_k1_error):
+            raise ValueError(f"[realism] lens_k1_error = {list(r.lens_k1_error)}: each within [-0.1, 0.1]")
+        for key in ("lens_rotation_left_mrad", "lens_rotation_right_mrad"):
+            if any(abs(x) > 100.0 for x in getattr(r, key)):
+                raise ValueError(f"[realism] {key} = {list(getattr(r, key))}: each within 100 mrad")
 
 
 def check_realism_table(table: dict[str, Any]) -> dict[str, Any]:
@@ -354,6 +386,18 @@ def tone_and_quantise(x: np.ndarray, r: Realism) -> np.ndarray:
     return cv2.addWeighted(cv2.pow(x * (1.0 / 255.0), 1.0 / r.gamma), 255.0, x, 0.0, 0.0, dtype=cv2.CV_8U)
 
 
+def lens_rig(rig: RigSpec, r: Realism) -> LensRig | None:
+    """The two cameras' lenses and raw sensors (sim/lens.py), or None without a lens stage."""
+    if not r.has_lens:
+        return None
+    true = (Lens(r.lens_focal_ratio[0], r.lens_distortion_left, r.lens_rotation_left_mrad),
+            Lens(r.lens_focal_ratio[1], r.lens_distortion_right, r.lens_rotation_right_mrad))  # fmt: skip
+    if not any(r.lens_k1_error):
+        return LensRig(rig, true)
+    cal = tuple(replace(lens, distortion=(lens.distortion[0] + dk1, *lens.distortion[1:])) for lens, dk1 in zip(true, r.lens_k1_error))
+    return LensRig(rig, true, cal)
+
+
 def metered_brightness(img: np.ndarray) -> float:
     """Mean grey level of every 8th pixel of every 8th row (what the auto-exposure meters on)."""
     return float(img[::8, ::8].mean())
@@ -367,10 +411,13 @@ class SensorPipeline:
         self.state_dir = state_dir
         self.H = calibration_homography(rig, r)
         self.maps = saddle_maps(rig, self.H, r.vertical_disparity_xy_px) if r.vertical_disparity_xy_px != 0.0 else None
-        vig = vignetting_map(rig, r.vignetting) if r.vignetting > 0 else None
+        self.lens = lens_rig(rig, r)
+        # the sensor's own geometry: the raw image's where there is a lens stage, else the rectified one
+        self.sensor_rigs = [self.lens.raw_rig(cam) for cam in (0, 1)] if self.lens is not None else [rig, rig]
         self.gain_map, self.offset = [], []
-        for cam in (0, 1):
-            g, o = fixed_pattern(rig, r, seed, cam)
+        for cam, srig in enumerate(self.sensor_rigs):
+            vig = vignetting_map(srig, r.vignetting) if r.vignetting > 0 else None
+            g, o = fixed_pattern(srig, r, seed, cam)
             self.gain_map.append(g * vig if vig is not None else g)
             self.offset.append(o)
         self.ae_gain = 1.0
@@ -422,22 +469,26 @@ class SensorPipeline:
             return left, right
         self._restore(k)
         noisy = r.shot_noise > 0.0 or r.read_noise > 0.0
-        normal = unit_normal((2 * self.rig.height, self.rig.width), np.random.default_rng([self.seed, k, 5]).integers(2**31)) if noisy else None
+        h, w = self.sensor_rigs[0].height, self.sensor_rigs[0].width
+        normal = unit_normal((2 * h, w), np.random.default_rng([self.seed, k, 5]).integers(2**31)) if noisy else None
         right = warp_right(right, self.H, self.maps)
         out, scene = [], 0.0
         for cam, img in enumerate((left, right)):
             x = img.astype(np.float32)
             x = motion_blur(x, self.rig, omega_cam, r.exposure_s)
+            if self.lens is not None:
+                x = self.lens.raw_image(x, cam)
             x = defocus(x, r.defocus_sigma_px)
             gain = self.ae_gain * (1.0 + r.gain_mismatch if cam == 1 else 1.0)
             x = cv2.multiply(x, self.gain_map[cam], scale=gain)
             if cam == 0:  # the light on the sensor (vignetting included) without the gain: what the AE meters
                 scene = metered_brightness(x) / gain
             if normal is not None:
-                x = sensor_noise(x, r, normal[cam * self.rig.height : (cam + 1) * self.rig.height])
+                x = sensor_noise(x, r, normal[cam * h : (cam + 1) * h])
             if self.offset[cam] is not None:
                 x += self.offset[cam]
-            out.append(tone_and_quantise(x, r))
+            x = tone_and_quantise(x, r)
+            out.append(self.lens.rectify(x, cam) if self.lens is not None else x)
         self._auto_exposure(scene)
         self.last_k = k
         self._save(k)
@@ -451,12 +502,15 @@ PIPELINE_VERSION = 3
 def describe(r: Realism) -> dict[str, Any]:
     """The profile as sim_meta.json records it (with the pipeline's version)."""
     out = {k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(r).items()}
-    for key, off in (("supersample", 1.0), ("vertical_disparity_xy_px", 0.0)):
+    offs = {"supersample": 1.0, "vertical_disparity_xy_px": 0.0}
+    if not r.has_lens:
+        offs.update({f.name: list(f.default) for f in fields(Realism) if f.name.startswith("lens_")})
+    for key, off in offs.items():
         if out[key] == off:  # off, as before it existed: drives rendered then keep their fingerprint
             del out[key]
     return {"pipeline_version": PIPELINE_VERSION, **out}
 
 
 #: the effects in pipeline order, for documentation and the benchmark
-EFFECTS = ("calibration_homography", "saddle_maps", "motion_blur", "defocus", "vignetting_map", "auto_exposure", "gain_mismatch",
+EFFECTS = ("calibration_homography", "saddle_maps", "motion_blur", "lens_rig", "defocus", "vignetting_map", "auto_exposure", "gain_mismatch",
            "fixed_pattern", "sensor_noise", "tone_and_quantise", "time_stamp_error", "scene_options")  # fmt: skip
