@@ -43,6 +43,8 @@ Ratio = twin / real; met when 0.67 <= ratio <= 1.5 (the issue's target, on the k
 Writes results/fidelity.md, results/fidelity.json and results/fidelity.png.
 
     python -m bench.fidelity [--kitti-root ../shared/kitti] [--profiles clean kitti] [--drives raw0005 ...]
+    python -m bench.fidelity --realism-table scenarios/realism/kitti_2011_09_26_lens.toml --stem fidelity_lens
+        (the twins with the real lenses and rectification, sim/lens.py; --set KEY=VALUE for one strength more)
 """
 
 from __future__ import annotations
@@ -128,6 +130,31 @@ def power_spectrum(img: np.ndarray, win: int = 128) -> tuple[np.ndarray, np.ndar
     return 0.5 * (bins[:-1] + bins[1:]), power
 
 
+def centre_and_borders(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The image's centre fifth of the columns, and its outer tenths on both sides side by side."""
+    w = img.shape[1]
+    return img[:, int(0.4 * w) : int(0.6 * w)], np.hstack([img[:, : int(0.1 * w)], img[:, int(0.9 * w) :]])
+
+
+def high_frequency_share(img: np.ndarray, win: int = 128) -> float:
+    """Share of the power spectrum's power above 0.25 cycles/px (:func:`power_spectrum`)."""
+    f, p = power_spectrum(img, win)
+    return float(p[f > 0.25].sum() / p.sum())
+
+
+def border_ratios(images: list[np.ndarray]) -> dict[str, float]:
+    """How sharpness and noise fall off towards the left and right borders: the high-frequency power
+    share (64 px windows) and the noise estimate of the outer tenths of the columns over the centre
+    fifth's, each the ratio of the means over the images. A rectified image resampled from a lens with
+    barrel distortion is shrunk about 1.36 times at its centre and near 1:1 at its borders (sim/lens.py),
+    so its borders are the softer: real KITTI 0.47-0.48."""
+    parts = [centre_and_borders(img) for img in images]
+    hf = np.array([[high_frequency_share(c, 64), high_frequency_share(b, 64)] for c, b in parts])
+    ns = np.array([[noise_sigma(c), noise_sigma(b)] for c, b in parts])
+    return {"border_sharpness_ratio": float(hf[:, 1].mean() / hf[:, 0].mean()),
+            "border_noise_ratio": float(ns[:, 1].mean() / ns[:, 0].mean())}  # fmt: skip
+
+
 def image_statistics(images: list[np.ndarray]) -> tuple[dict[str, float], np.ndarray, np.ndarray]:
     g = np.stack(images).astype(np.float32)
     grads = []
@@ -150,6 +177,7 @@ def image_statistics(images: list[np.ndarray]) -> tuple[dict[str, float], np.nda
         "saturated_fraction": float((g >= 254).mean()),
         "high_frequency_power_share": float(p[f > 0.25].sum() / p.sum()),
         "spectrum_slope": slope,
+        **border_ratios(images),
     }
     return out, f, p
 
@@ -508,7 +536,32 @@ def main(argv: list[str] | None = None) -> None:
     ap.add_argument("--drives", nargs="+", default=list(DRIVES), choices=list(DRIVES))
     ap.add_argument("--cache", type=Path, default=Path(os.environ.get("STEREOVO_CACHE", Path.home() / ".cache" / "stereovo")) / "fidelity")
     ap.add_argument("--stem", default="fidelity", help="output file names (results/STEM.md, .json, .png)")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a realism strength of the twins' profiles other than clean, e.g. supersample=2 or "
+                         "'lens_focal_ratio=[1.36, 1.37]' (the value in JSON; repeatable)")
+    ap.add_argument("--realism-table", type=Path, help="a TOML [realism] table (its profile and strengths) for the twins' "
+                    "profiles other than clean, e.g. scenarios/realism/kitti_2011_09_26_lens.toml (--set applies after it)")
     args = ap.parse_args(argv)
+    overrides = {}
+    if args.realism_table is not None:
+        import tomllib
+
+        from sim.sensor import realism_from
+
+        try:
+            overrides = tomllib.loads(args.realism_table.read_text())
+            realism_from(overrides)
+        except (OSError, tomllib.TOMLDecodeError, ValueError) as exc:
+            raise SystemExit(f"--realism-table {args.realism_table}: {exc}") from None
+        args.profiles = [p if p == "clean" else overrides.get("profile", p) for p in args.profiles]
+    for item in args.set:
+        key, sep, value = item.partition("=")
+        try:
+            overrides[key.strip()] = json.loads(value)
+        except json.JSONDecodeError as exc:
+            raise SystemExit(f"--set {item!r}: the value is not JSON ({exc})") from None
+        if not sep:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
     results = {}
     for key in args.drives:
         label, rel, scenario = DRIVES[key]
@@ -521,7 +574,8 @@ def main(argv: list[str] | None = None) -> None:
         real = measure(path, anchor, name=EXTRACT_NAMES[key], kitti_root=args.kitti_root)
         res = {"label": label, "scenario": f"scenarios/{scenario}.toml", "real": real}
         for p in args.profiles:
-            res[p] = measure(render_twin(scenario, p, args.kitti_root, args.cache), twin=True, kitti_root=args.kitti_root,
+            twin = render_twin(scenario, p, args.kitti_root, args.cache, overrides if p != "clean" else None)
+            res[p] = measure(twin, twin=True, kitti_root=args.kitti_root,
                              first=real["vo"]["turned_first"])  # fmt: skip
         results[key] = res
     if not results:

@@ -46,3 +46,20 @@ def test_vertical_disparity_xy_is_the_corner_field_alone():
     noise = 0.2 * rng.standard_normal(3000)
     assert abs(vertical_disparity_xy(x, y, 0.3 + 0.2 * x - 0.1 * y + 6.0 * x * y + noise) - 6.0) < 0.2
     assert abs(vertical_disparity_xy(x, y, -0.35 + 0.5 * x + noise)) < 0.2
+
+
+def test_border_ratios_see_softer_borders():
+    """bench.fidelity's border_sharpness_ratio: about 1 for a texture alike everywhere, below for one whose
+    borders are blurred (the mutant the row must tell apart)."""
+    import cv2
+    import numpy as np
+
+    from bench.fidelity import border_ratios
+
+    rng = np.random.default_rng(0)
+    img = rng.uniform(0, 255, (256, 1280)).astype(np.uint8)
+    soft = img.copy()
+    for cols in (slice(0, 128), slice(1152, 1280)):
+        soft[:, cols] = cv2.GaussianBlur(img[:, cols], (0, 0), 1.0)
+    assert 0.9 < border_ratios([img])["border_sharpness_ratio"] < 1.1
+    assert border_ratios([soft])["border_sharpness_ratio"] < 0.5
