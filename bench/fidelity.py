@@ -136,10 +136,18 @@ def centre_and_borders(img: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return img[:, int(0.4 * w) : int(0.6 * w)], np.hstack([img[:, : int(0.1 * w)], img[:, int(0.9 * w) :]])
 
 
+#: cycles/px: the high-frequency band's lower edge (the high_frequency_power_share row and the borders' sharpness)
+HIGH_FREQUENCY_CUT = 0.25
+
+
+def share_above_cut(f: np.ndarray, p: np.ndarray) -> float:
+    """Share of a power spectrum's power above ``HIGH_FREQUENCY_CUT``."""
+    return float(p[f > HIGH_FREQUENCY_CUT].sum() / p.sum())
+
+
 def high_frequency_share(img: np.ndarray, win: int = 128) -> float:
-    """Share of the power spectrum's power above 0.25 cycles/px (:func:`power_spectrum`)."""
-    f, p = power_spectrum(img, win)
-    return float(p[f > 0.25].sum() / p.sum())
+    """:func:`share_above_cut` of one image's :func:`power_spectrum`."""
+    return share_above_cut(*power_spectrum(img, win))
 
 
 def border_ratios(images: list[np.ndarray]) -> dict[str, float]:
@@ -175,7 +183,7 @@ def image_statistics(images: list[np.ndarray]) -> tuple[dict[str, float], np.nda
         "gradient_p99": float(np.percentile(grad, 99)),
         "noise_sigma": float(np.median([noise_sigma(img) for img in images])),
         "saturated_fraction": float((g >= 254).mean()),
-        "high_frequency_power_share": float(p[f > 0.25].sum() / p.sum()),
+        "high_frequency_power_share": share_above_cut(f, p),
         "spectrum_slope": slope,
         **border_ratios(images),
     }
@@ -556,12 +564,12 @@ def main(argv: list[str] | None = None) -> None:
         args.profiles = [p if p == "clean" else overrides.get("profile", p) for p in args.profiles]
     for item in args.set:
         key, sep, value = item.partition("=")
+        if not sep:
+            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
         try:
             overrides[key.strip()] = json.loads(value)
         except json.JSONDecodeError as exc:
             raise SystemExit(f"--set {item!r}: the value is not JSON ({exc})") from None
-        if not sep:
-            raise SystemExit(f"--set {item!r}: expected KEY=VALUE")
     results = {}
     for key in args.drives:
         label, rel, scenario = DRIVES[key]

@@ -96,7 +96,8 @@ class LensRig:
     def _check_inverse(self, cam: int) -> None:
         """The lens's model must invert over the whole image (a polynomial distortion folds back beyond
         the field it was calibrated on: KITTI's 2011_09_26 lens at 1384x1032 is 20 px off in the corners)."""
-        mx, my = rectification_map(self.rig, self.lenses[cam], self.K_raw[cam])
+        true = self.lenses[cam]  # the true lens's forward map: a calibration error is not a failure to invert
+        mx, my = self.to_rect[cam] if self.calibrated[cam] == true else rectification_map(self.rig, true, self.K_raw[cam])
         back_u = cv2.remap(self.to_raw[cam][0], mx, my, cv2.INTER_LINEAR)
         back_v = cv2.remap(self.to_raw[cam][1], mx, my, cv2.INTER_LINEAR)
         u, v = np.meshgrid(np.arange(self.rig.width, dtype=np.float32), np.arange(self.rig.height, dtype=np.float32))
