@@ -92,6 +92,13 @@ class MotionConfig:
     # renderer and tracker, not an offset: applying it doubled VO's 0.01-0.06 % errors there), on the
     # KITTI extracts at +0.04 to -0.25 px
     disparity_offset_floor: float = 0.03
+    # beyond the paper, 0 by default: the right image's columns scaled about u0 before eq. 2,
+    # u_R -> u0 + (1 + s) (u_R - u0) (disparity_offset.scale_right_columns): a relative horizontal scale
+    # of the rectified pair that its calibration missed (the right image magnified by -s against the
+    # left). No residual shows it (the motion takes it up): during forward motion it becomes a yaw-rate
+    # bias, -1.1 mrad/s per 1e-3 of s on raw 0005 and on its twin. Set it for a rig from a drive with
+    # a gyro (python -m bench.right_scale; results/kitti/right_scale.md); |s| < 0.01
+    right_column_scale: float = 0.0
     # beyond the paper, off by default: each image region's own pixel noise as the weight of eq. 3-4
     # (stereovo/regional_noise.py): column bands, the horizontal and vertical rows' running mean
     # squares apart. Better on the real extracts 0039 / 0005 and the KITTI-like long routes, worse on
@@ -321,10 +328,10 @@ LIMITS: dict[tuple[str, str], tuple[float, bool]] = {
     ("gnss", "receiver_error_sigma"): (0.0, False), ("gnss", "receiver_error_tau"): (0.0, False),
     ("gnss", "gate_reset_s"): (0.0, False), ("gnss", "max_time_offset"): (0.0, True), ("gnss", "reference_rate_hz"): (0.0, False),
     ("gnss", "reference_seed"): (0, True),
-    ("motion", "error_field_share"): (0.0, True),
+    ("motion", "error_field_share"): (0.0, True), ("motion", "right_column_scale"): (-0.01, False),
 }  # fmt: skip
 #: Largest allowed value of a numeric key (excluded), checked as LIMITS are.
-UPPER_LIMITS: dict[tuple[str, str], float] = {("motion", "error_field_share"): 1.0}
+UPPER_LIMITS: dict[tuple[str, str], float] = {("motion", "error_field_share"): 1.0, ("motion", "right_column_scale"): 0.01}
 #: Keys that moved to their own section, for a clear error on an older configuration file.
 MOVED: dict[tuple[str, str], tuple[str, str]] = {
     ("nhc", "zupt"): ("zupt", "enabled"), ("nhc", "zupt_speed"): ("zupt", "speed"),

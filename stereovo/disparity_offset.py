@@ -33,6 +33,17 @@ from stereovo.geometry import euler_rotation
 from stereovo.motion import STEREO_ROWS
 
 
+def scale_right_columns(right: np.ndarray, u0: float, scale: float) -> np.ndarray:
+    """Right-image pixels (n, 2) with their columns scaled about the principal point's column,
+    u_R -> u0 + (1 + scale) (u_R - u0) (``MotionConfig.right_column_scale``); rows unchanged. A rectified
+    pair whose right image is magnified by m against the left (its focal length off by m) needs
+    scale = -m / (1 + m). Unlike the offset, the scale leaves no trace in a fit's residuals: forward
+    motion turns its disparity error, growing with the column, into a yaw-rate bias."""
+    out = np.array(right, dtype=float)
+    out[:, 0] = u0 + (1.0 + scale) * (out[:, 0] - u0)
+    return out
+
+
 def stereo_observations(prev_left: np.ndarray, prev_right_u: np.ndarray, cur_left: np.ndarray,
                         cur_right: np.ndarray, rig: StereoRig, delta: float):
     """Eq. 2 inverted with the disparity offset undone (right columns + delta): previous points X_p,
@@ -111,9 +122,28 @@ def two_view_motion(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: 
     return theta[:6], sigma2 * np.linalg.inv(S[:6, :6])
 
 
-def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = True):
-    """:func:`two_view_offset`'s Gauss-Newton (delta held where not ``free_delta``): returns the
-    parameters (p, delta), the reduced normal matrix S and the residual variance.
+#: right-column terms beyond the offset that the two-view fit can take as unknowns, each a function of
+#: the measured right column u_R: "scale" the right image's column scale about u0 (its coefficient is
+#: ``MotionConfig.right_column_scale``), "quadratic" a disparity error growing as ((u_R - u0) / fx)^2
+COLUMN_TERMS = {"scale": lambda u_r, rig: u_r - rig.u0, "quadratic": lambda u_r, rig: ((u_r - rig.u0) / rig.fx) ** 2}
+
+
+def two_view_column_terms(params: np.ndarray, prev: np.ndarray, cur: np.ndarray, rig: StereoRig, delta: float,
+                          terms: tuple[str, ...], iterations: int = 5) -> tuple[np.ndarray, np.ndarray]:  # fmt: skip
+    """:func:`two_view_offset` with more of the right columns' calibration free: the offset and each of
+    ``terms`` (:data:`COLUMN_TERMS`), the right column read as u_R + delta + sum_j c_j f_j(u_R).
+    Returns (delta, c_1, ...) and their information matrix (the motion marginalised, over the
+    residual variance). What bench.right_scale asks of the images alone; not the front end's."""
+    with np.errstate(all="ignore"):
+        theta, S, sigma2 = _two_view_fit(params, prev, cur, rig, delta, iterations, terms=terms)
+        info = (S[6:, 6:] - S[6:, :6] @ np.linalg.solve(S[:6, :6], S[:6, 6:])) / max(sigma2, 1e-12)
+    return theta[6:], info
+
+
+def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = True, terms: tuple[str, ...] = ()):
+    """:func:`two_view_offset`'s Gauss-Newton (delta held where not ``free_delta``; each of ``terms``,
+    :data:`COLUMN_TERMS`, a further unknown after delta): returns the parameters (p, delta, terms), the
+    reduced normal matrix S and the residual variance.
 
     Per point i the Jacobians J_X (6x3, d pred / d X_i) and J_t (6x7, d pred / d (p, delta)); the
     normal equations' blocks A_i = J_X^T J_X, B_i = J_X^T J_t, and the reduced (Schur) system over
@@ -124,11 +154,16 @@ def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = 
     The sums over points are taken as one matrix product of the points' rows stacked (BLAS), not
     per point: the same sums, a fifth of the time."""
     rows = STEREO_ROWS["left"]
-    n = len(prev)
-    theta = np.concatenate([params, [delta]])
+    n, k = len(prev), 7 + len(terms)
+    theta = np.concatenate([params, [delta], np.zeros(len(terms))])
     X = rig.triangulate(prev[:, :2], prev[:, 2] + delta)
-    J_t = np.zeros((n, 6, 7))  # d pred / d (p, delta); the previous pair's rows depend on delta alone
+    J_t = np.zeros((n, 6, k))  # d pred / d (p, delta, terms); the previous pair's rows depend on delta alone
     J_t[:, [2, 5], 6] = -1.0
+    f = np.zeros((n, 2, len(terms)))  # each term's function at the previous and current right columns
+    for j, name in enumerate(terms):
+        f[:, 0, j], f[:, 1, j] = COLUMN_TERMS[name](prev[:, 2], rig), COLUMN_TERMS[name](cur[:, 2], rig)
+    J_t[:, [2, 5], 7:] = -f
+    free = np.arange(k) if free_delta else np.r_[0:6, 7:k]  # the unknowns Gauss-Newton moves
     dXc = np.zeros((n, 3, 6))
     dXc[:, :, 3:] = np.eye(3)
     r = np.empty((n, 6))
@@ -137,29 +172,27 @@ def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = 
         Xc = X @ R.T + theta[3:6]
         r[:, :3] = prev - _stereo_pixels(X, rig)
         r[:, 3:] = cur - _stereo_pixels(Xc, rig)
-        r[:, [2, 5]] += theta[6]  # obs + delta (0, 0, 1) - pred
+        r[:, [2, 5]] += theta[6] + f @ theta[7:]  # obs + delta (0, 0, 1) + terms - pred
         dPc = rig.projection_jacobian(Xc)[:, rows]  # (n, 3, 3)
         J_X = np.concatenate([rig.projection_jacobian(X)[:, rows], dPc @ R], axis=1)  # (n, 6, 3)
         dXc[:, :, :3] = np.tensordot(X, dR, axes=([1], [2])).transpose(0, 2, 1)  # d Xc / d angle_k = (dR/d angle_k) X
         J_t[:, 3:, :6] = dPc @ dXc
         J_Xt = np.ascontiguousarray(np.swapaxes(J_X, 1, 2))
         A_inv = _inv3(J_Xt @ J_X)  # (n, 3, 3)
-        B = J_Xt @ J_t  # (n, 3, 7)
+        B = J_Xt @ J_t  # (n, 3, k)
         C = A_inv @ B  # A_i^-1 B_i
         g_X = (J_Xt @ r[:, :, None])[:, :, 0]  # J_X^T r_i
-        J_t2, B2, C2 = J_t.reshape(-1, 7), B.reshape(-1, 7), C.reshape(-1, 7)
+        J_t2, B2, C2 = J_t.reshape(-1, k), B.reshape(-1, k), C.reshape(-1, k)
         S = J_t2.T @ J_t2 - B2.T @ C2
         g_t = J_t2.T @ r.reshape(-1) - C2.T @ g_X.reshape(-1)  # B^T A^-1 g_X = C^T g_X (A symmetric)
         if it == iterations:
             break
-        if free_delta:
-            d_t = np.linalg.solve(S + 1e-12 * np.trace(S) * np.eye(7), g_t)
-        else:
-            d_t = np.zeros(7)
-            d_t[:6] = np.linalg.solve(S[:6, :6] + 1e-12 * np.trace(S[:6, :6]) * np.eye(6), g_t[:6])
+        d_t = np.zeros(k)
+        S_f = S[np.ix_(free, free)]
+        d_t[free] = np.linalg.solve(S_f + 1e-12 * np.trace(S_f) * np.eye(len(free)), g_t[free])
         theta = theta + d_t
         X = X + (A_inv @ g_X[:, :, None])[:, :, 0] - C @ d_t
-    sigma2 = float(np.sum(r**2)) / max(3 * n - (7 if free_delta else 6), 1)
+    sigma2 = float(np.sum(r**2)) / max(3 * n - len(free), 1)
     return theta, S, sigma2
 
 

@@ -6,6 +6,7 @@ The VO-only trajectory is the accumulation of the motions: ``T_w_c(k) = T_w_c(k-
 from __future__ import annotations
 
 from collections.abc import Iterator
+from dataclasses import replace
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager, nullcontext
 
@@ -14,7 +15,7 @@ import numpy as np
 
 from stereovo.camera import StereoRig
 from stereovo.config import Config
-from stereovo.disparity_offset import DisparityOffsetEstimate, epoch_offset, stereo_observations
+from stereovo.disparity_offset import DisparityOffsetEstimate, epoch_offset, scale_right_columns, stereo_observations
 from stereovo.geometry import inv_T
 from stereovo.motion import STEREO_ROWS, MotionEstimator, motion_from_estimate, predict
 from stereovo.regional_noise import RegionalNoise
@@ -87,6 +88,16 @@ class StereoOdometry:
         self._replenisher = ThreadPoolExecutor(1, thread_name_prefix="stereovo-replenish") if overlap else None
         self._offset_fit = None  # the last epoch's disparity-offset fit (a Future), not yet in the estimate
 
+    def right_columns_calibrated(self, tracks: StereoTracks) -> StereoTracks:
+        """The tracks with their right columns through ``[motion] right_column_scale``
+        (:func:`scale_right_columns`; the tracker keeps the pixels it measured), as the motion, its
+        disparity-offset fit and :meth:`observations` take them."""
+        s = self.config.motion.right_column_scale
+        if s == 0.0 or len(tracks) == 0:
+            return tracks
+        u0 = self.rig.u0
+        return replace(tracks, prev_right=scale_right_columns(tracks.prev_right, u0, s), cur_right=scale_right_columns(tracks.cur_right, u0, s))
+
     def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Previous-frame points (triangulated, eq. 2 inverted, the disparity offset undone), current
         (uL, vL, uR, vR), previous (uL, vL, uR), and which tracks they are (indices into ``tracks``)."""
@@ -111,7 +122,9 @@ class StereoOdometry:
             return None
         from stereovo.motion import predict
 
-        X_p = self.rig.triangulate(feats.left, feats.right[:, 0] + self.disparity_offset.delta)
+        s = self.config.motion.right_column_scale
+        u_right = feats.right[:, 0] if s == 0.0 else scale_right_columns(feats.right, self.rig.u0, s)[:, 0]
+        X_p = self.rig.triangulate(feats.left, u_right + self.disparity_offset.delta)
         with np.errstate(all="ignore"):
             uv = predict(self._last_params, X_p, self.rig, jacobian=False)[0][:, :2]
         bad = ~np.isfinite(uv).all(axis=1) | (X_p[:, 2] <= 0.5)
@@ -149,6 +162,7 @@ class StereoOdometry:
             return Motion(index, t, 0.0, status=MotionStatus.FIRST, message="first frame")
         dt = float(t - self._t_prev)
         self._t_prev = t
+        tracks = self.right_columns_calibrated(tracks)
         X_p, obs, prev_obs, which = self.observations(tracks)
         sigmas = self.regional_noise.row_sigmas(prev_obs[:, 0]) if self.regional_noise is not None else None
         if self.track_residuals is not None:  # each track's residual history (stereovo/track_residuals.py)
