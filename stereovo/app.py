@@ -155,3 +155,39 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
             console.print(f"stereo disparity offset estimated: {extra['disparity_offset_px']:+.3f} px")
         console.print(f"NHC applied at {100 * extra['nhc_applied_fraction']:.0f}% of epochs; files in {escape(str(out))}")
     return metrics
+
+
+def calibrate_right_scale(drive: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
+                          reference_from: str = "rates", out: Optional[Path] = None, progress: bool = True):  # fmt: skip
+    """``[motion] right_column_scale`` for a rig from one of its drives (stereovo.right_scale.calibrate):
+    the table of VO's yaw-rate bias at each scale and the zero crossing printed, and with ``out`` a
+    TOML file holding the value, written only where the drive tells the scale. Returns the fit."""
+    from stereovo.datasets import open_dataset
+    from stereovo.io import write_text_atomic
+    from stereovo.right_scale import RESOLVED_SIGMA, calibrate
+
+    config = load_config(config_path)
+    if out is not None and out.is_dir():
+        raise StereoVOError(f"--out {out}: a folder; give the TOML file to write")
+    ds = open_dataset(drive)
+    if first or frames is not None:
+        ds = ds.limit(first, frames)
+    if ds.reference is None:
+        raise StereoVOError(f"{drive}: no reference (poses file or OXTS record) to calibrate against")
+    ds.use_reference(reference_from)
+    console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames; yaw rate against {escape(ds.reference.source)}")
+    fit = calibrate(ds, config, progress=progress)
+    console.print("scale      yaw-rate bias (mrad/s)")
+    for s, m, e in fit.biases:
+        console.print(f"{s:+.1e}   {1e3 * m:+.3f} +- {1e3 * e:.3f}")
+    console.print(f"slope {fit.slope:+.2f} mrad/s per 1e-3 of scale; the bias is zero at right_column_scale = "
+                  f"[bold]{fit.scale:+.2e}[/] +- {fit.sigma:.1e}")  # fmt: skip
+    if not fit.resolved:
+        raise StereoVOError(f"{drive}: this drive does not tell the scale (standard error {fit.sigma:.1e}, above {RESOLVED_SIGMA:.0e}): "
+                            "its yaw rate hardly answers it; calibrate on a drive with turns")  # fmt: skip
+    if out is not None:
+        write_text_atomic(out, f"# stereovo calibrate {drive.name}: VO's yaw-rate bias against {ds.reference.source} is zero here\n"
+                               f"# (standard error {fit.sigma:.1e}; python -m bench.right_scale explains the method)\n"
+                               f"[motion]\nright_column_scale = {fit.scale:.3e}\n")  # fmt: skip
+        console.print(f"wrote {escape(str(out))}")
+    return fit

@@ -1,4 +1,4 @@
-"""The ``stereovo`` command line (typer): simulate, run, eval, demo, bench."""
+"""The ``stereovo`` command line (typer): simulate, run, eval, demo, bench, calibrate, campaign."""
 
 from __future__ import annotations
 
@@ -202,6 +202,25 @@ def bench(
     except StereoVOError as exc:
         _fail(exc)
     console.print(f"wrote {escape(str(paths['markdown']))}")
+
+
+@app.command()
+def calibrate(
+    drive: Path = typer.Argument(..., help="a drive of the rig with a reference whose yaw rate is gyro-grade (a KITTI raw drive with its OXTS record)"),
+    config: Optional[Path] = typer.Option(None, "--config", "-c", help="TOML configuration the VO runs with (its right_column_scale is swept)"),
+    out: Optional[Path] = typer.Option(None, "--out", "-o", help="TOML file to write the [motion] right_column_scale into"),
+    first: int = typer.Option(0, help="first frame"),
+    frames: Optional[int] = typer.Option(None, help="number of frames (default: all)"),
+    reference_from: str = typer.Option("rates", "--reference-from", help=REFERENCE_FROM_HELP),
+    progress: bool = typer.Option(True, help="show a progress bar"),
+) -> None:
+    """Calibrate [motion] right_column_scale, the right image's column scale, from a drive: the scale where VO's yaw-rate bias against the reference is zero (stereovo/right_scale.py)."""
+    from stereovo.app import calibrate_right_scale
+
+    try:
+        calibrate_right_scale(drive, config, first, frames, reference_from, out, progress)
+    except StereoVOError as exc:
+        _fail(exc)
 
 
 @app.command()

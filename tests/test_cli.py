@@ -32,7 +32,7 @@ def invoke(*args):
     return runner.invoke(app, [str(a) for a in args], catch_exceptions=False)
 
 
-@pytest.mark.parametrize("cmd", [[], ["run"], ["eval"], ["simulate"], ["demo"], ["bench"]])
+@pytest.mark.parametrize("cmd", [[], ["run"], ["eval"], ["simulate"], ["demo"], ["bench"], ["calibrate"]])
 def test_every_command_has_help(cmd):
     r = invoke(*cmd, "--help")
     assert r.exit_code == 0 and "Usage" in r.output
@@ -824,3 +824,31 @@ def test_bench_sim_renders_each_route_with_the_profile_and_size_asked_for(tmp_pa
     assert r.exit_code == 2 and "no simulated route could be run" in r.output, r.output
     folder = "residential_2-kitti-1242x375" + ("-kitti-streets" if style else "")
     assert seen == [("residential_2", folder, "kitti", (1242, 375), style)]
+
+
+@pytest.mark.kitti
+def test_calibrate_writes_the_scale_that_takes_the_yaw_bias_out(kitti_raw_drive, tmp_path):
+    """On raw 0005 VO's yaw rate runs left of the OXTS gyros by several standard errors; run with the
+    scale that calibrate writes, its bias is within 1.5 of its standard error of zero."""
+    from stereovo.config import Config
+    from stereovo.datasets import open_dataset
+    from stereovo.pipeline import run_vo
+    from stereovo.right_scale import yaw_rate_bias
+
+    out = tmp_path / "rig.toml"
+    r = invoke("calibrate", kitti_raw_drive, "--out", out, "--no-progress")
+    assert r.exit_code == 0, r.output
+    cfg = Config.from_toml(out)
+    ds = open_dataset(kitti_raw_drive).use_reference("rates")
+    biases = {}
+    for name, c in (("default", Config()), ("calibrated", cfg)):
+        biases[name] = yaw_rate_bias(ds, run_vo(ds, c, progress=False)[0])
+    assert abs(biases["default"][0]) > 3 * biases["default"][1], biases
+    assert abs(biases["calibrated"][0]) < 1.5 * biases["calibrated"][1], (cfg.motion.right_column_scale, biases)
+
+
+def test_calibrate_refuses_what_it_cannot_use_before_running(kitti_odometry_seq, tmp_path):
+    r = invoke("calibrate", kitti_odometry_seq, "--no-progress")  # the gyros' reference: a raw drive's OXTS
+    assert r.exit_code == 2 and "OXTS" in r.output
+    r = invoke("calibrate", kitti_odometry_seq, "--out", tmp_path, "--no-progress")
+    assert r.exit_code == 2 and "a folder" in r.output
