@@ -164,6 +164,8 @@ def calibrate_right_scale(drive: Path, config_path: Optional[Path] = None, first
     TOML file holding the value, written only where the drive tells the scale. Returns the fit."""
     from stereovo.datasets import open_dataset
     from stereovo.io import write_text_atomic
+    import numpy as np
+
     from stereovo.right_scale import RESOLVED_SIGMA, calibrate
 
     config = load_config(config_path)
@@ -183,8 +185,10 @@ def calibrate_right_scale(drive: Path, config_path: Optional[Path] = None, first
     console.print(f"slope {fit.slope:+.2f} mrad/s per 1e-3 of scale; the bias is zero at right_column_scale = "
                   f"[bold]{fit.scale:+.2e}[/] +- {fit.sigma:.1e}")  # fmt: skip
     if not fit.resolved:
-        raise StereoVOError(f"{drive}: this drive does not tell the scale (standard error {fit.sigma:.1e}, above {RESOLVED_SIGMA:.0e}): "
-                            "its yaw rate hardly answers it; calibrate on a drive with turns")  # fmt: skip
+        sem = 1e3 * float(np.mean([e for _, _, e in fit.biases]))
+        raise StereoVOError(f"{drive}: this drive does not tell the scale (standard error {fit.sigma:.1e}, above {RESOLVED_SIGMA:.0e}: "
+                            f"the bias known to {sem:.2f} mrad/s, its slope {fit.slope:+.2f} mrad/s per 1e-3); calibrate on a "
+                            "longer drive, one with turns, or against a sounder reference")  # fmt: skip
     if out is not None:
         write_text_atomic(out, f"# stereovo calibrate {drive.name}: VO's yaw-rate bias against {ds.reference.source} is zero here\n"
                                f"# (standard error {fit.sigma:.1e}; python -m bench.right_scale explains the method)\n"

@@ -852,3 +852,13 @@ def test_calibrate_refuses_what_it_cannot_use_before_running(kitti_odometry_seq,
     assert r.exit_code == 2 and "OXTS" in r.output
     r = invoke("calibrate", kitti_odometry_seq, "--out", tmp_path, "--no-progress")
     assert r.exit_code == 2 and "a folder" in r.output
+
+
+@pytest.mark.kitti
+def test_calibrate_writes_nothing_where_the_drive_cannot_tell_the_scale(kitti_odometry_seq, tmp_path):
+    """40 frames of sequence 00 against its poses: the bias known to about 1 mrad/s, too loosely to place
+    the zero; a clear error, and no file."""
+    out = tmp_path / "rig.toml"
+    r = invoke("calibrate", kitti_odometry_seq, "--reference-from", "poses", "--frames", 40, "--out", out, "--no-progress")
+    assert r.exit_code == 2 and "does not tell the scale" in r.output, r.output
+    assert not out.exists()
