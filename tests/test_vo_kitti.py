@@ -241,3 +241,26 @@ def test_turning_out_vos_direction_bias_lets_nhc_cut_more_on_0039(reference, kit
     assert nhc_turned < nhc, f"{reference}: {nhc_turned / vo:.2f} of VO with the option, {nhc / vo:.2f} without"
     if reference == "rates":
         assert nhc_turned <= 0.5 * vo, nhc_turned / vo
+
+
+@pytest.mark.parametrize("sign, helps", [(1.0, True), (-1.0, False)])
+def test_the_column_scale_set_on_0005_helps_on_0039(sign, helps, kitti):
+    """configs/kitti_2011_09_26.toml: the right image's column scale where VO's yaw-rate bias against
+    raw 0005's gyros crosses zero (stereovo calibrate). Held out on 0039, the other drive of that
+    calibration day, VO's RMS against its OXTS rates dead-reckoned is 0.58 of the default's
+    (results/kitti/right_scale.md); at most 0.8 here. The mutant, the scale with its sign turned,
+    makes 0039 worse (1.17 at +3e-4)."""
+    from pathlib import Path
+
+    from stereovo.evaluation import drive_metrics
+    from stereovo.pipeline import run
+
+    cfg = Config.from_toml(Path(__file__).resolve().parents[1] / "configs" / "kitti_2011_09_26.toml")
+    cfg.motion.right_column_scale *= sign
+    ds, default = run_vo(extract(kitti, "raw_0039"))
+    ds = open_dataset(ds.root).use_reference("rates")
+    scaled = front_end(ds, cfg)
+    ref = ds.reference.T_enu_cam0
+    rms = [drive_metrics(run(ds, c, progress=False, motions=m).T_enu_vo, ref).horizontal_rms_m
+           for c, m in ((Config(), default), (cfg, scaled))]  # fmt: skip
+    assert (rms[1] <= 0.8 * rms[0]) == helps, rms
