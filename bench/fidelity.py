@@ -26,7 +26,10 @@ the same rectified geometry, all frames), rendered into ``$STEREOVO_CACHE/fideli
   (stereovo.diagnostics.neighbour_correlation); the horizontal residual RMS of the inliers whose left
   image moved less than 3 px between the pairs and of those that moved more than 8 px; and where the street's walls stand: the median lateral
   distance of the inliers more than 1 m above the camera and 4-30 m ahead, left and right (the twins'
-  road width and lane offset are set from the real drive's, so these rows are marked set);
+  road width and lane offset are set from the real drive's, so these rows are marked set); the
+  inliers' mean column ((uL - u0) / u0); the right image's column scale that each epoch's two stereo
+  pairs say, with the offset and a quadratic column term free, information-weighted over the drive
+  (stereovo.disparity_offset.column_terms_over_epochs; bench.right_scale);
 - VO (default configuration): per-epoch errors of forward speed, yaw rate and lateral velocity
   (stereovo.evaluation.motion_error_statistics: mean = bias, std = spread) against OXTS's velocities
   and gyros on the raw drives (bench.vo_real.oxts_rates), the ground-truth pose increments on
@@ -64,6 +67,7 @@ from stereovo.bench import portable_path
 from stereovo.io import write_text_atomic
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
+from stereovo.disparity_offset import column_terms_over_epochs, epoch_pixels
 from stereovo.diagnostics import (MOTION_QUANTITIES, hat_intervals, motion_error_statistics, motion_rates, pose_increment_rates,
                                   neighbour_correlation, three_cornered_hat)
 from stereovo.evaluation import drive_metrics
@@ -228,6 +232,14 @@ def track_drive(ds, frames: int | None = None) -> dict:
         return r
 
     vo.estimator.estimate = keep  # observe, not change: the same call, its result recorded
+    offset_epochs: list = []  # each epoch's inlier pixels as the front end's offset fit takes them
+    start_offset_fit = vo._start_offset_fit
+
+    def recorded(params, tracks, inliers):
+        offset_epochs.append((params.copy(), *epoch_pixels(tracks, inliers), vo.disparity_offset.delta))
+        start_offset_fit(params, tracks, inliers)
+
+    vo._start_offset_fit = recorded  # observed as the estimate is
     n = len(ds) if frames is None else min(frames, len(ds))
     motions: list[Motion] = []
     corners, coverage, below, tracks, inlier_ratio, resid, depths = [], [], [], [], [], [], []
@@ -275,6 +287,10 @@ def track_drive(ds, frames: int | None = None) -> dict:
     outer, centre = np.abs(bx) > BORDER, np.abs(bx) < CENTRE
     rms = lambda m: float(np.sqrt(np.mean(br[m] ** 2))) if m.any() else float("nan")  # noqa: E731
     fl = np.concatenate(flows) if flows else np.zeros(0)
+    try:  # the right image's column scale the two stereo pairs of each epoch say (bench.right_scale)
+        right_scale = float(column_terms_over_epochs(offset_epochs, ds.rig, ("scale", "quadratic"))[0][1])
+    except ValueError:
+        right_scale = float("nan")
     slow, fast = fl < SLOW_FLOW_PX, fl > FAST_FLOW_PX
     feats = {
         "vertical_disparity_mean_px": float(dv.mean()),
@@ -304,6 +320,11 @@ def track_drive(ds, frames: int | None = None) -> dict:
         # that moved less than SLOW_FLOW_PX between the pairs and of those that moved more than FAST_FLOW_PX
         "residual_rms_slow_px": rms(slow),
         "residual_rms_fast_px": rms(fast),
+        # where the inliers sit across the image: their mean column, (uL - u0) / u0 (0: balanced left and right)
+        "inlier_column_mean": float(bx.mean()) if len(bx) else float("nan"),
+        # the right image's column scale from each epoch's two stereo pairs alone, with the offset and a
+        # quadratic column term free (stereovo.disparity_offset.column_terms_over_epochs)
+        "two_view_right_scale": right_scale,
     }
     return {"motions": motions, "features": feats, "street": street_cross_section(points), "images": images, "frames": n, "depths": dep}
 

@@ -38,7 +38,7 @@ from bench.front_end_option import scores
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
-from stereovo.disparity_offset import epoch_pixels, two_view_column_terms
+from stereovo.disparity_offset import column_terms_over_epochs, epoch_pixels
 from stereovo.io import read_pose_file
 from stereovo.odometry import StereoOdometry
 from stereovo.pipeline import run_vo
@@ -113,7 +113,8 @@ class _Recorder(StereoOdometry):
 
 
 def image_scale(path, terms: tuple[str, ...]) -> dict:
-    """The offset and ``terms`` from the two stereo pairs of every epoch (default VO), information-weighted."""
+    """The offset and ``terms`` from the two stereo pairs of every epoch (default VO), information-weighted
+    (stereovo.disparity_offset.column_terms_over_epochs)."""
     from stereovo.datasets.base import stream
 
     ds = open_dataset(path)
@@ -121,18 +122,9 @@ def image_scale(path, terms: tuple[str, ...]) -> dict:
     for frame in stream(ds):
         vo.step(frame)
     vo.finish()
-    k = 1 + len(terms)
-    info, weighted = np.zeros((k, k)), np.zeros(k)
-    for params, prev, cur, delta in vo.epochs:
-        try:
-            theta, I = two_view_column_terms(params, prev, cur, ds.rig, delta, terms)
-        except np.linalg.LinAlgError:
-            continue
-        if np.all(np.isfinite(theta)) and np.all(np.isfinite(I)) and abs(theta[1]) < 0.01:
-            info, weighted = info + I, weighted + I @ theta
-    est, cov = np.linalg.solve(info, weighted), np.linalg.inv(info)
+    est, cov = column_terms_over_epochs(vo.epochs, ds.rig, terms)
     return {"offset_px": [float(est[0]), float(np.sqrt(cov[0, 0]))], "scale": [float(est[1]), float(np.sqrt(cov[1, 1]))],
-            **({"quadratic_px": [float(est[2]), float(np.sqrt(cov[2, 2]))]} if k > 2 else {})}  # fmt: skip
+            **({"quadratic_px": [float(est[2]), float(np.sqrt(cov[2, 2]))]} if len(terms) > 1 else {})}  # fmt: skip
 
 
 def drive(path, name: str, T_lib, kitti_root, exact: bool) -> dict:

@@ -140,6 +140,26 @@ def two_view_column_terms(params: np.ndarray, prev: np.ndarray, cur: np.ndarray,
     return theta[6:], info
 
 
+def column_terms_over_epochs(epochs, rig: StereoRig, terms: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`two_view_column_terms` of every epoch in ``epochs`` ((params, prev, cur, delta) each, as
+    the front end's offset fit takes them), information-weighted: (delta, c_1, ...) and their
+    covariance. Epochs whose fit fails, or puts the scale beyond the configuration's limit, are left
+    out; none left is a ValueError."""
+    k = 1 + len(terms)
+    info, weighted = np.zeros((k, k)), np.zeros(k)
+    for params, prev, cur, delta in epochs:
+        try:
+            theta, I = two_view_column_terms(params, prev, cur, rig, delta, terms)
+        except np.linalg.LinAlgError:
+            continue
+        scale_ok = "scale" not in terms or abs(theta[1 + terms.index("scale")]) < 0.01  # |s| < 0.01: the config's own limit
+        if np.all(np.isfinite(theta)) and np.all(np.isfinite(I)) and scale_ok:
+            info, weighted = info + I, weighted + I @ theta
+    if not info.any():
+        raise ValueError("no epoch's two-view fit could be used")
+    return np.linalg.solve(info, weighted), np.linalg.inv(info)
+
+
 def _two_view_fit(params, prev, cur, rig, delta, iterations, free_delta: bool = True, terms: tuple[str, ...] = ()):
     """:func:`two_view_offset`'s Gauss-Newton (delta held where not ``free_delta``; each of ``terms``,
     :data:`COLUMN_TERMS`, a further unknown after delta): returns the parameters (p, delta, terms), the

@@ -13,7 +13,7 @@ from scipy.spatial.transform import Rotation
 
 from stereovo.camera import StereoRig
 from stereovo.config import Config
-from stereovo.disparity_offset import epoch_pixels, scale_right_columns, two_view_column_terms
+from stereovo.disparity_offset import column_terms_over_epochs, epoch_pixels, scale_right_columns
 from stereovo.errors import StereoVOError
 from stereovo.odometry import StereoOdometry
 from stereovo.right_scale import RESOLVED_SIGMA, zero_crossing
@@ -118,16 +118,17 @@ def test_the_two_view_fit_finds_the_magnification_from_the_images_alone():
     standard errors of the one that undoes the magnification, and many of them away from zero."""
     rng = np.random.default_rng(21)
     m = 8e-4
-    info, weighted = np.zeros((2, 2)), np.zeros(2)
+    epochs = []
     for _ in range(20):
         tracks, truth = epoch_tracks(rng, m)
-        prev, cur = epoch_pixels(tracks, np.arange(len(tracks)))
-        est, I = two_view_column_terms(truth + rng.normal(0, 1e-3, 6), prev, cur, RIG, 0.0, ("scale",))
-        info, weighted = info + I, weighted + I @ est
-    (delta, scale), sigma = np.linalg.solve(info, weighted), np.sqrt(np.diag(np.linalg.inv(info)))
+        epochs.append((truth + rng.normal(0, 1e-3, 6), *epoch_pixels(tracks, np.arange(len(tracks))), 0.0))
+    (delta, scale), cov = column_terms_over_epochs(epochs, RIG, ("scale",))
+    sigma = np.sqrt(np.diag(cov))
     assert abs(scale + m / (1 + m)) < 4 * sigma[1], (scale, sigma)
     assert abs(scale) > 10 * sigma[1]
     assert abs(delta) < 4 * sigma[0], (delta, sigma)
+    with pytest.raises(ValueError):
+        column_terms_over_epochs([], RIG, ("scale",))
 
 
 @pytest.mark.parametrize("value", [0.01, -0.02])
