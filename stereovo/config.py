@@ -96,7 +96,7 @@ class MotionConfig:
     # u_R -> u0 + (1 + s) (u_R - u0) (disparity_offset.scale_right_columns): a relative horizontal scale
     # of the rectified pair that its calibration missed (the right image magnified by -s against the
     # left). No residual shows it (the motion takes it up): during forward motion it becomes a yaw-rate
-    # bias, -1.1 mrad/s per 1e-3 of s on raw 0005 and on its twin. Set it for a rig from a drive with
+    # bias, -1.1 mrad/s per 1e-3 of s on raw 0005 (-1.3 on its twin). Set it for a rig from a drive with
     # a gyro (python -m bench.right_scale; results/kitti/right_scale.md); |s| < 0.01
     right_column_scale: float = 0.0
     # beyond the paper, off by default: each image region's own pixel noise as the weight of eq. 3-4

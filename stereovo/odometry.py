@@ -6,9 +6,9 @@ The VO-only trajectory is the accumulation of the motions: ``T_w_c(k) = T_w_c(k-
 from __future__ import annotations
 
 from collections.abc import Iterator
-from dataclasses import replace
 from concurrent.futures import Future, ThreadPoolExecutor
 from contextlib import contextmanager, nullcontext
+from dataclasses import replace
 
 import cv2
 import numpy as np
@@ -96,7 +96,8 @@ class StereoOdometry:
         if s == 0.0 or len(tracks) == 0:
             return tracks
         u0 = self.rig.u0
-        return replace(tracks, prev_right=scale_right_columns(tracks.prev_right, u0, s), cur_right=scale_right_columns(tracks.cur_right, u0, s))
+        return replace(tracks, prev_right=scale_right_columns(tracks.prev_right, u0, s),
+                       cur_right=scale_right_columns(tracks.cur_right, u0, s))
 
     def observations(self, tracks: StereoTracks) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """Previous-frame points (triangulated, eq. 2 inverted, the disparity offset undone), current
