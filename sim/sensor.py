@@ -141,7 +141,10 @@ PROFILES: dict[str, Realism] = {
         # rectification's, about 1 px at the corners; its horizontal counterpart is not measured (the depths' own
         # errors hide it), so none is set
         vertical_disparity_xy_px=5.7,
-        focal_error=0.0,  # no figure to set it from: the real focal error is not observable in these statistics
+        # the right image's relative magnification: VO's yaw-rate bias on raw 0005 calls for 6.6e-4 (results/kitti/
+        # right_scale.md; results/fidelity_magnified.md with it), the images' own two-view fit for about 2e-4, and
+        # 0039's yaw does not answer it: no one figure, so none is set
+        focal_error=0.0,
         baseline_error=0.0,  # likewise (it would scale VO's speed; the real speed bias has no consistent sign)
         exposure_s=0.002,  # KITTI's daylight shutter is short (about 2 ms); rotation blur stays under a pixel
         timestamp_jitter_s=0.0007,  # real image stamps' interval spread 1.0 ms (0005: 0.92, 0039: 1.00 ms): 0.7 ms a stamp
