@@ -219,6 +219,21 @@ def vertical_disparity_xy(x: np.ndarray, y: np.ndarray, dv: np.ndarray) -> float
     return float(vertical_disparity_terms(x, y, dv)[3])
 
 
+def record_offset_epochs(vo: StereoOdometry) -> list:
+    """A list that fills, as ``vo`` runs, with each epoch's (params, prev, cur, delta): its inlier pixels
+    as its disparity-offset fit takes them (stereovo.disparity_offset.column_terms_over_epochs reads
+    them); observed, not changed: the same call is made."""
+    epochs: list = []
+    start = vo._start_offset_fit
+
+    def recorded(params, tracks, inliers):
+        epochs.append((params.copy(), *epoch_pixels(tracks, inliers), vo.disparity_offset.delta))
+        start(params, tracks, inliers)
+
+    vo._start_offset_fit = recorded
+    return epochs
+
+
 def track_drive(ds, frames: int | None = None) -> dict:
     """One pass of stereovo's VO; the motion estimator's result of each epoch is kept as it passes."""
     cfg = Config()
@@ -232,14 +247,7 @@ def track_drive(ds, frames: int | None = None) -> dict:
         return r
 
     vo.estimator.estimate = keep  # observe, not change: the same call, its result recorded
-    offset_epochs: list = []  # each epoch's inlier pixels as the front end's offset fit takes them
-    start_offset_fit = vo._start_offset_fit
-
-    def recorded(params, tracks, inliers):
-        offset_epochs.append((params.copy(), *epoch_pixels(tracks, inliers), vo.disparity_offset.delta))
-        start_offset_fit(params, tracks, inliers)
-
-    vo._start_offset_fit = recorded  # observed as the estimate is
+    offset_epochs = record_offset_epochs(vo)
     n = len(ds) if frames is None else min(frames, len(ds))
     motions: list[Motion] = []
     corners, coverage, below, tracks, inlier_ratio, resid, depths = [], [], [], [], [], [], []

@@ -38,7 +38,7 @@ from bench.front_end_option import scores
 from stereovo.config import Config
 from stereovo.datasets import open_dataset
 from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
-from stereovo.disparity_offset import column_terms_over_epochs, epoch_pixels
+from stereovo.disparity_offset import column_terms_over_epochs
 from stereovo.io import read_pose_file
 from stereovo.odometry import StereoOdometry
 from stereovo.pipeline import run_vo
@@ -100,39 +100,32 @@ def gyro_scale(sweep: dict[float, dict]) -> dict | None:
             "resolved": fit.resolved}  # fmt: skip
 
 
-class _Recorder(StereoOdometry):
-    """The odometry as it runs, each epoch's inlier pixels kept as its disparity-offset fit takes them."""
-
-    def __init__(self, rig, config):
-        super().__init__(rig, config, overlap=False)
-        self.epochs: list = []
-
-    def _start_offset_fit(self, params, tracks, inliers):
-        self.epochs.append((params.copy(), *epoch_pixels(tracks, inliers), self.disparity_offset.delta))
-        super()._start_offset_fit(params, tracks, inliers)
-
-
-def image_scale(path, terms: tuple[str, ...]) -> dict:
-    """The offset and ``terms`` from the two stereo pairs of every epoch (default VO), information-weighted
-    (stereovo.disparity_offset.column_terms_over_epochs)."""
+def image_scales(path, term_sets: dict[str, tuple[str, ...]]) -> dict[str, dict]:
+    """For each of ``term_sets`` (label -> terms), the offset and those terms from the two stereo pairs of
+    every epoch of one default VO pass, information-weighted (stereovo.disparity_offset.column_terms_over_epochs)."""
+    from bench.fidelity import record_offset_epochs
     from stereovo.datasets.base import stream
 
     ds = open_dataset(path)
-    vo = _Recorder(ds.rig, Config())
+    vo = StereoOdometry(ds.rig, Config(), overlap=False)
+    epochs = record_offset_epochs(vo)
     for frame in stream(ds):
         vo.step(frame)
     vo.finish()
-    est, cov = column_terms_over_epochs(vo.epochs, ds.rig, terms)
-    return {"offset_px": [float(est[0]), float(np.sqrt(cov[0, 0]))], "scale": [float(est[1]), float(np.sqrt(cov[1, 1]))],
-            **({"quadratic_px": [float(est[2]), float(np.sqrt(cov[2, 2]))]} if len(terms) > 1 else {})}  # fmt: skip
+    out = {}
+    for label, terms in term_sets.items():
+        est, cov = column_terms_over_epochs(epochs, ds.rig, terms)
+        sigma = np.sqrt(np.diag(cov))
+        out[label] = {"offset_px": [float(est[0]), float(sigma[0])], "scale": [float(est[1]), float(sigma[1])],
+                      **({"quadratic_px": [float(est[2]), float(sigma[2])]} if len(terms) > 1 else {})}  # fmt: skip
+    return out
 
 
 def drive(path, name: str, T_lib, kitti_root, exact: bool) -> dict:
     sweep = {s: one_scale(path, s, name, T_lib, kitti_root, exact) for s in SCALES}
     print(f"{name}: sweep done", flush=True)
-    return {"sweep": {f"{s:+.0e}": r for s, r in sweep.items()}, "gyro": gyro_scale(sweep),
-            "images, offset and scale": image_scale(path, ("scale",)),
-            "images, offset, scale and quadratic": image_scale(path, ("scale", "quadratic"))}  # fmt: skip
+    images = image_scales(path, {"images, offset and scale": ("scale",), "images, offset, scale and quadratic": ("scale", "quadratic")})
+    return {"sweep": {f"{s:+.0e}": r for s, r in sweep.items()}, "gyro": gyro_scale(sweep), **images}
 
 
 def markdown(rows: dict, chosen: float, held: dict) -> str:

@@ -162,21 +162,14 @@ def calibrate_right_scale(drive: Path, config_path: Optional[Path] = None, first
     """``[motion] right_column_scale`` for a rig from one of its drives (stereovo.right_scale.calibrate):
     the table of VO's yaw-rate bias at each scale and the zero crossing printed, and with ``out`` a
     TOML file holding the value, written only where the drive tells the scale. Returns the fit."""
-    from stereovo.datasets import open_dataset
     from stereovo.io import write_text_atomic
-    import numpy as np
-
     from stereovo.right_scale import RESOLVED_SIGMA, calibrate
+    from stereovo.scoring import referenced_drive
 
     config = load_config(config_path)
     if out is not None and out.is_dir():
         raise StereoVOError(f"--out {out}: a folder; give the TOML file to write")
-    ds = open_dataset(drive)
-    if first or frames is not None:
-        ds = ds.limit(first, frames)
-    if ds.reference is None:
-        raise StereoVOError(f"{drive}: no reference (poses file or OXTS record) to calibrate against")
-    ds.use_reference(reference_from)
+    ds = referenced_drive(drive, first, frames, reference_from, "calibrate against")
     console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames; yaw rate against {escape(ds.reference.source)}")
     fit = calibrate(ds, config, progress=progress)
     console.print("scale      yaw-rate bias (mrad/s)")
@@ -185,7 +178,7 @@ def calibrate_right_scale(drive: Path, config_path: Optional[Path] = None, first
     console.print(f"slope {fit.slope:+.2f} mrad/s per 1e-3 of scale; the bias is zero at right_column_scale = "
                   f"[bold]{fit.scale:+.2e}[/] +- {fit.sigma:.1e}")  # fmt: skip
     if not fit.resolved:
-        sem = 1e3 * float(np.mean([e for _, _, e in fit.biases]))
+        sem = 1e3 * sum(e for _, _, e in fit.biases) / len(fit.biases)
         raise StereoVOError(f"{drive}: this drive does not tell the scale (standard error {fit.sigma:.1e}, above {RESOLVED_SIGMA:.0e}: "
                             f"the bias known to {sem:.2f} mrad/s, its slope {fit.slope:+.2f} mrad/s per 1e-3); calibrate on a "
                             "longer drive, one with turns, or against a sounder reference")  # fmt: skip

@@ -38,7 +38,10 @@ def scale_right_columns(right: np.ndarray, u0: float, scale: float) -> np.ndarra
     u_R -> u0 + (1 + scale) (u_R - u0) (``MotionConfig.right_column_scale``); rows unchanged. A rectified
     pair whose right image is magnified by m against the left (its focal length off by m) needs
     scale = -m / (1 + m). Unlike the offset, the scale leaves no trace in a fit's residuals: forward
-    motion turns its disparity error, growing with the column, into a yaw-rate bias."""
+    motion turns its disparity error, growing with the column, into a yaw-rate bias. Scale 0 returns
+    ``right`` itself (the pixels as measured, their dtype kept)."""
+    if scale == 0.0:
+        return right
     out = np.array(right, dtype=float)
     out[:, 0] = u0 + (1.0 + scale) * (out[:, 0] - u0)
     return out

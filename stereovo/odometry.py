@@ -92,10 +92,7 @@ class StereoOdometry:
         """The tracks with their right columns through ``[motion] right_column_scale``
         (:func:`scale_right_columns`; the tracker keeps the pixels it measured), as the motion, its
         disparity-offset fit and :meth:`observations` take them."""
-        s = self.config.motion.right_column_scale
-        if s == 0.0 or len(tracks) == 0:
-            return tracks
-        u0 = self.rig.u0
+        s, u0 = self.config.motion.right_column_scale, self.rig.u0
         return replace(tracks, prev_right=scale_right_columns(tracks.prev_right, u0, s),
                        cur_right=scale_right_columns(tracks.cur_right, u0, s))
 
@@ -123,9 +120,8 @@ class StereoOdometry:
             return None
         from stereovo.motion import predict
 
-        s = self.config.motion.right_column_scale
-        u_right = feats.right[:, 0] if s == 0.0 else scale_right_columns(feats.right, self.rig.u0, s)[:, 0]
-        X_p = self.rig.triangulate(feats.left, u_right + self.disparity_offset.delta)
+        right = scale_right_columns(feats.right, self.rig.u0, self.config.motion.right_column_scale)
+        X_p = self.rig.triangulate(feats.left, right[:, 0] + self.disparity_offset.delta)
         with np.errstate(all="ignore"):
             uv = predict(self._last_params, X_p, self.rig, jacobian=False)[0][:, :2]
         bad = ~np.isfinite(uv).all(axis=1) | (X_p[:, 2] <= 0.5)

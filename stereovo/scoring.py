@@ -38,6 +38,20 @@ def place_in_reference(poses: np.ndarray, T_enu_ref: np.ndarray) -> np.ndarray:
     return T_enu_ref[0] @ inv_T(poses[0]) @ poses
 
 
+def referenced_drive(drive: Path, first: int = 0, frames: int | None = None, reference_from: str = "poses",
+                     purpose: str = "evaluate against"):
+    """The dataset of ``drive``, cut as ``stereovo run --first/--frames`` does, judged by ``reference_from``
+    (:meth:`StereoDataset.use_reference`); a drive without a reference is a clear error naming ``purpose``."""
+    from stereovo.datasets import open_dataset
+
+    ds = open_dataset(drive)
+    if first or frames is not None:
+        ds = ds.limit(first, frames)
+    if ds.reference is None:
+        raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to {purpose}")
+    return ds.use_reference(reference_from)
+
+
 def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: str = "kitti", first: int = 0,
                    frames: int | None = None, name: str = "estimate", extra: dict | None = None,
                    reference_from: str = "poses") -> dict[str, DriveMetrics]:
@@ -47,16 +61,10 @@ def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: 
     ENU frame then starts at frame ``first``), so a run on part of a drive is scored on the same part.
     ``reference_from``: "poses" or "rates" (:meth:`StereoDataset.use_reference`). Returns ``{name: DriveMetrics}``.
     """
-    from stereovo.datasets import open_dataset
     from stereovo.evaluation import drive_metrics
     from stereovo.report import check_out_folder, image_folders, write_run_report
 
-    ds = open_dataset(drive)
-    if first or frames is not None:
-        ds = ds.limit(first, frames)
-    if ds.reference is None:
-        raise StereoVOError(f"{drive}: no reference (OXTS or poses file) to evaluate against")
-    ds.use_reference(reference_from)
+    ds = referenced_drive(drive, first, frames, reference_from)
     if out is not None:
         check_out_folder(out, inside_forbidden=image_folders(ds), inputs=[poses_path])
     P, _, lines = read_pose_file(poses_path, fmt)
