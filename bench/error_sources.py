@@ -77,7 +77,7 @@ def travel_direction(ds, motions: list, T_lib: np.ndarray | None) -> dict[str, d
     (raw drives) the OXTS velocities: mean, its standard error, and the epochs counted. Straight: the
     gyro's yaw rate (the pose increments' on an odometry sequence) below :data:`STRAIGHT_YAW_RATE`."""
     t = np.asarray(ds.timestamps, float)
-    rates = {"our VO": motion_rates(motions)[0], "recorded poses": pose_increment_rates(ds.reference.T_enu_cam0, t)}
+    rates = {"our VO": motion_rates(motions)[0], "recorded poses": pose_increment_rates(ds.reference.T_enu_cam0, ds.reference_timestamps)}
     if T_lib is not None:
         rates["libviso2"] = pose_increment_rates(T_lib, t)
     if ds.oxts is not None:

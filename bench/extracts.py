@@ -88,7 +88,7 @@ def sound_reference(ds) -> int:
 
     if ds.oxts is not None and ds.oxts_rate_delay > 0:
         ds.use_reference("rates")
-    return first_measured_frame(ds.reference.T_enu_cam0, ds.timestamps)
+    return first_measured_frame(ds.reference.T_enu_cam0, ds.reference_timestamps)
 
 
 #: the raw drive each odometry extract starts (KITTI odometry devkit's mapping), its OXTS under reference/oxts

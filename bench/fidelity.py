@@ -364,7 +364,7 @@ def vo_statistics(ds, motions: list[Motion], libviso2_poses: np.ndarray | None =
     if getattr(ds, "oxts", None) is not None:
         ref, against = oxts_rates(ds)[: len(motions)], "OXTS velocities and gyros"
     else:
-        ref, against = pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], t), "ground-truth pose increments"
+        ref, against = pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], ds.reference_timestamps[: len(motions)]), "ground-truth pose increments"
     s = motion_error_statistics(ours, ref)
     res = run_pipeline(ds.limit(0, len(motions)) if len(motions) < len(ds) else ds, Config(), progress=False, motions=motions)
     metrics = drive_metrics(res.T_enu_vo, ds.reference.T_enu_cam0[: len(motions)])
@@ -387,7 +387,7 @@ def vo_statistics(ds, motions: list[Motion], libviso2_poses: np.ndarray | None =
     out["horizontal_rms_per_distance_pct"] = metrics.relative_horizontal_error_pct
     out["distance_m"] = metrics.distance_m
     if getattr(ds, "oxts", None) is not None:  # what the reference cannot resolve: its two halves disagree this much
-        both = motion_error_statistics(pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], t), ref)
+        both = motion_error_statistics(pose_increment_rates(ds.reference.T_enu_cam0[: len(motions)], ds.reference_timestamps[: len(motions)]), ref)
         out["reference_disagreement_std"] = {name: both[q]["std"] for q, name in VO_QUANTITIES}
     return out
 

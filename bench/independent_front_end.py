@@ -183,7 +183,7 @@ def reference_rates(ds) -> tuple[np.ndarray, str]:
     truth's pose increments on an odometry sequence; and its name."""
     if getattr(ds, "oxts", None) is not None:
         return oxts_rates(ds), "OXTS gyros (with the record's delay)"
-    return pose_increment_rates(ds.reference.T_enu_cam0, np.asarray(ds.timestamps, float)), "ground truth's pose increments"
+    return pose_increment_rates(ds.reference.T_enu_cam0, ds.reference_timestamps), "ground truth's pose increments"
 
 
 def _yaw_summary(est: np.ndarray, ref: np.ndarray, cov=None) -> dict:

@@ -97,7 +97,7 @@ def speeds(T: np.ndarray, t: np.ndarray) -> np.ndarray:
 
 def raw_row(name: str, path: Path, lib_path: Path) -> dict:
     ds = open_dataset(path)
-    t = np.asarray(ds.timestamps, float)
+    t = np.asarray(ds.recorded_timestamps, float)  # the references' clock (stereovo.clock: not VO's)
     motions, _ = run_vo(ds, Config(), progress=False)
     T_lib = read_pose_file(lib_path)[0]
     dr = Reference.from_oxts_rates(ds.oxts, t, ds.T_cam0_imu, delay=ds.oxts_rate_delay)
@@ -124,7 +124,7 @@ def raw_row(name: str, path: Path, lib_path: Path) -> dict:
 
 def odometry_row(name: str, path: Path, lib_path: Path, oxts_dir: Path | None) -> dict:
     ds = open_dataset(path)
-    t = np.asarray(ds.timestamps, float)
+    t = np.asarray(ds.recorded_timestamps, float)  # the references' clock (stereovo.clock: not VO's)
     motions, _ = run_vo(ds, Config(), progress=False)
     T_lib = read_pose_file(lib_path)[0]
     T_ref = ds.reference.T_enu_cam0

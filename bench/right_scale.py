@@ -59,7 +59,7 @@ def config(scale: float) -> Config:
 def biases(ds, motions, exact: bool) -> dict:
     """VO's yaw-rate, speed and lateral-velocity bias (mean, standard error) against the reference's rates."""
     if exact:
-        ref = pose_increment_rates(ds.reference.T_enu_cam0, np.asarray(ds.timestamps, float))
+        ref = pose_increment_rates(ds.reference.T_enu_cam0, ds.reference_timestamps)
     elif ds.oxts is not None:
         from bench.vo_real import oxts_rates
 

@@ -66,7 +66,7 @@ def oxts_rates(ds) -> np.ndarray:
     """
     from scipy.spatial.transform import Rotation
 
-    o, t = ds.oxts, np.asarray(ds.timestamps, float)
+    o, t = ds.oxts, np.asarray(ds.reference_timestamps, float)
     f = {name: o[:, i] for i, name in enumerate(OXTS_FIELDS)}
     R_level_imu = Rotation.from_euler("YX", np.stack([f["pitch"], f["roll"]], 1)).as_matrix()
     v_imu = np.einsum("nji,nj->ni", R_level_imu, np.stack([f["vf"], oxts_leftward_velocity(o), f["vu"]], 1))
@@ -85,7 +85,7 @@ def oxts_rates(ds) -> np.ndarray:
 def extract_statistics(ds, motions, libviso2_poses: np.ndarray) -> dict[str, dict]:
     """The comparisons of one extract: (estimator, reference) -> motion_error_statistics."""
     t = np.asarray(ds.timestamps, float)
-    ref = pose_increment_rates(ds.reference.T_enu_cam0, t)
+    ref = pose_increment_rates(ds.reference.T_enu_cam0, ds.reference_timestamps)
     ours, cov = motion_rates(motions)
     lib = pose_increment_rates(libviso2_poses, t)
     out = {

@@ -90,7 +90,7 @@ def statistics(drive: Path, klt_window: int) -> dict:
     cfg.tracking.klt_window = klt_window
     motions, _ = run_vo(ds, cfg, progress=False)
     rates, cov = motion_rates(motions)
-    ref = pose_increment_rates(ds.reference.T_enu_cam0, ds.timestamps)
+    ref = pose_increment_rates(ds.reference.T_enu_cam0, ds.reference_timestamps)
     s = motion_error_statistics(rates[FIRST_EPOCH:], ref[FIRST_EPOCH:], cov[FIRST_EPOCH:])
     out = {q: {k: s[q][k] * scale for k in ("mean", "sem", "std")} for q, scale in QUANTITIES.items()}
     out |= {"n": s["n"], "nees_mean": s["nees_mean"], "corr_lateral_yaw": s["corr_lateral_yaw"],

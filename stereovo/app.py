@@ -81,7 +81,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         ds = ds.limit(first, frames)
     if ds.reference is not None or reference_from != "poses":
         ds.use_reference(reference_from)
-    note = None if ds.reference is None else extrapolated_start_note(ds.reference.T_enu_cam0, ds.timestamps)
+    note = None if ds.reference is None else extrapolated_start_note(ds.reference.T_enu_cam0, ds.reference_timestamps)
     if initial_speed is not None and not math.isfinite(initial_speed):
         raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
     check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass

@@ -117,7 +117,7 @@ def rate_diagnostics(drive: Path, run_dir: Path, config: Path | None) -> dict:
     ds = open_dataset(drive)
     r = run(ds, _load_config(config), progress=False, motions=load_motions(run_dir / "motions.npz"))
     ref = ds.reference.T_enu_cam0
-    e = rate_errors(r.motions, r.v_c_nhc, r.omega_nhc, ref, r.timestamps)
+    e = rate_errors(r.motions, r.v_c_nhc, r.omega_nhc, ref, ds.reference_timestamps)
     on = r.nhc_applied & np.isfinite(e["vx_vo"])
     dt = np.diff(r.timestamps, prepend=r.timestamps[0])
 

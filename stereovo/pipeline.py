@@ -75,7 +75,7 @@ def start_state(dataset: StereoDataset, initial_speed: float = 0.0) -> tuple[Ref
         T0 = np.tile(make_T(R_ENU_CAM_ODOMETRY, np.zeros(3)), (n, 1, 1))
         placed = Reference(T0, DEFAULT_LLA0.copy(), source="none (placed at the default georeference)")
         return placed, np.array([0.0, 0.0, float(initial_speed)]), np.zeros(3)
-    return ref, *start_velocity(ref, np.asarray(dataset.timestamps))
+    return ref, *start_velocity(ref, np.asarray(dataset.reference_timestamps))
 
 
 #: A run in which fewer than this fraction of the epochs after the first produced a motion is refused

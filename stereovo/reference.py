@@ -261,13 +261,18 @@ class Reference:
     """Camera-0 poses in a local ENU frame whose origin is camera 0 at the first epoch.
 
     ``T_enu_cam0[k]`` maps camera-0 coordinates at epoch k into that ENU frame; ``lla0`` is the
-    frame's geodetic origin, so the ECEF poses follow (``T_ecef_cam0``).
+    frame's geodetic origin, so the ECEF poses follow (``T_ecef_cam0``). ``sample_times`` (s, on the
+    origin of the drive's recorded frame stamps) says when each pose was sampled where that is not
+    the frame's own instant: a KITTI raw drive's OXTS packets, the nearest of a 100 Hz record to
+    each image's stamp (2.9 ms apart RMS, 8 ms at most on raw 0005), so its pose increments are
+    rates over these intervals (:attr:`stereovo.datasets.base.StereoDataset.reference_timestamps`).
     """
 
     T_enu_cam0: np.ndarray
     lla0: np.ndarray
     source: str = ""
     lateral_velocity: np.ndarray | None = None  # vehicle lateral velocity per frame, where known
+    sample_times: np.ndarray | None = None
 
     def __len__(self) -> int:
         return len(self.T_enu_cam0)
@@ -279,7 +284,8 @@ class Reference:
         Rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
         T = self.T_enu_cam0.copy()
         T[:, :3, :3] = Rz @ T[:, :3, :3]
-        return Reference(T, self.lla0.copy(), self.source if source is None else source, self.lateral_velocity)
+        return Reference(T, self.lla0.copy(), self.source if source is None else source, self.lateral_velocity,
+                         self.sample_times)
 
     @property
     def T_ecef_cam0(self) -> np.ndarray:
@@ -291,20 +297,25 @@ class Reference:
         return cls(inv_T(T_ecef_enu(lla0)) @ T_ecef_cam0, lla0, source, **kw)
 
     @classmethod
-    def from_oxts(cls, packets: np.ndarray, T_cam0_imu: np.ndarray, source: str = "oxts") -> Reference:
-        """The paper's reference: OXTS -> ECEF IMU pose -> camera 0 (T_cam0_imu maps IMU to cam-0 coords)."""
+    def from_oxts(cls, packets: np.ndarray, T_cam0_imu: np.ndarray, source: str = "oxts",
+                  sample_times: np.ndarray | None = None) -> Reference:  # fmt: skip
+        """The paper's reference: OXTS -> ECEF IMU pose -> camera 0 (T_cam0_imu maps IMU to cam-0 coords);
+        ``sample_times``: the packets' own instants, where the record has them."""
         T_ecef_cam0 = oxts_to_T_ecef_imu(packets) @ inv_T(T_cam0_imu)
-        return cls.from_T_ecef_cam0(T_ecef_cam0, source, lateral_velocity=oxts_leftward_velocity(packets))
+        return cls.from_T_ecef_cam0(T_ecef_cam0, source, lateral_velocity=oxts_leftward_velocity(packets),
+                                    sample_times=sample_times)  # fmt: skip
 
     @classmethod
     def from_oxts_rates(cls, packets: np.ndarray, timestamps: np.ndarray, T_cam0_imu: np.ndarray,
                         source: str = "oxts rates", delay: float = OXTS_RATE_DELAY) -> Reference:  # fmt: skip
         """Camera 0 along the record's rates dead-reckoned (:func:`dead_reckoned_T_enu_imu`), not its
-        positions: the reference to judge short extracts by where the positions wander."""
+        positions: the reference to judge short extracts by where the positions wander. Its poses are
+        at ``timestamps``, the instants it was integrated over (its ``sample_times``)."""
         packets = np.atleast_2d(packets)
         T_ecef_imu = T_ecef_enu(packets[0, :3]) @ dead_reckoned_T_enu_imu(packets, timestamps, delay)
         return cls.from_T_ecef_cam0(T_ecef_imu @ inv_T(T_cam0_imu), source,
-                                    lateral_velocity=oxts_leftward_velocity(packets))  # fmt: skip
+                                    lateral_velocity=oxts_leftward_velocity(packets),
+                                    sample_times=np.asarray(timestamps, dtype=float))  # fmt: skip
 
     @classmethod
     def from_camera_poses(cls, T_cam00_cam0: np.ndarray, lla0: np.ndarray = DEFAULT_LLA0, source: str = "") -> Reference:

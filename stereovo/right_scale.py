@@ -65,7 +65,7 @@ def yaw_rate_bias(ds, motions) -> tuple[float, float]:
     """VO's mean yaw-rate error against the reference's pose increments and its standard error (rad/s)."""
     from stereovo.diagnostics import motion_error_statistics, motion_rates, pose_increment_rates
 
-    ref = pose_increment_rates(ds.reference.T_enu_cam0, np.asarray(ds.timestamps, float))
+    ref = pose_increment_rates(ds.reference.T_enu_cam0, ds.reference_timestamps)
     st = motion_error_statistics(motion_rates(motions)[0], ref)["yaw_rate"]
     return float(st["mean"]), float(st["sem"])
 

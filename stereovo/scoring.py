@@ -76,7 +76,7 @@ def eval_pose_file(poses_path: Path, drive: Path, out: Path | None = None, fmt: 
         return {name: drive_metrics(T_enu, T_ref)}
     meta = {"command": "eval", "poses": str(Path(poses_path).resolve()), "pose_format": fmt, "drive": str(Path(drive).resolve()),
             "first_frame": first, "placement": "T_enu = T_ref[0] @ inv(P[0]) @ P (the reference's first camera-0 pose)",
-            "reference_note": extrapolated_start_note(T_ref, ds.timestamps)}  # fmt: skip
+            "reference_note": extrapolated_start_note(T_ref, ds.reference_timestamps)}  # fmt: skip
     meta.update(extra or {})
     try:  # into a folder beside OUT, renamed into place when every file is written
         with replacing_folder(out) as tmp:

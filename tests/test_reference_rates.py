@@ -140,16 +140,16 @@ def test_use_reference_rates_on_a_raw_drive_and_its_errors(kitti_raw_drive, kitt
 def test_the_shared_extracts_references_as_measured(kitti, kitti_raw_drive, kitti_odometry_seq):
     """What results/kitti/reference_error.md reports: raw 0005's positions 3.1 m from its own rates
     (no RTK fix), raw 0039's within 0.3 m, and sequence 00's ground truth extrapolated over 13 increments."""
-    c = oxts_consistency(open_dataset(kitti_raw_drive).oxts, open_dataset(kitti_raw_drive).timestamps)
+    c = oxts_consistency(open_dataset(kitti_raw_drive).oxts, open_dataset(kitti_raw_drive).recorded_timestamps)
     assert c["gap_final_m"] > 2.0 and c["path_from_velocities_m"] - c["path_from_positions_m"] > 1.5
     d39 = kitti / "raw" / "2011_09_26" / "2011_09_26_drive_0039_sync"
     if d39.is_dir():
         ds = open_dataset(d39)
-        c = oxts_consistency(ds.oxts, ds.timestamps)
+        c = oxts_consistency(ds.oxts, ds.recorded_timestamps)
         assert c["gap_max_m"] < 0.5 and c["heading_rms_mrad"] < 2.0
-        assert constant_velocity_prefix(ds.reference.T_enu_cam0, ds.timestamps) == 1
+        assert constant_velocity_prefix(ds.reference.T_enu_cam0, ds.reference_timestamps) == 1
     odo = open_dataset(kitti_odometry_seq)
-    assert constant_velocity_prefix(odo.reference.T_enu_cam0, odo.timestamps) == 13
+    assert constant_velocity_prefix(odo.reference.T_enu_cam0, odo.reference_timestamps) == 13
 
 
 def test_the_rates_are_taken_their_delay_late():
@@ -206,9 +206,9 @@ def test_sequence_00_ground_truth_turned_by_its_records_slip_travels_along_the_c
     if not (seq.is_dir() and oxts.is_dir()):
         pytest.skip(f"needs {seq} and {oxts}")
     ds = open_dataset(seq)
-    first = first_measured_frame(ds.reference.T_enu_cam0, ds.timestamps)
+    first = first_measured_frame(ds.reference.T_enu_cam0, ds.reference_timestamps)
     slip = velocity_heading_offset(read_oxts_folder(oxts)[first : len(ds)])[0]
-    t = np.asarray(ds.timestamps, float)
+    t = ds.reference_timestamps
 
     def direction_mrad(ref):  # v_x / v_z of camera 0 on the straights, mrad
         r = pose_increment_rates(ref.T_enu_cam0, t)[first + 1 :]

@@ -9,6 +9,7 @@ import cv2
 import numpy as np
 
 from stereovo.camera import StereoRig
+from stereovo.clock import CLOCK_KINDS, frame_clock
 from stereovo.datasets.gnss import GNSSFixes
 from stereovo.errors import DatasetError, ImageError
 from stereovo.reference import Reference, velocity_heading_offset
@@ -64,8 +65,9 @@ def list_pair(left_dir: Path, right_dir: Path, pattern: str = "*.png") -> tuple[
     return left, right
 
 
-def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray:
-    """Timestamps as seconds from the first: KITTI raw date-time lines or plain floats (odometry times.txt)."""
+def read_seconds(path: Path, count: int, kind: str = "timestamps", origin: np.datetime64 | None = None) -> np.ndarray:
+    """Timestamps as seconds from the first (or from ``origin``, a KITTI raw date-time, for a file of
+    them: another file's clock): KITTI raw date-time lines or plain floats (odometry times.txt)."""
     if not path.is_file():
         raise DatasetError(f"{kind} file {path} not found")
     lines = [ln.strip() for ln in path.read_text().splitlines() if ln.strip()]
@@ -80,7 +82,7 @@ def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray
             raise DatasetError(f"{kind} file {path}: row {row} ({ln[:40]!r}) does not parse: {exc}") from exc
     if dated:
         t = np.array(values, dtype="datetime64[ns]")
-        sec = (t - t[0]).astype(np.int64) * 1e-9
+        sec = (t - (t[0] if origin is None else origin)).astype(np.int64) * 1e-9
     else:
         sec = np.array(values) - values[0]
     if not np.all(np.isfinite(sec)):  # NaN passes the "increases" test below
@@ -94,10 +96,18 @@ def read_seconds(path: Path, count: int, kind: str = "timestamps") -> np.ndarray
     return sec
 
 
-def _cut(ref: Reference, first: int, end: int) -> Reference:
-    """Frames [first, end) of a reference, its ENU frame moved to the new first camera-0 pose."""
+def read_first_datetime(path: Path) -> np.datetime64 | None:
+    """The first row of a KITTI raw timestamps file as a date-time (None for plain seconds)."""
+    first = next((ln.strip() for ln in path.read_text().splitlines() if ln.strip()), "")
+    return np.datetime64(first.replace(" ", "T"), "ns") if " " in first else None
+
+
+def _cut(ref: Reference, first: int, end: int, origin: float) -> Reference:
+    """Frames [first, end) of a reference, its ENU frame moved to the new first camera-0 pose, its
+    sample times to the recorded clock's new ``origin``."""
     lat = None if ref.lateral_velocity is None else ref.lateral_velocity[first:end]
-    return Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat)
+    at = None if ref.sample_times is None else ref.sample_times[first:end] - origin
+    return Reference.from_T_ecef_cam0(ref.T_ecef_cam0[first:end], ref.source, lateral_velocity=lat, sample_times=at)
 
 
 #: what a drive can be judged by (:meth:`StereoDataset.use_reference`)
@@ -110,7 +120,8 @@ class StereoDataset:
     name: str = ""
     root: Path
     rig: StereoRig
-    timestamps: np.ndarray
+    timestamps: np.ndarray  # s: the frame clock, each pair's exposure (stereovo.clock; use_clock switches it)
+    recorded_timestamps: np.ndarray  # s: the times the drive recorded for its frames
     reference: Reference | None = None
     gnss: GNSSFixes | None = None  # a receiver's fixes (drive's gnss/ folder), never the reference
     oxts: np.ndarray | None = None  # a raw drive's OXTS packets (N, 30), one per frame, where it has them
@@ -118,12 +129,14 @@ class StereoDataset:
     oxts_rate_delay: float = 0.0  # s, how late the record's rates are (reference.OXTS_RATE_DELAY on KITTI's)
     _recorded_reference: Reference | None = None  # the reference as read, once use_reference switched it
 
-    def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
+    def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray,
+                 clock: str = "smoothed"):  # fmt: skip
         self.root = root
         self.rig = rig
         self.left_paths = left
         self.right_paths = right
-        self.timestamps = timestamps
+        self.recorded_timestamps = np.asarray(timestamps, dtype=float)
+        self.use_clock(clock)
 
     def __len__(self) -> int:
         return len(self.left_paths)
@@ -147,15 +160,33 @@ class StereoDataset:
         sub.left_paths = self.left_paths[first:end]
         sub.right_paths = self.right_paths[first:end]
         sub.timestamps = self.timestamps[first:end] - self.timestamps[first]
+        sub.recorded_timestamps = self.recorded_timestamps[first:end] - self.recorded_timestamps[first]
+        origin = float(self.recorded_timestamps[first])
         if self.reference is not None:
-            sub.reference = _cut(self.reference, first, end)
+            sub.reference = _cut(self.reference, first, end, origin)
         if self._recorded_reference is not None:  # switched by use_reference: cut both
-            sub._recorded_reference = _cut(self._recorded_reference, first, end)
+            sub._recorded_reference = _cut(self._recorded_reference, first, end, origin)
         if self.gnss is not None:
             sub.gnss = self.gnss.limit(float(self.timestamps[first]), float(self.timestamps[end - 1]))
         if self.oxts is not None:
             sub.oxts = self.oxts[first:end]
         return sub
+
+    @property
+    def reference_timestamps(self) -> np.ndarray:
+        """s: the instants of the reference's poses (its ``sample_times``: a raw drive's OXTS packets, the
+        rates reference's integration instants), else the frames' recorded times (an odometry sequence's
+        poses are given at them): the reference's pose increments are rates over these intervals."""
+        at = None if self.reference is None else self.reference.sample_times
+        return self.recorded_timestamps if at is None else at
+
+    def use_clock(self, kind: str) -> StereoDataset:
+        """Time the frames by the exposure clock fitted to the recorded stamps (``"smoothed"``, the
+        default: :func:`stereovo.clock.frame_clock`) or by the stamps as recorded (``"recorded"``)."""
+        if kind not in CLOCK_KINDS:
+            raise DatasetError(f"unknown clock {kind!r} (have {', '.join(CLOCK_KINDS)})")
+        self.timestamps = frame_clock(self.recorded_timestamps) if kind == "smoothed" else self.recorded_timestamps
+        return self
 
     def use_reference(self, kind: str) -> StereoDataset:
         """Judge by the drive's recorded poses (``"poses"``, the default: OXTS positions and attitude,
@@ -181,7 +212,9 @@ class StereoDataset:
             raise DatasetError(f"{self.root}: fewer than 20 OXTS packets above 2 m/s with a lateral acceleration "
                                "below 1 m/s^2: too few to measure the record's heading against its velocity")  # fmt: skip
         turn = "" if fit is None else f", heading turned onto the record's velocity by {np.degrees(fit[0]):+.2f} deg"
-        rates = Reference.from_oxts_rates(self.oxts, self.timestamps, self.T_cam0_imu,
+        # on the recorded image stamps, as every table was scored (the packets' own instants, 2.9 ms RMS from
+        # them, would move raw 0039's dead-reckoned positions by 4 cm RMS, 7 cm at most)
+        rates = Reference.from_oxts_rates(self.oxts, self.recorded_timestamps, self.T_cam0_imu,
                                           f"{recorded.source} (rates dead-reckoned{turn})", self.oxts_rate_delay)
         self.reference = rates if fit is None else rates.turned(fit[0])
         return self

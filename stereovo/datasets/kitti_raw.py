@@ -14,7 +14,7 @@ from scipy.spatial.transform import Rotation
 
 from stereovo.calibration import read_calib_file, read_rigid, require
 from stereovo.camera import StereoRig
-from stereovo.datasets.base import StereoDataset, list_pair, read_seconds
+from stereovo.datasets.base import StereoDataset, list_pair, read_first_datetime, read_seconds
 from stereovo.datasets.gnss import read_gnss_folder
 from stereovo.errors import CalibrationError, DatasetError
 from stereovo.reference import OXTS_RATE_DELAY, Reference, oxts_packet_files, read_oxts_folder
@@ -98,7 +98,10 @@ class KittiRaw(StereoDataset):
         rig = read_rig(calib_dir)
         left, right = list_pair(drive_dir / "image_00" / "data", drive_dir / "image_01" / "data")
         t = read_seconds(drive_dir / "image_00" / "timestamps.txt", len(left))
-        super().__init__(drive_dir, rig, left, right, t)
+        simulated = (drive_dir / "sim_meta.json").is_file()
+        # the testbench renders each frame at its stamp (a twin replays a real record's stamps); a real
+        # drive's stamps are its images' arrival (stereovo.clock)
+        super().__init__(drive_dir, rig, left, right, t, clock="recorded" if simulated else "smoothed")
         self.drive = drive_dir.name
         oxts_dir = drive_dir / "oxts"
         if (oxts_dir / "data").is_dir():
@@ -109,9 +112,14 @@ class KittiRaw(StereoDataset):
                 )
             check_oxts_names(oxts_packet_files(oxts_dir), left)
             self.oxts = packets
+            stamps = oxts_dir / "timestamps.txt"
+            sampled = None  # the packets' own instants (a sync drive's packet is the nearest of a 100 Hz record to its image)
+            if stamps.is_file():
+                sampled = read_seconds(stamps, len(left), "OXTS timestamps",
+                                       read_first_datetime(drive_dir / "image_00" / "timestamps.txt"))
             # a real record's rates lag its poses; the testbench writes each packet's instant
-            self.oxts_rate_delay = 0.0 if (drive_dir / "sim_meta.json").is_file() else OXTS_RATE_DELAY
+            self.oxts_rate_delay = 0.0 if simulated else OXTS_RATE_DELAY
             self.T_cam0_imu = read_T_cam0_imu(calib_dir)
-            self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir))
+            self.reference = Reference.from_oxts(packets, self.T_cam0_imu, source=str(oxts_dir), sample_times=sampled)
         if (drive_dir / "gnss").is_dir():  # a simulated receiver's stream (sim/gnss.py), not the reference
             self.gnss = read_gnss_folder(drive_dir / "gnss")
