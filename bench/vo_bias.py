@@ -58,7 +58,7 @@ def track_extract(path: Path) -> dict:
     ref = ds.reference.T_enu_cam0
     v_oxts = None
     if (path / "oxts").is_dir():  # each interval's mean lateral velocity, the record's delay undone
-        v_oxts = interval_rates(oxts_camera_velocity(path)[:, 0], ds.reference_timestamps, ds.oxts_rate_delay)
+        v_oxts = interval_rates(oxts_camera_velocity(path)[:, 0], ds.oxts_timestamps, ds.oxts_rate_delay)
     epochs = []
     for i in range(len(ds)):
         m = vo.step(ds[i])

@@ -66,7 +66,7 @@ def oxts_rates(ds) -> np.ndarray:
     """
     from scipy.spatial.transform import Rotation
 
-    o, t = ds.oxts, np.asarray(ds.reference_timestamps, float)
+    o, t = ds.oxts, np.asarray(ds.oxts_timestamps, float)
     f = {name: o[:, i] for i, name in enumerate(OXTS_FIELDS)}
     R_level_imu = Rotation.from_euler("YX", np.stack([f["pitch"], f["roll"]], 1)).as_matrix()
     v_imu = np.einsum("nji,nj->ni", R_level_imu, np.stack([f["vf"], oxts_leftward_velocity(o), f["vu"]], 1))

@@ -6,7 +6,8 @@ packet (so the simulated drive sits where the real one was, and its georeference
 one); samples taken while the car stands are left out of the path, which is smoothed along its
 length and resampled. The timing reference is each packet's position along that path at its own
 time stamp, so the simulated car passes the same places at the same times, stops included, and
-the frames are taken at the real drive's time stamps (the same count as the real drive).
+the frames are taken on the real drive's exposure clock (:func:`exposure_clock`, a local line
+through its stamps; the same count as the real drive).
 Sharp turns of the real path get cross streets, as junction turns of scripted routes do.
 
 A second source: an odometry sequence's camera-0 poses (KITTI pose format, in the frame of the first
@@ -221,15 +222,36 @@ def build_replay(sc, seed: int):
     route.strips += _junction_stubs(full[: len(path)], np.unwrap(heading[: len(path)]), kappa[: len(path)], lo, hw)
     # timing: every packet's position projected onto the smoothed path, at its own time
     # (real_time = false: the packets are taken as evenly spaced at the scenario's rate)
-    frame_times = times.astype(float) if r["real_time"] else np.arange(count) / sc.rate_hz
+    sampled = times.astype(float) if r["real_time"] else np.arange(count) / sc.rate_hz
+    # the frames are exposed on the cameras' even clock, not at the record's stamps (a sync drive's
+    # packets are the 100 Hz record's nearest to each image's arrival stamp: 2.9 ms RMS off the exposure)
+    frame_times = exposure_clock(sampled) if r["real_time"] else sampled
     s_pos = s[_project_in_order(path, xy)]
     # OXTS positions jump now and then (2011_09_30_drive_0028 has a 2 m jump at packet 1006) while its
     # velocities stay smooth: integrate the speed and pull it to the positions only slowly
     # (complementary filter, 15 s), so a jump becomes a gentle drift instead of a 30 m/s spike
-    s_vel = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(frame_times))]
-    dt = float(np.median(np.diff(frame_times)))
+    s_vel = np.r_[0.0, np.cumsum(0.5 * (speed[1:] + speed[:-1]) * np.diff(sampled))]
+    dt = float(np.median(np.diff(sampled)))
     pull = gaussian_filter1d(s_pos - s_vel, sigma=15.0 / dt, mode="nearest")
     s_ref = np.maximum.accumulate(np.clip(s_vel + pull, 0.0, None))
-    v_ref = np.clip(speed + np.gradient(pull, frame_times), 0.0, None)
-    timing = TimingProfile(frame_times, s_ref, v_ref)
+    v_ref = np.clip(speed + np.gradient(pull, sampled), 0.0, None)
+    timing = TimingProfile(sampled, s_ref, v_ref)
     return route, timing, frame_times, georef
+
+
+def exposure_clock(stamps: np.ndarray) -> np.ndarray:
+    """The even exposure instants behind a real record's stamps: one straight line through them over
+    the frame numbers (a dropped frame, an interval of two, counted). KITTI's cameras are triggered
+    once per turn of the laser scanner, and the images themselves say their exposures came evenly
+    (``results/kitti/frame_clock.md``: on raw 0039 VO's speed error spread is 59.3 mm/s on this line,
+    57.4 on a 21-frame local line, 97.8 on the stamps). A line, not the estimator's local line
+    (``stereovo.clock``), so that a drive written with these instants as its stamps gives that fit
+    nothing to change (a local line fitted twice moves such a clock by up to 0.8 ms). Starts at the
+    first stamp."""
+    t = np.asarray(stamps, dtype=float)
+    if len(t) < 2:
+        return t.copy()
+    d = np.diff(t)
+    k = np.r_[0, np.cumsum(np.maximum(np.rint(d / np.median(d)), 1))]
+    period, start = np.polyfit(k, t, 1)
+    return t[0] + period * k

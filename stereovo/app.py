@@ -69,6 +69,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     dead-reckoned) or "rates-on-velocity" (that, its heading turned onto the record's own velocity;
     :meth:`StereoDataset.use_reference`).
     """
+    from stereovo.clock import clock_jitter
     from stereovo.datasets import open_dataset
     from stereovo.io import load_motions, read_metrics_json, replacing_folder, save_motions
     from stereovo.pipeline import run
@@ -85,6 +86,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     if initial_speed is not None and not math.isfinite(initial_speed):
         raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
     check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
+    clock = {f"{k}_ms": 1e3 * v for k, v in clock_jitter(ds.recorded_timestamps, ds.timestamps).items()}
     if not quiet:
         console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
@@ -95,6 +97,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
             console.print("[yellow]--initial-speed ignored[/]: the drive's reference gives the initial velocity")
         if note:
             console.print(f"[yellow]reference:[/] {escape(note)}")
+        if clock["offset_max_ms"] > 0.0:
+            console.print(f"frame clock: the recorded stamps sit {clock['offset_std_ms']:.2f} ms RMS ({clock['offset_max_ms']:.2f} ms "
+                          "at most) off a local line through them; the frames are timed by the line (stereovo/clock.py)")  # fmt: skip
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
     if motions is not None:  # the front end will not run: keep the speed the earlier run measured
@@ -113,6 +118,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         # the stereo disparity offset the last epoch was triangulated with (stereovo/disparity_offset.py)
         "disparity_offset_px": float(result.motions[-1].disparity_offset) if result.motions else 0.0,
         "reference_note": note,
+        "frame_clock": clock,  # the recorded stamps against the frames' clock (stereovo/clock.py)
         "initial_velocity": "the reference's first interval" if ds.reference is not None else
                             f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
     }  # fmt: skip

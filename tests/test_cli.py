@@ -63,6 +63,11 @@ def test_run_writes_every_file_with_sane_values(which, kitti_raw_drive, kitti_od
     offset = data["meta"]["disparity_offset_px"]
     assert offset < -0.15 if which == "raw" else 0.03 < offset < 0.1
     assert f"stereo disparity offset estimated: {offset:+.3f} px" in r.output
+    # the frames' clock (stereovo/clock.py): a raw drive's arrival stamps scatter about it by 0.7 ms,
+    # an odometry sequence's times.txt by well under 0.1 ms
+    clock = data["meta"]["frame_clock"]
+    assert 0.4 < clock["offset_std_ms"] < 1.5 if which == "raw" else clock["offset_std_ms"] < 0.2
+    assert ("frame clock: the recorded stamps sit" in r.output) == (clock["offset_max_ms"] > 0)
 
 
 def _copy_odometry(src, dst, frames=12):

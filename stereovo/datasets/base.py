@@ -125,18 +125,18 @@ class StereoDataset:
     reference: Reference | None = None
     gnss: GNSSFixes | None = None  # a receiver's fixes (drive's gnss/ folder), never the reference
     oxts: np.ndarray | None = None  # a raw drive's OXTS packets (N, 30), one per frame, where it has them
+    oxts_timestamps: np.ndarray | None = None  # s, on the recorded stamps' origin: each packet's own instant
     T_cam0_imu: np.ndarray | None = None  # the IMU -> camera 0 calibration, with the OXTS record
     oxts_rate_delay: float = 0.0  # s, how late the record's rates are (reference.OXTS_RATE_DELAY on KITTI's)
     _recorded_reference: Reference | None = None  # the reference as read, once use_reference switched it
 
-    def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray,
-                 clock: str = "smoothed"):  # fmt: skip
+    def __init__(self, root: Path, rig: StereoRig, left: list[Path], right: list[Path], timestamps: np.ndarray):
         self.root = root
         self.rig = rig
         self.left_paths = left
         self.right_paths = right
         self.recorded_timestamps = np.asarray(timestamps, dtype=float)
-        self.use_clock(clock)
+        self.use_clock("smoothed")
 
     def __len__(self) -> int:
         return len(self.left_paths)
@@ -170,6 +170,8 @@ class StereoDataset:
             sub.gnss = self.gnss.limit(float(self.timestamps[first]), float(self.timestamps[end - 1]))
         if self.oxts is not None:
             sub.oxts = self.oxts[first:end]
+        if self.oxts_timestamps is not None:
+            sub.oxts_timestamps = self.oxts_timestamps[first:end] - origin
         return sub
 
     @property

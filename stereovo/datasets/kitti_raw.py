@@ -98,10 +98,11 @@ class KittiRaw(StereoDataset):
         rig = read_rig(calib_dir)
         left, right = list_pair(drive_dir / "image_00" / "data", drive_dir / "image_01" / "data")
         t = read_seconds(drive_dir / "image_00" / "timestamps.txt", len(left))
+        # the frames timed by the clock through their stamps (stereovo.clock): a real drive's stamps are
+        # its images' arrival; the testbench's are its exposures, even (kept as they are) or, with the
+        # kitti profile, jittered as KITTI's
+        super().__init__(drive_dir, rig, left, right, t)
         simulated = (drive_dir / "sim_meta.json").is_file()
-        # the testbench renders each frame at its stamp (a twin replays a real record's stamps); a real
-        # drive's stamps are its images' arrival (stereovo.clock)
-        super().__init__(drive_dir, rig, left, right, t, clock="recorded" if simulated else "smoothed")
         self.drive = drive_dir.name
         oxts_dir = drive_dir / "oxts"
         if (oxts_dir / "data").is_dir():
@@ -117,6 +118,7 @@ class KittiRaw(StereoDataset):
             if stamps.is_file():
                 sampled = read_seconds(stamps, len(left), "OXTS timestamps",
                                        read_first_datetime(drive_dir / "image_00" / "timestamps.txt"))
+            self.oxts_timestamps = self.recorded_timestamps if sampled is None else sampled
             # a real record's rates lag its poses; the testbench writes each packet's instant
             self.oxts_rate_delay = 0.0 if simulated else OXTS_RATE_DELAY
             self.T_cam0_imu = read_T_cam0_imu(calib_dir)

@@ -43,7 +43,9 @@ def _follow(scenario, kitti) -> dict[str, np.ndarray]:
 def test_short_replay_follows_the_real_drive(kitti):
     d = _follow(scenario_path("replay_0018_start"), kitti)
     assert d["n"] == 300
-    assert np.allclose(d["times"], d["stamps"])  # frames at the real drive's time stamps
+    # frames exposed evenly (the cameras' clock, sim/replay.py exposure_clock), near the record's stamps
+    # (the nearest packet of 100 Hz to each image, and the scanner's slow drift over 30 s)
+    assert np.ptp(np.diff(d["times"])) < 1e-9 and np.abs(d["times"] - d["stamps"]).max() < 0.015
     assert d["trusted"].all()
     err = np.hypot(*(d["sim"] - d["real"]).T)
     assert err.max() < 1.5, f"simulated car {err.max():.2f} m from the recorded position"
@@ -59,7 +61,9 @@ def test_short_replay_writes_a_drive_the_reader_takes(kitti, tmp_path):
     ds = KittiRaw(drive)
     packets, stamps = read_oxts(kitti / "reference" / "oxts" / "2011_09_30_drive_0018")
     assert len(ds) == 6
-    assert np.allclose(ds.timestamps, stamps[:6] - stamps[0], atol=1e-6)
+    # the written stamps are the even exposures, which the reader's clock keeps as they are (stereovo.clock)
+    assert np.array_equal(ds.timestamps, ds.recorded_timestamps) and np.ptp(np.diff(ds.timestamps)) < 1e-8
+    assert np.abs(ds.timestamps - (stamps[:6] - stamps[0])).max() < 0.015
     assert np.allclose(ds.oxts[0, :2], packets[0, :2], atol=1e-9)  # the drive sits where the real one was
 
 

@@ -56,7 +56,8 @@ def test_odometry_twin_follows_the_pose_file(kitti):
     n = run.default_frames()
     P = np.loadtxt(kitti / "odometry/poses/00.txt")[:n].reshape(-1, 3, 4)
     t_real = np.loadtxt(kitti / "odometry/sequences/00/times.txt")[:n]
-    assert n == 100 and np.allclose(run.times(n), t_real - t_real[0])
+    # exposed evenly on the line through times.txt (sim/replay.py exposure_clock), which are even to 0.1 ms
+    assert n == 100 and np.ptp(np.diff(run.times(n))) < 1e-9 and np.abs(run.times(n) - (t_real - t_real[0])).max() < 2e-3
     rig = sc.rig()
     cams = []
     for t in run.times(n):
