@@ -123,9 +123,17 @@ class Driver:
 def run_physics(vm: VehicleModel, driver: Driver, t_end: float, control_dt: float = 0.01) -> None:
     """Advance the simulation to ``t_end``, applying the driver every ``control_dt`` seconds."""
     m, d = vm.model, vm.data
-    n = max(1, int(round(control_dt / m.opt.timestep)))
+    h = m.opt.timestep
+    n = max(1, int(round(control_dt / h)))
     while d.time < t_end - 1e-9:
+        whole = int((t_end - d.time) / h + 1e-6)
+        if whole == 0:  # the frame falls between two steps (a replay's even clock): one short step lands on it
+            m.opt.timestep = t_end - d.time
+            try:
+                mujoco.mj_step(m, d)
+            finally:
+                m.opt.timestep = h
+            continue
         driver(d.time, control_dt)
-        remaining = int(round((t_end - d.time) / m.opt.timestep))
-        mujoco.mj_step(m, d, nstep=max(1, min(n, remaining)))
+        mujoco.mj_step(m, d, nstep=min(n, whole))
     mujoco.mj_forward(m, d)

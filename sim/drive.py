@@ -56,7 +56,8 @@ class FrameInfo:
 
 #: bumped when what a drive's files say changes (cached drives keyed by simulator_version are then
 #: made again): 2, the OXTS vl field written with KITTI's own sign (sim/truth.py OXTS_VL_SIGN); 3, a
-#: replay's frames exposed on the record's even clock, not at its stamps (sim/replay.py exposure_clock)
+#: replay's frames exposed on the record's even clock, not at its stamps (sim/replay.py exposure_clock),
+#: each at its instant, not at the physics step nearest it (sim/controller.py run_physics)
 DRIVE_FORMAT = 3
 
 
