@@ -14,8 +14,9 @@ The exposure instants are estimated as each stamp's local straight line: a first
 Savitzky-Golay fit (scipy) over :data:`CLOCK_WINDOW` frames, which keeps the scanner's slow changes
 of rate and takes out the arrival jitter; each run of frames between two dropped frames (an
 interval beyond :data:`GAP_FACTOR` of the median) on its own. A clock the fit leaves within
-:data:`EXACT_CLOCK` of the recorded one (a simulated drive's exact instants, an odometry
-sequence's evenly spaced times to their printed digits) is returned as recorded, bit for bit.
+:data:`EXACT_CLOCK` of the recorded one (a simulated drive's even instants; the testbench's replays
+expose on one straight line, sim/replay.py) is returned as recorded, bit for bit. An odometry
+sequence's times.txt, even to 0.08 ms, moves by up to 0.5 ms (sequence 00).
 """
 
 from __future__ import annotations
