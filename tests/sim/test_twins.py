@@ -121,3 +121,31 @@ def test_kitti_sun_casts_shadows_on_the_ground(tmp_path):
         ground = img[200:, :].astype(float)
         share[shadows] = float((ground < 0.6 * np.median(ground)).mean())
     assert share[True] > 0.05 and share[True] > 3 * share[False], share
+
+
+def test_a_twin_frame_is_taken_at_its_instant_not_at_the_nearest_physics_step(kitti):
+    """A replay's frames fall between the physics' 2 ms steps (its even clock, 103.3 ms apart): each is
+    taken at its own instant, so the car's travel between two frames over their interval is the mean of
+    its speeds at the two (to 5 mm/s RMS); taken at the nearest step, it errs by tens of mm/s (the mutant)."""
+    from sim.drive import physics_run
+
+    run = physics_run(load_scenario(scenario_path("twin_2011_09_26_drive_0005"), kitti_root=kitti))
+    t = run.times(run.default_frames())
+    h = run.vehicle.model.opt.timestep
+    assert np.abs(t / h - np.rint(t / h)).max() > 0.1  # the frames are off the step grid
+    p, v, at = [], [], []
+    for tk in t:
+        tr = run.advance(float(tk))
+        p.append(tr.p[:2].copy())
+        v.append(np.linalg.norm(tr.v_world[:2]))
+        at.append(run.vehicle.data.time)
+    p, v, at = np.array(p), np.array(v), np.array(at)
+    assert np.abs(at - t).max() < 1e-9
+    travel = np.linalg.norm(np.diff(p, axis=0), axis=1)
+
+    def rms_error(dt):
+        return float(np.sqrt(np.mean((travel / dt - 0.5 * (v[1:] + v[:-1])) ** 2)))
+
+    assert rms_error(np.diff(t)) < 0.005
+    # the mutant: the stamps' intervals where the frames sat on the nearest step
+    assert rms_error(np.diff(np.rint(t / h) * h)) > 0.02
