@@ -58,7 +58,7 @@ def default_out(name: str) -> Path:
 
 def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first: int = 0, frames: Optional[int] = None,
               progress: bool = True, title: Optional[str] = None, quiet: bool = False, reuse_motions: bool = False,
-              initial_speed: Optional[float] = None, reference_from: str = "poses"):
+              initial_speed: Optional[float] = None, reference_from: str = "poses", clock: str = "smoothed"):
     """Run both estimators on one drive and write the report folder; returns the metrics.
 
     ``reuse_motions``: take the front end's output from OUT/motions.npz of an earlier run (the
@@ -67,7 +67,9 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     reference, whose metrics that need one are then None; a drive with a reference starts from it.
     ``reference_from``: "poses" (the drive's recorded poses), "rates" (a raw drive's OXTS rates
     dead-reckoned) or "rates-on-velocity" (that, its heading turned onto the record's own velocity;
-    :meth:`StereoDataset.use_reference`).
+    :meth:`StereoDataset.use_reference`). ``clock``: "smoothed" (the frames timed by the line through
+    their stamps, stereovo/clock.py) or "recorded" (the stamps as written: a camera whose stamps are
+    its exposures, unevenly spaced).
     """
     from stereovo.clock import clock_jitter
     from stereovo.datasets import open_dataset
@@ -77,7 +79,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     from stereovo.report import check_out_folder, image_folders, print_results_table, write_run_report
 
     config = load_config(config_path)
-    ds = open_dataset(drive)
+    ds = open_dataset(drive).use_clock(clock)  # the whole drive's clock, before any cut
     if first or frames is not None:
         ds = ds.limit(first, frames)
     if ds.reference is not None or reference_from != "poses":
@@ -86,7 +88,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
     if initial_speed is not None and not math.isfinite(initial_speed):
         raise StereoVOError(f"--initial-speed {initial_speed}: not a finite speed (m/s)")
     check_out_folder(out, inside_forbidden=image_folders(ds))  # before the first frame, not after the VO pass
-    clock = {f"{k}_ms": 1e3 * v for k, v in clock_jitter(ds.recorded_timestamps, ds.timestamps).items()}
+    jitter = {f"{k}_ms": 1e3 * v for k, v in clock_jitter(ds.recorded_timestamps, ds.timestamps).items()}
     if not quiet:
         console.print(f"[bold]{ds.name}[/] {escape(str(drive))}: {len(ds)} frames, {ds.rig.width}x{ds.rig.height}, "
                       f"fx {ds.rig.fx:.1f} px, baseline {ds.rig.baseline:.3f} m")  # fmt: skip
@@ -97,9 +99,10 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
             console.print("[yellow]--initial-speed ignored[/]: the drive's reference gives the initial velocity")
         if note:
             console.print(f"[yellow]reference:[/] {escape(note)}")
-        if clock["offset_max_ms"] > 0.0:
-            console.print(f"frame clock: the recorded stamps sit {clock['offset_std_ms']:.2f} ms RMS ({clock['offset_max_ms']:.2f} ms "
-                          "at most) off a local line through them; the frames are timed by the line (stereovo/clock.py)")  # fmt: skip
+        if jitter["offset_max_ms"] > 0.0:
+            console.print(f"frame clock: the recorded stamps sit {jitter['offset_std_ms']:.2f} ms RMS ({jitter['offset_max_ms']:.2f} ms "
+                          "at most) off a local line through them; the frames are timed by the line (stereovo/clock.py; "
+                          "--clock recorded keeps the stamps)")  # fmt: skip
     motions_file = out / "motions.npz"
     motions = load_motions(motions_file) if reuse_motions and motions_file.exists() else None
     if motions is not None:  # the front end will not run: keep the speed the earlier run measured
@@ -118,7 +121,7 @@ def run_drive(drive: Path, out: Path, config_path: Optional[Path] = None, first:
         # the stereo disparity offset the last epoch was triangulated with (stereovo/disparity_offset.py)
         "disparity_offset_px": float(result.motions[-1].disparity_offset) if result.motions else 0.0,
         "reference_note": note,
-        "frame_clock": clock,  # the recorded stamps against the frames' clock (stereovo/clock.py)
+        "frame_clock": {"clock": clock} | jitter,  # the recorded stamps against the frames' clock (stereovo/clock.py)
         "initial_velocity": "the reference's first interval" if ds.reference is not None else
                             f"{initial_speed or 0.0:g} m/s forward along camera z (--initial-speed), no turn",
     }  # fmt: skip

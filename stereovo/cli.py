@@ -50,11 +50,14 @@ def run_cmd(
     progress: bool = typer.Option(True, help="show a progress bar"),
     initial_speed: Optional[float] = typer.Option(None, "--initial-speed", metavar="M_PER_S", help="speed at the first frame, forward along camera z, for a drive without a reference (no poses file or OXTS; default 0); a drive with one starts from it"),
     reference_from: str = typer.Option("poses", "--reference-from", help=REFERENCE_FROM_HELP),
+    clock: str = typer.Option("smoothed", "--clock", help="smoothed: the frames timed by a local line through their stamps "
+                              "(KITTI's stamps are the images' arrival, stereovo/clock.py); recorded: the stamps as written "
+                              "(a camera whose stamps are its exposures, unevenly spaced)"),
 ) -> None:
     """Run VO and VO+NHC on one drive; write metrics.json, poses, errors.csv and figures (a drive without a reference: the poses, motions.npz and trajectories.png, metrics that need a reference null)."""
     try:
         run_drive(drive, out or _default_out(drive.name), config, first, frames, progress, initial_speed=initial_speed,
-                  reference_from=reference_from)
+                  reference_from=reference_from, clock=clock)
     except StereoVOError as exc:
         _fail(exc)
 

@@ -867,3 +867,14 @@ def test_calibrate_writes_nothing_where_the_drive_cannot_tell_the_scale(kitti_od
     r = invoke("calibrate", kitti_odometry_seq, "--reference-from", "poses", "--frames", 40, "--out", out, "--no-progress")
     assert r.exit_code == 2 and "does not tell the scale" in r.output, r.output
     assert not out.exists()
+
+
+@pytest.mark.kitti
+def test_run_keeps_the_recorded_stamps_when_told_and_refuses_an_unknown_clock(kitti_odometry_seq, tmp_path):
+    seq = _copy_odometry(kitti_odometry_seq, tmp_path / "kitti", frames=12)
+    r = invoke("run", seq, "--out", tmp_path / "rec", "--no-progress", "--clock", "recorded")
+    assert r.exit_code == 0, r.output
+    clock = json.loads((tmp_path / "rec" / "metrics.json").read_text())["meta"]["frame_clock"]
+    assert clock["clock"] == "recorded" and clock["offset_max_ms"] == 0.0 and "frame clock:" not in r.output
+    r = invoke("run", seq, "--out", tmp_path / "gps", "--no-progress", "--clock", "gps")
+    assert r.exit_code == 2 and "unknown clock 'gps'" in r.output and not (tmp_path / "gps").exists()
