@@ -17,11 +17,13 @@ does not use the frame times, only its rates do):
 - the OXTS reference's pose increments against its own velocities and gyros, divided by the image
   stamps' intervals (as before) and by the packets' own (``Reference.sample_times``);
 - VO+NHC's horizontal RMS / distance against the sounder reference with the frames timed either way
-  (VO's own trajectory does not depend on the clock).
+  (VO's own trajectory does not depend on the clock);
+- on the kitti-profile twins (``bench.fidelity``'s cache), whose stamps jitter about exposures the
+  testbench knows: how near the clock comes to them, and VO's speed error against exact truth.
 
 Writes results/kitti/frame_clock.md, .json and .png (each atomically).
 
-    python -m bench.frame_clock [--kitti-root ../shared/kitti] [--out results/kitti]
+    python -m bench.frame_clock [--no-twins] [--kitti-root ../shared/kitti] [--out results/kitti]
 """
 
 from __future__ import annotations
@@ -120,7 +122,28 @@ def drive_row(name: str, path: Path, kitti_root: Path) -> dict:
     return row
 
 
-def markdown(rows: dict[str, dict]) -> str:
+TWINS = ("twin_2011_09_26_drive_0039", "twin_2011_09_26_drive_0005", "twin_odometry_00")
+
+
+def twin_row(scenario: str, kitti_root: Path) -> dict:
+    """A kitti-profile twin (``bench.fidelity``'s cache): its stamps jitter about exposures the testbench
+    knows (its OXTS stamps, on one line): how near the clock comes to them, and VO's speed error
+    spread against its exact truth on the stamps and on the clock."""
+    from bench.fidelity import render_twin
+    from stereovo.simulated import cache_root
+
+    ds = open_dataset(render_twin(scenario, "kitti", kitti_root, cache_root() / "fidelity"))
+    rec, clk, true = ds.recorded_timestamps, ds.timestamps, ds.oxts_timestamps
+    motions, _ = run_vo(ds, Config(), progress=False)
+    truth = pose_increment_rates(ds.reference.T_enu_cam0, true)
+    out = {"frames": len(ds), "stamp_error_ms": 1e3 * float(np.std(rec - true)), "clock_error_ms": 1e3 * float(np.std(clk - true)),
+           "stamp_interval_error_ms": 1e3 * float(np.std(np.diff(rec - true))), "clock_interval_error_ms": 1e3 * float(np.std(np.diff(clk - true)))}  # fmt: skip
+    for label, t in (("recorded", rec), ("clock", clk), ("exposures", true)):
+        out[f"speed_std_{label}"] = float(np.nanstd(motion_rates(retimed(motions, t))[0][:, 2] - truth[:, 2]))
+    return out
+
+
+def markdown(rows: dict[str, dict], twins: dict[str, dict] | None = None) -> str:
     L = ["# When KITTI's frames were exposed: recorded stamps against the frame clock", "",
          "Written by `python -m bench.frame_clock` (module docstring: method). One VO pass per raw extract (default "
          "configuration); its rates over each candidate clock against OXTS's velocities and gyros (`bench.vo_real`'s "
@@ -165,6 +188,18 @@ def markdown(rows: dict[str, dict]) -> str:
     for n, r in rows.items():
         a, b = r["vo_rms_pct"], r["vo_nhc_rms_pct"]
         L.append(f"| {n} | {a['recorded']:.3f} | {a['clock']:.3f} | {b['recorded']:.3f} | {b['clock']:.3f} |")
+    if twins:
+        L += ["", "## The kitti twins: stamps jittered about known exposures", "",
+              "The testbench exposes a twin's frames evenly and writes their instants to its OXTS stamps; the kitti profile "
+              "jitters the image stamps about them (`timestamp_jitter_s`). Standard deviation of stamps and clock from the "
+              "exposures (ms), of their intervals' errors, and VO's speed error spread against the exact truth (mm/s) over "
+              "the stamps' intervals, the clock's and the exposures' own.", "",
+              "| twin | frames | stamps - exposures | clock - exposures | interval error: stamps | clock | VO speed sd: stamps | clock | exposures |",
+              "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]  # fmt: skip
+        for n, t in twins.items():
+            L.append(f"| {n} | {t['frames']} | {t['stamp_error_ms']:.2f} | {t['clock_error_ms']:.2f} | {t['stamp_interval_error_ms']:.2f} | "
+                     f"{t['clock_interval_error_ms']:.2f} | {1e3 * t['speed_std_recorded']:.1f} | {1e3 * t['speed_std_clock']:.1f} | "
+                     f"{1e3 * t['speed_std_exposures']:.1f} |")  # fmt: skip
     return "\n".join(L) + "\n"
 
 
@@ -191,13 +226,19 @@ def figure(rows: dict[str, dict], out: Path) -> None:
 
 
 def main() -> None:
-    args = argument_parser(__doc__).parse_args()
+    ap = argument_parser(__doc__)
+    ap.add_argument("--no-twins", action="store_true", help="leave out the kitti twins (rendered on first use)")
+    args = ap.parse_args()
     paths = {n: p for n, p in extract_paths(args.kitti_root).items() if n.startswith("raw")}
     if not paths:
         raise SystemExit(f"no raw extracts under {args.kitti_root}")
     rows = {n: drive_row(n, p, args.kitti_root) for n, p in sorted(paths.items(), key=lambda kv: kv[0] != CHOSEN_ON)}
+    twins = {}
+    if not args.no_twins:
+        twins = {t: twin_row(t, args.kitti_root) for t in TWINS}
     figure(rows, args.out)
-    write_results(args.out, "frame_clock", {n: {k: v for k, v in r.items() if k != "_series"} for n, r in rows.items()}, markdown(rows))
+    payload = {n: {k: v for k, v in r.items() if k != "_series"} for n, r in rows.items()} | {"twins": twins}
+    write_results(args.out, "frame_clock", payload, markdown(rows, twins))
 
 
 if __name__ == "__main__":
