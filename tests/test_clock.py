@@ -69,6 +69,27 @@ def test_bad_stamps_and_windows_are_refused():
         frame_clock(np.array([0.0, 0.1, 0.2, 0.2, 0.4]))
 
 
+def test_stamps_no_clock_fits_are_a_clear_error_naming_the_drive(tmp_path, monkeypatch):
+    """The fit refuses stamps it cannot keep in order (a guard: increasing stamps, which the readers
+    check, always fit); a dataset turns that into an error naming the drive and the way out."""
+    import stereovo.datasets.base as base
+    from stereovo.camera import StereoRig
+    from stereovo.errors import DatasetError
+
+    rig = StereoRig(fx=700.0, fy=700.0, u0=600.0, v0=180.0, baseline=0.54, width=1200, height=360)
+    t = np.arange(40) * 0.1 + np.random.default_rng(1).normal(0.0, 1e-3, 40)
+
+    def refuse(_):
+        raise ValueError("the recorded frame times scatter by more than their own interval; no frame clock fits them")
+
+    monkeypatch.setattr(base, "frame_clock", refuse)
+    with pytest.raises(DatasetError, match="no frame clock fits them.*--clock recorded"):
+        base.StereoDataset(tmp_path, rig, [tmp_path / "l.png"] * 40, [tmp_path / "r.png"] * 40, t)
+    ds = object.__new__(base.StereoDataset)  # the recorded clock needs no fit
+    ds.root, ds.recorded_timestamps = tmp_path, t
+    assert np.array_equal(ds.use_clock("recorded").timestamps, t)
+
+
 def test_a_real_drive_is_timed_by_its_clock_and_its_reference_by_its_packets(kitti_raw_drive):
     ds = open_dataset(kitti_raw_drive)
     j = clock_jitter(ds.recorded_timestamps, ds.timestamps)

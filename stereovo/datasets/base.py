@@ -187,7 +187,10 @@ class StereoDataset:
         default: :func:`stereovo.clock.frame_clock`) or by the stamps as recorded (``"recorded"``)."""
         if kind not in CLOCK_KINDS:
             raise DatasetError(f"unknown clock {kind!r} (have {', '.join(CLOCK_KINDS)})")
-        self.timestamps = frame_clock(self.recorded_timestamps) if kind == "smoothed" else self.recorded_timestamps
+        try:
+            self.timestamps = frame_clock(self.recorded_timestamps) if kind == "smoothed" else self.recorded_timestamps
+        except ValueError as exc:  # stamps no clock fits: name the drive, and the way out
+            raise DatasetError(f"{self.root}: {exc} (--clock recorded takes the stamps as they are)") from exc
         return self
 
     def use_reference(self, kind: str) -> StereoDataset:
