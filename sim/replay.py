@@ -235,9 +235,9 @@ def build_replay(sc, seed: int):
     pull = gaussian_filter1d(s_pos - s_vel, sigma=15.0 / dt, mode="nearest")
     s_ref = np.maximum.accumulate(np.clip(s_vel + pull, 0.0, None))
     v_ref = np.clip(speed + np.gradient(pull, sampled), 0.0, None)
-    # the profile's knots on the frames' clock: knots at the packets' uneven instants, between the
-    # frames, make the car's speed kink within an interval (42 mm/s between a twin's pose increments
-    # and its endpoint speeds, against 6 mm/s)
+    # the profile's knots on the frames' clock, its values interpolated from the packets' instants (with
+    # knots at the packets instead, a twin's travel between frames against its speeds was the same, one-off;
+    # the 42 mm/s kink there came from the physics step, fixed in sim/controller.py run_physics)
     timing = TimingProfile(frame_times, np.interp(frame_times, sampled, s_ref), np.interp(frame_times, sampled, v_ref))
     return route, timing, frame_times, georef
 
